@@ -1,0 +1,7 @@
+//! tdsteer: the Task-Difficulty Homeostasis steering model (Mozaffari & Nahvi) as a service.
+//!
+//! [`model`] is the paper, pure; [`report`] renders results; [`cli`] holds the command-line
+//! subcommands; [`service`] is the HTTP surface, the store and the jobs.
+pub mod cli;
+pub mod model;
+pub mod report;

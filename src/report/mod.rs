@@ -1,0 +1,1 @@
+//! Rendering of results (SVG plots, CSV): pure functions returning strings.
