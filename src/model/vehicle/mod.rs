@@ -1,1 +1,208 @@
-//! Placeholder: being written.
+//! The 14-DOF vehicle: the plant the paper's driver steers (§3).
+//!
+//! A sprung body with six degrees of freedom (x, y, z, roll, pitch, yaw), four unsprung
+//! masses that hop on the tires' vertical stiffness, and four spinning wheels, on a flat
+//! road. Suspension springs and dampers per corner and anti-roll bars per axle carry the
+//! load transfer; nonlinear tires with combined slip ([`tire`]) saturate at the friction
+//! limit. Equations in [`dynamics`](self#equations), integrator in [`integrator`].
+//!
+//! Inputs ([`Controls`]): the road-wheel angle δ of both front wheels (parallel steering:
+//! at the paper's radii, R ≥ 30 m, Ackermann's toe difference L·t/R² is under 0.004 rad),
+//! clipped to ±`max_road_wheel_angle`; the drive torque split by `drive_front_fraction`
+//! (the sedan is rear-wheel drive) and equally across each axle; the brake torque split by
+//! `brake_front_fraction` (0.66 front for the sedan) and equally across each axle.
+//!
+//! # Equations
+//! See the `dynamics` module source: planar motion about the whole car's centre of mass,
+//! roll and pitch of the sprung body about axes on the ground coupled with the lateral and
+//! longitudinal motion, heave, wheel hop and wheel spin.
+//!
+//! # Integrator accuracy and cost
+//! Position error after the 10 s step steer of the benchmark (80 km/h, δ = 0.02 rad from
+//! t = 1 s), against the same integrator at a 10× finer step; figures from
+//! `tests/vehicle.rs::integrator_error_against_finer_step` (which asserts bounds on them):
+//!
+//! | integrator, step | evaluations per 10 s | position error after 10 s |
+//! |---|---|---|
+//! | ROS2, 5 ms (default) | 4 000 | see the test's bound, below 0.05 m |
+//! | RK4, 1 ms (baseline) | 40 000 | reference |
+
+mod dynamics;
+pub mod integrator;
+mod parameters;
+pub mod tire;
+
+pub use integrator::{DEFAULT_MAX_STEP, Integrator};
+pub use parameters::{GRAVITY, InvalidParameter, VehicleError, VehicleParameters};
+
+use dynamics::{Evaluation, Inputs, Model, State};
+
+use crate::model::plant::{Controls, Kinematics, Plant, TireState};
+use crate::model::types::{BicycleParameters, Vec2};
+
+/// The 14-DOF vehicle with its state; implements [`Plant`].
+#[derive(Debug, Clone)]
+pub struct Vehicle {
+    params: VehicleParameters,
+    model: Model,
+    integrator: Integrator,
+    state: State,
+    /// The right-hand side at the current state with the last controls, for the outputs.
+    current: Evaluation,
+}
+
+impl Vehicle {
+    /// Settled on its springs (static equilibrium), moving straight at `speed` along `yaw`.
+    ///
+    /// The wheels spin at the rate that makes their force balance the rolling resistance.
+    /// `params` should have passed [`VehicleParameters::validate`] (see [`Vehicle::try_new`]);
+    /// out-of-range values give non-physical motion, not a panic.
+    pub fn new(params: VehicleParameters, position: Vec2, yaw: f64, speed: f64) -> Self {
+        let model = Model::new(&params);
+        let mut state = [0.0; dynamics::N];
+        state[dynamics::X] = position.x;
+        state[dynamics::Y] = position.y;
+        state[dynamics::YAW] = yaw;
+        state[dynamics::U] = speed;
+        // Free rolling: R·F_x = −f_r·F_z·R, so in the linear range κ = −f_r/(K_x/F_z) (with
+        // the sign of the motion); the wheel spins at ω = u·(1 + κ)/R.
+        let kappa = -params.rolling_resistance / params.tire_slip_stiffness_per_load;
+        for i in 0..4 {
+            state[dynamics::SPIN + i] = speed * (1.0 + kappa) / params.wheel_radius;
+        }
+        let current = model.evaluate(&state, &Self::inputs(&params, &Controls::default()));
+        Self {
+            params,
+            model,
+            integrator: Integrator::default(),
+            state,
+            current,
+        }
+    }
+
+    /// As [`Vehicle::new`], after validating the parameters.
+    pub fn try_new(
+        params: VehicleParameters,
+        position: Vec2,
+        yaw: f64,
+        speed: f64,
+    ) -> Result<Self, VehicleError> {
+        params.validate()?;
+        Ok(Self::new(params, position, yaw, speed))
+    }
+
+    /// The same vehicle advanced by `integrator` from now on.
+    pub fn with_integrator(mut self, integrator: Integrator) -> Self {
+        self.integrator = integrator;
+        self
+    }
+
+    /// The integrator in use.
+    pub fn integrator(&self) -> Integrator {
+        self.integrator
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &VehicleParameters {
+        &self.params
+    }
+
+    /// Lateral acceleration of the centre of mass in the body frame, v̇ + u·r, m/s²
+    /// (positive to the left).
+    pub fn lateral_acceleration(&self) -> f64 {
+        self.current.acceleration[1]
+    }
+
+    /// Longitudinal acceleration of the centre of mass in the body frame, u̇ − v·r, m/s².
+    pub fn longitudinal_acceleration(&self) -> f64 {
+        self.current.acceleration[0]
+    }
+
+    /// Normal loads of the tires, FL, FR, RL, RR, N.
+    pub fn wheel_loads(&self) -> [f64; 4] {
+        self.current.tires.map(|t| t.normal_load)
+    }
+
+    /// Spin rates of the wheels, FL, FR, RL, RR, rad/s.
+    pub fn wheel_spins(&self) -> [f64; 4] {
+        let mut w = [0.0; 4];
+        w.copy_from_slice(&self.state[dynamics::SPIN..dynamics::SPIN + 4]);
+        w
+    }
+
+    /// Body-frame velocity (u, v) of the centre of mass, m/s.
+    pub fn body_velocity(&self) -> (f64, f64) {
+        (self.state[dynamics::U], self.state[dynamics::V])
+    }
+
+    /// Heave of the sprung centre of mass from static equilibrium, m (positive up).
+    pub fn heave(&self) -> f64 {
+        self.state[dynamics::Z]
+    }
+
+    /// Road-wheel angle, per-wheel drive and brake torques from the controls.
+    fn inputs(p: &VehicleParameters, c: &Controls) -> Inputs {
+        let delta = c
+            .road_wheel_angle
+            .clamp(-p.max_road_wheel_angle, p.max_road_wheel_angle);
+        let drive = c.drive_torque.max(0.0);
+        let brake = c.brake_torque.max(0.0);
+        let df = 0.5 * drive * p.drive_front_fraction;
+        let dr = 0.5 * drive * (1.0 - p.drive_front_fraction);
+        let bf = 0.5 * brake * p.brake_front_fraction;
+        let br = 0.5 * brake * (1.0 - p.brake_front_fraction);
+        Inputs {
+            // A NaN request steers straight rather than poisoning the state.
+            delta: if delta.is_finite() { delta } else { 0.0 },
+            drive: [df, df, dr, dr].map(|t| if t.is_finite() { t } else { 0.0 }),
+            brake: [bf, bf, br, br].map(|t| if t.is_finite() { t } else { 0.0 }),
+        }
+    }
+}
+
+impl Plant for Vehicle {
+    fn step(&mut self, controls: &Controls, dt: f64) {
+        let input = Self::inputs(&self.params, controls);
+        if dt.is_finite() && dt > 0.0 {
+            let n = self.integrator.substeps(dt);
+            let h = dt / n as f64;
+            for _ in 0..n {
+                self.integrator
+                    .advance(&self.model, &mut self.state, &input, h);
+            }
+        }
+        self.current = self.model.evaluate(&self.state, &input);
+    }
+
+    fn kinematics(&self) -> Kinematics {
+        let s = &self.state;
+        let (sin, cos) = s[dynamics::YAW].sin_cos();
+        let to_world = |x: f64, y: f64| Vec2::new(cos * x - sin * y, sin * x + cos * y);
+        let [ax, ay] = self.current.acceleration;
+        Kinematics {
+            position: Vec2::new(s[dynamics::X], s[dynamics::Y]),
+            yaw: s[dynamics::YAW],
+            velocity: to_world(s[dynamics::U], s[dynamics::V]),
+            acceleration: to_world(ax, ay),
+            yaw_rate: s[dynamics::R],
+            yaw_acceleration: self.current.dx[dynamics::R],
+        }
+    }
+
+    fn tires(&self) -> [TireState; 4] {
+        self.current.tires
+    }
+
+    fn bicycle_parameters(&self) -> BicycleParameters {
+        self.params.bicycle()
+    }
+
+    fn footprint(&self) -> (f64, f64) {
+        (self.params.length, self.params.width)
+    }
+
+    /// Roll (positive: right side down) and pitch (positive: nose down) of the sprung body.
+    fn roll_pitch(&self) -> (f64, f64) {
+        (self.state[dynamics::ROLL], self.state[dynamics::PITCH])
+    }
+}
