@@ -228,9 +228,9 @@ fn integrator_error_against_finer_step() {
     );
     // The manoeuvre turns: the comparison is not of straight lines.
     assert!(fine.y.abs() > 50.0, "{fine:?}");
-    assert!(e_ros2 < 0.05, "ROS2 error {e_ros2} m");
+    assert!(e_ros2 < 1e-3, "ROS2 error {e_ros2} m");
     // Both methods converge to the same trajectory.
-    assert!(e_methods < 0.01, "ROS2 and RK4 disagree by {e_methods} m");
+    assert!(e_methods < 1e-4, "ROS2 and RK4 disagree by {e_methods} m");
 }
 
 #[test]

@@ -76,13 +76,15 @@ pub(crate) const SPIN: usize = 20;
 /// standing still).
 const SLIP_SPEED_FLOOR: f64 = 1.0;
 /// Spin rate over which the brake and rolling-resistance torques change sign, rad/s.
-const SPIN_SIGN_WIDTH: f64 = 0.5;
+const SPIN_SIGN_WIDTH: f64 = 0.01;
 
 /// What the equations need per step: road-wheel angle and per-wheel torques.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Inputs {
-    /// Road-wheel angle of both front wheels, rad (already clipped).
+    /// Road-wheel angle δ of both front wheels, rad (already clipped).
     pub delta: f64,
+    /// sin δ and cos δ, computed once per step.
+    pub sin_cos_delta: (f64, f64),
     /// Drive torque of each wheel, N·m.
     pub drive: [f64; 4],
     /// Brake torque of each wheel, N·m (≥ 0).
@@ -196,6 +198,18 @@ impl Model {
     /// The right-hand side of the 14-DOF equations (see the module) at state `x`.
     #[inline]
     pub(crate) fn evaluate(&self, x: &State, input: &Inputs) -> Evaluation {
+        self.evaluate_with::<true>(x, input)
+    }
+
+    /// The right-hand side alone, for the integrator's stages: `tires` is left at its
+    /// default (saves an arctangent per wheel).
+    #[inline]
+    pub(crate) fn rates(&self, x: &State, input: &Inputs) -> Evaluation {
+        self.evaluate_with::<false>(x, input)
+    }
+
+    #[inline(always)]
+    fn evaluate_with<const TIRES: bool>(&self, x: &State, input: &Inputs) -> Evaluation {
         let (u, v, r) = (x[U], x[V], x[R]);
         let (phi, theta) = (x[ROLL], x[PITCH]);
         let mut dx = [0.0; N];
@@ -224,7 +238,7 @@ impl Model {
             spring[rt] += f;
         }
 
-        let (sin_d, cos_d) = input.delta.sin_cos();
+        let (sin_d, cos_d) = input.sin_cos_delta;
         let mut fx_sum = 0.0;
         let mut fy_sum = 0.0;
         let mut mz = 0.0;
@@ -262,12 +276,11 @@ impl Model {
             mz += self.tire_x[i] * fyb - self.tire_y[i] * fxb;
 
             // Brake and rolling resistance oppose the spin through a smooth sign
-            // sgn ω ≈ ω/√(ω² + w²), whose slope w²/(ω² + w²)^{3/2} joins the stiffness.
+            // sgn ω ≈ ω/(|ω| + w), whose slope w/(|ω| + w)² joins the stiffness.
             let resist = input.brake[i] + self.rolling_resistance * fz * rw;
-            let q = omega * omega + SPIN_SIGN_WIDTH * SPIN_SIGN_WIDTH;
-            let root = q.sqrt();
-            let sign = omega / root;
-            let dsign = SPIN_SIGN_WIDTH * SPIN_SIGN_WIDTH / (q * root);
+            let q = 1.0 / (omega.abs() + SPIN_SIGN_WIDTH);
+            let sign = omega * q;
+            let dsign = SPIN_SIGN_WIDTH * q * q;
             dx[SPIN + i] =
                 (input.drive[i] - resist * sign - rw * f.longitudinal) / self.wheel_inertia;
             // −∂ω̇/∂ω = (R·∂F_x/∂κ·R/|v_x| + resist·∂sgn/∂ω)/I_w, kept ≥ 0 (past the force
@@ -275,13 +288,15 @@ impl Model {
             spin_stiffness[i] = ((rw * rw * f.longitudinal_slope / den).max(0.0) + resist * dsign)
                 / self.wheel_inertia;
 
-            tires[i] = TireState {
-                slip_angle: tan_alpha.atan(),
-                slip_ratio: kappa,
-                longitudinal_force: f.longitudinal,
-                lateral_force: f.lateral,
-                normal_load: fz,
-            };
+            if TIRES {
+                tires[i] = TireState {
+                    slip_angle: tan_alpha.atan(),
+                    slip_ratio: kappa,
+                    longitudinal_force: f.longitudinal,
+                    lateral_force: f.lateral,
+                    normal_load: fz,
+                };
+            }
         }
 
         let drag = self.half_drag * u * u.abs();

@@ -10,12 +10,20 @@
 //! ```
 //!
 //! It is second order for any matrix J (a W-method), and L-stable when J is the exact
-//! Jacobian. We take for J only the diagonal entries of the four wheel spins,
-//! ∂ω̇_i/∂ω_i = −(R²·∂F_x/∂κ/|v_x| + …)/I_w: the wheel-spin modes (time constant
-//! I_w·|v_x|/(R²·K_x), 5 ms at 80 km/h and 1.3 ms at 20 km/h for the sedan) are the only
-//! stiff ones. The linear solves are then four divisions, and every other state sees
-//! Heun's method (k2 + 2·k1 = f(y_n + h·k1) there). The wheel-hop modes (12 Hz, damping ratio
-//! 0.37) and the body modes are resolved explicitly at steps of a few milliseconds.
+//! Jacobian. J here is diagonal and acts on the four wheel slips only: the wheel-spin modes
+//! (rate s = (R²·∂F_x/∂κ/|v_x| + …)/I_w, time constant 5 ms at 80 km/h and 1.3 ms at
+//! 20 km/h for the sedan) are the only stiff ones. The linear solves are then four
+//! divisions, and every other state sees Heun's method (k2 + 2·k1 = f(y_n + h·k1) there).
+//! The wheel-hop modes (12 Hz, damping ratio 0.37) and the body modes are resolved
+//! explicitly at steps of a few milliseconds.
+//!
+//! A partial J costs accuracy: the W-method's error terms in J·A do not cancel when J leaves
+//! out the slips' coupling to the body. Measured on the 10 s step steer at 80 km/h, 5 ms,
+//! J = −s on the slips gave 2.4 cm of position error against RK4 at 0.1 ms, J = 0 (Heun)
+//! 1.8e-5 m. So J takes only the excess J_ii = −max(0, s − 1/h): zero (Heun, accurate)
+//! wherever Heun resolves the mode (h·s ≤ 1, which holds above about 75 km/h at 5 ms), and
+//! the stiff excess at low speed, where it keeps the step stable (the scalar stability
+//! function stays below 1 in modulus for every h·s ≥ 0 with this choice).
 //!
 //! Classical RK4 is kept as the reference and for comparison: it needs four evaluations
 //! per step and a step of about 1 ms or less at low speed to keep the wheel spin stable.
@@ -99,13 +107,16 @@ impl Integrator {
 /// Stage rates convert as k_σ = R·k_ω − k_u and back as k_ω = (k_σ + k_u)/R.
 #[inline]
 fn ros2(model: &Model, y: &mut State, input: &Inputs, h: f64, radius: f64) {
-    let e1 = model.evaluate(y, input);
+    let e1 = model.rates(y, input);
     let mut k1 = e1.dx;
     // (I − γ·h·J)⁻¹ is the identity except on the four slips, where J_ii = −stiffness_i.
     let mut scale = [1.0; 4];
     let mut k1_slip = [0.0; 4];
     for i in 0..4 {
-        scale[i] = 1.0 / (1.0 + GAMMA * h * e1.spin_stiffness[i]);
+        // Only the part of the stiffness beyond what the explicit stage resolves (h·s > 1)
+        // goes into J: see the module on why a partial J costs accuracy.
+        let implicit = (h * e1.spin_stiffness[i] - 1.0).max(0.0);
+        scale[i] = 1.0 / (1.0 + GAMMA * implicit);
         k1_slip[i] = (radius * k1[SPIN + i] - k1[U]) * scale[i];
         k1[SPIN + i] = (k1_slip[i] + k1[U]) / radius;
     }
@@ -113,7 +124,7 @@ fn ros2(model: &Model, y: &mut State, input: &Inputs, h: f64, radius: f64) {
     for j in 0..N {
         y2[j] += h * k1[j];
     }
-    let f2 = model.evaluate(&y2, input).dx;
+    let f2 = model.rates(&y2, input).dx;
     let mut k2 = [0.0; N];
     for j in 0..N {
         k2[j] = f2[j] - 2.0 * k1[j];
@@ -130,20 +141,20 @@ fn ros2(model: &Model, y: &mut State, input: &Inputs, h: f64, radius: f64) {
 /// One classical RK4 step.
 #[inline]
 fn rk4(model: &Model, y: &mut State, input: &Inputs, h: f64) {
-    let k1 = model.evaluate(y, input).dx;
+    let k1 = model.rates(y, input).dx;
     let mut t = *y;
     for j in 0..N {
         t[j] = y[j] + 0.5 * h * k1[j];
     }
-    let k2 = model.evaluate(&t, input).dx;
+    let k2 = model.rates(&t, input).dx;
     for j in 0..N {
         t[j] = y[j] + 0.5 * h * k2[j];
     }
-    let k3 = model.evaluate(&t, input).dx;
+    let k3 = model.rates(&t, input).dx;
     for j in 0..N {
         t[j] = y[j] + h * k3[j];
     }
-    let k4 = model.evaluate(&t, input).dx;
+    let k4 = model.rates(&t, input).dx;
     for j in 0..N {
         y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
     }

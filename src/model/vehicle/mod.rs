@@ -18,14 +18,21 @@
 //! longitudinal motion, heave, wheel hop and wheel spin.
 //!
 //! # Integrator accuracy and cost
-//! Position error after the 10 s step steer of the benchmark (80 km/h, δ = 0.02 rad from
-//! t = 1 s), against the same integrator at a 10× finer step; figures from
-//! `tests/vehicle.rs::integrator_error_against_finer_step` (which asserts bounds on them):
+//! Position error after a 10 s step steer at 80 km/h (δ = 0.02 rad from t = 1 s, 208 m of
+//! curved path), against a 10× finer step (first row, asserted in `tests/vehicle.rs`,
+//! `integrator_error_against_finer_step`, outer step 10 ms) or against RK4 at 0.1 ms (the
+//! others; the driver's outer step 1/24 s, so ROS2 runs 9 sub-steps of 4.63 ms):
 //!
-//! | integrator, step | evaluations per 10 s | position error after 10 s |
+//! | integrator, internal step | evaluations per 10 s | position error after 10 s |
 //! |---|---|---|
-//! | ROS2, 5 ms (default) | 4 000 | see the test's bound, below 0.05 m |
-//! | RK4, 1 ms (baseline) | 40 000 | reference |
+//! | ROS2, 5 ms (default) vs ROS2, 0.5 ms | 4 000 | 2.2e-4 m |
+//! | ROS2, 4.63 ms (default at 1/24 s) | 4 320 | 8.7e-6 m |
+//! | ROS2, 2.5 ms | 8 000 | 4.5e-6 m |
+//! | RK4, 1 ms (the baseline) | 40 000 | 1.4e-10 m |
+//! | ROS2 with J = −s on every slip (rejected), 4.63 ms | 4 320 | 2.4e-2 m |
+//!
+//! RK4 is the more accurate per step at speed, but unstable at 5 ms below about 15 km/h (the
+//! wheel-spin rate grows as 1/speed); ROS2 stays stable there (`default_step_is_stable_at_low_speed`).
 
 mod dynamics;
 pub mod integrator;
@@ -151,9 +158,11 @@ impl Vehicle {
         let dr = 0.5 * drive * (1.0 - p.drive_front_fraction);
         let bf = 0.5 * brake * p.brake_front_fraction;
         let br = 0.5 * brake * (1.0 - p.brake_front_fraction);
+        // A NaN request steers straight rather than poisoning the state.
+        let delta = if delta.is_finite() { delta } else { 0.0 };
         Inputs {
-            // A NaN request steers straight rather than poisoning the state.
-            delta: if delta.is_finite() { delta } else { 0.0 },
+            delta,
+            sin_cos_delta: delta.sin_cos(),
             drive: [df, df, dr, dr].map(|t| if t.is_finite() { t } else { 0.0 }),
             brake: [bf, bf, br, br].map(|t| if t.is_finite() { t } else { 0.0 }),
         }
