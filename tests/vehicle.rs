@@ -125,6 +125,7 @@ fn steady_cornering_matches_the_bicycle_yaw_gain() {
         let expected = bicycle_yaw_gain(&p, speed);
         let gain = k.yaw_rate / delta;
         let err = (gain - expected) / expected;
+        eprintln!("u {u}: r/δ {gain:.4} vs bicycle {expected:.4} ({err:+.4})");
         assert!(
             err.abs() < 0.05,
             "u {u}: r/δ {gain} vs bicycle {expected} ({err:+.4})"
@@ -195,6 +196,7 @@ fn lateral_acceleration_saturates_near_mu_g() {
     for mu in [1.0, 0.5] {
         let (peak, excess) = peak_lateral_acceleration(mu);
         let mug = mu * GRAVITY;
+        eprintln!("μ {mu}: peak a_y {peak:.3} m/s² = {:.3}·μg", peak / mug);
         assert!(
             peak > 0.75 * mug && peak < 1.05 * mug,
             "μ {mu}: peak a_y {peak} vs μg {mug}"

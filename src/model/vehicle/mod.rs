@@ -31,7 +31,7 @@
 //! | RK4, 1 ms (the baseline) | 40 000 | 1.4e-10 m |
 //! | ROS2 with J = −s on every slip (rejected), 4.63 ms | 4 320 | 2.4e-2 m |
 //!
-//! RK4 is the more accurate per step at speed, but unstable at 5 ms below about 15 km/h (the
+//! RK4 is the more accurate per step at speed, but unstable at 5 ms below about 27 km/h (the
 //! wheel-spin rate grows as 1/speed); ROS2 stays stable there (`default_step_is_stable_at_low_speed`).
 
 mod dynamics;
