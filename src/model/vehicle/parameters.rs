@@ -189,7 +189,8 @@ impl VehicleParameters {
             tire_cornering_load_scale: 6000.0,
             // Not in CommonRoad: 0.8 on the front tires stands for the compliance steer and
             // aligning torque this model leaves out, and gives the sedan an understeer
-            // gradient of about 1.2 mrad/(m/s²) (0.7°/g), a usual value for a sedan.
+            // gradient of about 1.5 mrad/(m/s²) (0.8°/g of road-wheel angle, from `bicycle()`),
+            // a mild, usual value for a sedan.
             cornering_stiffness_scale_front: 0.8,
             cornering_stiffness_scale_rear: 1.0,
             // p_Cx1 = 1.6411, p_Ex1 = 0.46403 (CommonRoad).
