@@ -1,0 +1,674 @@
+//! The estimators of §4.2: the maximum steering-wheel rate (eq. 50), the selection of
+//! unsaturated samples (eq. 51), the paper's linear least squares (eqs. 52–54) and a
+//! dead-zone least squares that respects the threshold of eq. 48.
+//!
+//! Everything here works on [`RegressionSample`]s, so it can be exercised on synthetic
+//! difficulty and gain series without a snapshot model.
+
+use serde::{Deserialize, Serialize};
+
+/// The object that drives the steering on one side at one step: its gain and difficulty.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Driving {
+    /// Steering gain K_s (eq. 31), rad·s of road-wheel angle; > 0 on the right side
+    /// (steer left, away), < 0 on the left.
+    pub gain: f64,
+    /// Task difficulty TD (eq. 30), 1/s, ≥ 0.
+    pub difficulty: f64,
+}
+
+/// One driver step k → k+1 as the estimators see it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RegressionSample {
+    /// The logged road-wheel change Δδ_d = (δ_sw,k+1 − δ_sw,k) / steering ratio, rad.
+    pub change: f64,
+    /// The most demanding right-side object (it asks for Δδ > 0), if any.
+    pub right: Option<Driving>,
+    /// The most demanding left-side object (it asks for Δδ < 0), if any.
+    pub left: Option<Driving>,
+    /// The driver's sample time T_s of this step, s.
+    pub sample_time: f64,
+    /// Steering ratio (steering-wheel angle over road-wheel angle).
+    pub steering_ratio: f64,
+    /// Whether the logged angle sits at the vehicle's road-wheel limit (not a driver choice).
+    pub at_wheel_limit: bool,
+}
+
+impl RegressionSample {
+    fn sides(&self) -> impl Iterator<Item = Driving> + '_ {
+        self.right.iter().chain(self.left.iter()).copied()
+    }
+
+    /// Whether any object drives the steering at this step.
+    pub fn is_informative(&self) -> bool {
+        self.right.is_some() || self.left.is_some()
+    }
+
+    /// The paper's regressors φ = [Σ K_s·TD, −Σ K_s] (eq. 53), summed over the two sides.
+    fn linear_regressors(&self) -> [f64; 2] {
+        let mut phi = [0.0, 0.0];
+        for d in self.sides() {
+            phi[0] += d.gain * d.difficulty;
+            phi[1] -= d.gain;
+        }
+        phi
+    }
+
+    /// g(τ) = Σ K_s·(TD − τ)⁺ and b(τ) = Σ_{TD > τ} K_s = −∂g/∂τ, over the two sides.
+    fn dead_zone_regressor(&self, tau: f64) -> (f64, f64) {
+        let mut g = 0.0;
+        let mut b = 0.0;
+        for d in self.sides() {
+            if d.difficulty > tau {
+                g += d.gain * (d.difficulty - tau);
+                b += d.gain;
+            }
+        }
+        (g, b)
+    }
+
+    /// The largest road-wheel change the driver can make in one step, T_s·δ̇_max / ratio.
+    fn cap_step(&self, max_rate: f64) -> f64 {
+        max_rate * self.sample_time / self.steering_ratio
+    }
+}
+
+/// How the maximum steering-wheel rate is estimated.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "method", rename_all = "snake_case")]
+pub enum RateMethod {
+    /// The paper's eq. 50: the largest |Δδ_sw|/T_s. Biased upward by noise: the maximum of
+    /// many noisy differences picks the noise's largest excursion.
+    Maximum,
+    /// The largest |slope| of a local straight-line fit over 2·half_window + 1 samples (a
+    /// Savitzky–Golay first derivative). A saturated stretch is a straight ramp, so its slope
+    /// survives the window unchanged, while white noise of σ on the angle gives a slope error
+    /// of σ/(T_s·√(Σj²)) instead of √2·σ/T_s for a plain difference.
+    LocalSlope {
+        /// Half width m of the window, samples.
+        half_window: usize,
+    },
+}
+
+impl Default for RateMethod {
+    fn default() -> Self {
+        RateMethod::LocalSlope { half_window: 3 }
+    }
+}
+
+/// The largest steering-wheel rate of a series sampled every `sample_time`, rad/s, by
+/// `method`; `None` for fewer than two samples. A series shorter than the window falls back
+/// to plain differences.
+pub fn max_steering_wheel_rate(
+    steering_wheel_angle: &[f64],
+    sample_time: f64,
+    method: RateMethod,
+) -> Option<f64> {
+    let x = steering_wheel_angle;
+    if x.len() < 2 || !(sample_time > 0.0) {
+        return None;
+    }
+    let m = match method {
+        RateMethod::LocalSlope { half_window } if half_window >= 1 && x.len() > 2 * half_window => {
+            half_window
+        }
+        _ => {
+            // Eq. 50: δ̇_max = max |δ̇_d|, the rate as the difference over one step.
+            let max = x
+                .windows(2)
+                .map(|w| (w[1] - w[0]).abs())
+                .fold(0.0, f64::max);
+            return Some(max / sample_time);
+        }
+    };
+    // Least-squares slope over j = −m..m: Σ j·x_{i+j} / Σ j², per sample.
+    let sum_j2: f64 = (1..=m).map(|j| 2.0 * (j * j) as f64).sum();
+    let mut max = 0.0f64;
+    for i in m..x.len() - m {
+        let mut s = 0.0;
+        for j in 1..=m {
+            s += j as f64 * (x[i + j] - x[i - j]);
+        }
+        max = max.max((s / sum_j2).abs());
+    }
+    Some(max / sample_time)
+}
+
+/// A value with its standard error (`None` where it cannot be computed: too few samples or
+/// a singular information matrix).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    /// The estimate.
+    pub value: f64,
+    /// Its standard error, from the residual variance and (JᵀJ)⁻¹.
+    pub standard_error: Option<f64>,
+}
+
+/// A bounding condition of §4.1.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BoundingCondition {
+    /// K_sen > 0 is violated.
+    SensitivityGainNotPositive,
+    /// TD_min ≥ 0 is violated.
+    MinDifficultyNegative,
+}
+
+/// A violated bounding condition and what it means (§4.1).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Implausibility {
+    /// Which condition is violated.
+    pub condition: BoundingCondition,
+    /// The paper's reading of the violation.
+    pub explanation: String,
+}
+
+/// Whether a fit satisfies the bounding conditions of §4.1. Values are never clamped.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "status", rename_all = "snake_case")]
+pub enum FitStatus {
+    /// K_sen > 0 and TD_min ≥ 0.
+    Plausible,
+    /// At least one bounding condition fails; the parameters are reported as estimated.
+    Implausible {
+        /// The violated conditions.
+        reasons: Vec<Implausibility>,
+    },
+}
+
+impl FitStatus {
+    /// The status of K_sen and TD_min against §4.1's bounding conditions.
+    pub fn check(sensitivity_gain: f64, min_difficulty: f64) -> Self {
+        let mut reasons = Vec::new();
+        if !(sensitivity_gain > 0.0) {
+            reasons.push(Implausibility {
+                condition: BoundingCondition::SensitivityGainNotPositive,
+                explanation: "K_sen <= 0: the driver turned toward the most demanding object \
+                              instead of away from it, as when the object was not detected or \
+                              the driver chose to move toward it (paper §4.1)"
+                    .to_owned(),
+            });
+        }
+        if min_difficulty < 0.0 {
+            reasons.push(Implausibility {
+                condition: BoundingCondition::MinDifficultyNegative,
+                explanation: "TD_min < 0: the driver moved away from objects that posed no \
+                              difficulty, which points to an intent such as overtaking or \
+                              changing lanes rather than avoiding a collision (paper §4.1)"
+                    .to_owned(),
+            });
+        }
+        if reasons.is_empty() {
+            FitStatus::Plausible
+        } else {
+            FitStatus::Implausible { reasons }
+        }
+    }
+
+    /// Whether the status is [`FitStatus::Plausible`].
+    pub fn is_plausible(&self) -> bool {
+        matches!(self, FitStatus::Plausible)
+    }
+}
+
+/// The estimators on offer.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EstimatorKind {
+    /// The paper's linear least squares of eqs. 52–54. Exact when every used sample has
+    /// TD > TD_min; biased when samples sit in the dead zone.
+    Linear,
+    /// Least squares on Δδ = K_sen·Σ K_s·(TD − TD_min)⁺, the dead zone of eq. 48 included.
+    #[default]
+    DeadZone,
+}
+
+/// One estimator's result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EstimatorFit {
+    /// Which estimator.
+    pub kind: EstimatorKind,
+    /// Sensitivity gain K_sen.
+    pub sensitivity_gain: Estimate,
+    /// Minimum noticeable difficulty TD_min, 1/s.
+    pub min_difficulty: Estimate,
+    /// Standard deviation of the residual Δδ, rad of road-wheel angle.
+    pub residual_std: f64,
+    /// Samples in the least squares.
+    pub samples_used: usize,
+    /// The bounding conditions of §4.1.
+    pub status: FitStatus,
+}
+
+/// How the sample set is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SelectionOptions {
+    /// Eq. 51 keeps |Δδ_d| < fraction·T_s·δ̇_max (1 is the paper's strict reading; below 1
+    /// so that noise on a saturated ramp does not leave it in).
+    pub saturation_fraction: f64,
+    /// Also drop the samples where the estimator's own uncapped prediction |Δδ*| reaches the
+    /// cap T_s·δ̇_max (eq. 49 says those were saturated, whatever the noisy log shows); refit
+    /// until the set is stable (at most a few passes).
+    pub exclude_model_saturated: bool,
+}
+
+impl Default for SelectionOptions {
+    fn default() -> Self {
+        Self {
+            saturation_fraction: 0.95,
+            exclude_model_saturated: true,
+        }
+    }
+}
+
+/// What went wrong in a least-squares fit.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum EstimationError {
+    /// Fewer usable samples than parameters plus one.
+    #[error("only {0} usable samples; the fit needs at least 3")]
+    TooFewSamples(usize),
+    /// The regressors do not determine both parameters.
+    #[error("the regressors are degenerate: {0}")]
+    Degenerate(&'static str),
+}
+
+/// Samples the estimators may use: informative, not at the wheel limit, and unsaturated by
+/// eq. 51 (`|Δδ_d| < fraction·T_s·δ̇_max`).
+pub fn unsaturated_mask(
+    samples: &[RegressionSample],
+    max_rate: f64,
+    options: &SelectionOptions,
+) -> Vec<bool> {
+    samples
+        .iter()
+        .map(|s| {
+            s.is_informative()
+                && !s.at_wheel_limit
+                && s.change.abs() < options.saturation_fraction * s.cap_step(max_rate)
+        })
+        .collect()
+}
+
+struct RawFit {
+    theta: [f64; 2],
+    /// Inverse of JᵀJ.
+    inverse: Option<[f64; 3]>,
+    rss: f64,
+    n: usize,
+}
+
+fn invert_sym2(a: f64, b: f64, c: f64) -> Option<[f64; 3]> {
+    // [[a, b], [b, c]]⁻¹ = [[c, −b], [−b, a]] / (ac − b²); "singular" relative to the scale.
+    let det = a * c - b * b;
+    if !(det > 1e-12 * (a * c).abs()) || !det.is_finite() {
+        return None;
+    }
+    Some([c / det, -b / det, a / det])
+}
+
+/// Eq. 54: θ = (ΦᵀΦ)⁻¹Φᵀ·Δδ with φ = [Σ K_s·TD, −Σ K_s], θ = [K_sen, K_sen·TD_min].
+fn linear_raw(samples: &[RegressionSample], mask: &[bool]) -> Result<RawFit, EstimationError> {
+    let (mut a, mut b, mut c, mut p, mut q, mut yy, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0);
+    for (s, _) in samples.iter().zip(mask).filter(|(_, m)| **m) {
+        let phi = s.linear_regressors();
+        a += phi[0] * phi[0];
+        b += phi[0] * phi[1];
+        c += phi[1] * phi[1];
+        p += phi[0] * s.change;
+        q += phi[1] * s.change;
+        yy += s.change * s.change;
+        n += 1;
+    }
+    if n < 3 {
+        return Err(EstimationError::TooFewSamples(n));
+    }
+    let inv = invert_sym2(a, b, c).ok_or(EstimationError::Degenerate(
+        "K_s·TD and K_s are collinear (constant difficulty) or zero",
+    ))?;
+    let theta = [inv[0] * p + inv[1] * q, inv[1] * p + inv[2] * q];
+    // RSS = yᵀy − θᵀΦᵀy, floored at 0 against rounding.
+    let rss = (yy - theta[0] * p - theta[1] * q).max(0.0);
+    Ok(RawFit {
+        theta,
+        inverse: Some(inv),
+        rss,
+        n,
+    })
+}
+
+fn linear_prediction(s: &RegressionSample, k_sen: f64, td_min: f64) -> f64 {
+    let phi = s.linear_regressors();
+    k_sen * (phi[0] + phi[1] * td_min)
+}
+
+fn dead_zone_prediction(s: &RegressionSample, k_sen: f64, td_min: f64) -> f64 {
+    k_sen * s.dead_zone_regressor(td_min).0
+}
+
+/// Sums of the profile at τ: (Σg·y, Σg², Σy²).
+fn profile_sums(samples: &[RegressionSample], mask: &[bool], tau: f64) -> (f64, f64, f64) {
+    let (mut gy, mut gg, mut yy) = (0.0, 0.0, 0.0);
+    for (s, _) in samples.iter().zip(mask).filter(|(_, m)| **m) {
+        let (g, _) = s.dead_zone_regressor(tau);
+        gy += g * s.change;
+        gg += g * g;
+        yy += s.change * s.change;
+    }
+    (gy, gg, yy)
+}
+
+/// Residual sum of squares of the dead-zone model at τ with the best K_sen for that τ:
+/// RSS(τ) = Σy² − (Σg·y)²/Σg², K_sen(τ) = Σg·y/Σg² (the model is linear in K_sen).
+fn profile_rss(samples: &[RegressionSample], mask: &[bool], tau: f64) -> (f64, f64) {
+    let (gy, gg, yy) = profile_sums(samples, mask, tau);
+    if gg > 0.0 {
+        ((yy - gy * gy / gg).max(0.0), gy / gg)
+    } else {
+        (yy, 0.0)
+    }
+}
+
+/// Dead-zone least squares: minimise Σ (Δδ_d − K_sen·Σ K_s·(TD − TD_min)⁺)² over (K_sen,
+/// TD_min). K_sen is profiled out in closed form; RSS(τ) is scanned on a grid over
+/// [min(0, τ_linear), max TD] and refined by golden section in the best cell. The range
+/// covers τ < 0, where every sample is active and the model is the linear one, so an
+/// implausible negative threshold is found and reported, not clamped.
+fn dead_zone_raw(
+    samples: &[RegressionSample],
+    mask: &[bool],
+    tau_linear: Option<f64>,
+) -> Result<RawFit, EstimationError> {
+    const GRID: usize = 200;
+    let n = mask.iter().filter(|m| **m).count();
+    if n < 3 {
+        return Err(EstimationError::TooFewSamples(n));
+    }
+    let td_max = samples
+        .iter()
+        .zip(mask)
+        .filter(|(_, m)| **m)
+        .flat_map(|(s, _)| s.sides().map(|d| d.difficulty))
+        .fold(0.0f64, f64::max);
+    if !(td_max > 0.0) {
+        return Err(EstimationError::Degenerate("no used sample has TD > 0"));
+    }
+    let lo = tau_linear
+        .filter(|t| t.is_finite())
+        .map_or(0.0, |t| t.min(0.0))
+        .max(-10.0 * td_max);
+    let hi = td_max;
+    let h = (hi - lo) / GRID as f64;
+    let mut best = (f64::INFINITY, lo);
+    for i in 0..=GRID {
+        let tau = lo + h * i as f64;
+        let (rss, _) = profile_rss(samples, mask, tau);
+        if rss < best.0 {
+            best = (rss, tau);
+        }
+    }
+    // Golden section on [τ* − h, τ* + h].
+    let (mut a, mut b) = ((best.1 - h).max(lo), (best.1 + h).min(hi));
+    let r = 0.5 * (5f64.sqrt() - 1.0);
+    let mut x1 = b - r * (b - a);
+    let mut x2 = a + r * (b - a);
+    let mut f1 = profile_rss(samples, mask, x1).0;
+    let mut f2 = profile_rss(samples, mask, x2).0;
+    for _ in 0..80 {
+        if f1 <= f2 {
+            b = x2;
+            x2 = x1;
+            f2 = f1;
+            x1 = b - r * (b - a);
+            f1 = profile_rss(samples, mask, x1).0;
+        } else {
+            a = x1;
+            x1 = x2;
+            f1 = f2;
+            x2 = a + r * (b - a);
+            f2 = profile_rss(samples, mask, x2).0;
+        }
+    }
+    let tau_refined = 0.5 * (a + b);
+    let (rss_refined, _) = profile_rss(samples, mask, tau_refined);
+    let tau = if rss_refined <= best.0 {
+        tau_refined
+    } else {
+        best.1
+    };
+    let (rss, k_sen) = profile_rss(samples, mask, tau);
+    if !(k_sen.abs() > 0.0) {
+        return Err(EstimationError::Degenerate(
+            "the best dead-zone fit has K_sen = 0: no reaction to any difficulty",
+        ));
+    }
+    // Jacobian of the prediction: ∂/∂K_sen = g(τ), ∂/∂τ = −K_sen·b(τ).
+    let (mut a11, mut a12, mut a22) = (0.0, 0.0, 0.0);
+    for (s, _) in samples.iter().zip(mask).filter(|(_, m)| **m) {
+        let (g, bb) = s.dead_zone_regressor(tau);
+        let j2 = -k_sen * bb;
+        a11 += g * g;
+        a12 += g * j2;
+        a22 += j2 * j2;
+    }
+    let inverse = invert_sym2(a11, a12, a22);
+    Ok(RawFit {
+        theta: [k_sen, tau],
+        inverse,
+        rss,
+        n,
+    })
+}
+
+fn standard_errors(raw: &RawFit, linear: bool) -> (Option<f64>, Option<f64>) {
+    if raw.n <= 2 {
+        return (None, None);
+    }
+    let sigma2 = raw.rss / (raw.n - 2) as f64;
+    let Some(inv) = raw.inverse else {
+        return (None, None);
+    };
+    let var0 = sigma2 * inv[0];
+    let se0 = Some(var0.max(0.0).sqrt());
+    if linear {
+        // TD_min = θ₁/θ₀; the delta method: ∇ = [−θ₁/θ₀², 1/θ₀].
+        let [t0, t1] = raw.theta;
+        if t0 == 0.0 {
+            return (se0, None);
+        }
+        let g0 = -t1 / (t0 * t0);
+        let g1 = 1.0 / t0;
+        let var = sigma2 * (g0 * g0 * inv[0] + 2.0 * g0 * g1 * inv[1] + g1 * g1 * inv[2]);
+        (se0, Some(var.max(0.0).sqrt()))
+    } else {
+        (se0, Some((sigma2 * inv[2]).max(0.0).sqrt()))
+    }
+}
+
+/// Run one estimator on the samples, with the eq. 51 selection and, if asked, the refits
+/// that drop the samples the estimator itself predicts saturated.
+pub fn estimate(
+    kind: EstimatorKind,
+    samples: &[RegressionSample],
+    max_rate: f64,
+    options: &SelectionOptions,
+) -> Result<EstimatorFit, EstimationError> {
+    let base = unsaturated_mask(samples, max_rate, options);
+    let mut mask = base.clone();
+    let run = |mask: &[bool]| -> Result<(RawFit, f64, f64), EstimationError> {
+        let lin = linear_raw(samples, mask);
+        match kind {
+            EstimatorKind::Linear => {
+                let raw = lin?;
+                let k = raw.theta[0];
+                let td = raw.theta[1] / k;
+                Ok((raw, k, td))
+            }
+            EstimatorKind::DeadZone => {
+                let tau_lin = lin.ok().map(|r| r.theta[1] / r.theta[0]);
+                let raw = dead_zone_raw(samples, mask, tau_lin)?;
+                let (k, td) = (raw.theta[0], raw.theta[1]);
+                Ok((raw, k, td))
+            }
+        }
+    };
+    let mut fit = run(&mask)?;
+    if options.exclude_model_saturated {
+        for _ in 0..5 {
+            let (_, k, td) = fit;
+            let next: Vec<bool> = samples
+                .iter()
+                .zip(&base)
+                .map(|(s, &keep)| {
+                    let pred = match kind {
+                        EstimatorKind::Linear => linear_prediction(s, k, td),
+                        EstimatorKind::DeadZone => dead_zone_prediction(s, k, td),
+                    };
+                    keep && pred.abs() < s.cap_step(max_rate)
+                })
+                .collect();
+            if next == mask || next.iter().filter(|m| **m).count() < 3 {
+                break;
+            }
+            match run(&next) {
+                Ok(f) => {
+                    fit = f;
+                    mask = next;
+                }
+                Err(_) => break,
+            }
+        }
+    }
+    let (raw, k_sen, td_min) = fit;
+    if !k_sen.is_finite() || !td_min.is_finite() {
+        return Err(EstimationError::Degenerate("non-finite estimate"));
+    }
+    let (se_k, se_td) = standard_errors(&raw, kind == EstimatorKind::Linear);
+    Ok(EstimatorFit {
+        kind,
+        sensitivity_gain: Estimate {
+            value: k_sen,
+            standard_error: se_k,
+        },
+        min_difficulty: Estimate {
+            value: td_min,
+            standard_error: se_td,
+        },
+        residual_std: (raw.rss / raw.n as f64).sqrt(),
+        samples_used: raw.n,
+        status: FitStatus::check(k_sen, td_min),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(change: f64, gain: f64, difficulty: f64) -> RegressionSample {
+        RegressionSample {
+            change,
+            right: Some(Driving { gain, difficulty }),
+            left: None,
+            sample_time: 0.1,
+            steering_ratio: 1.0,
+            at_wheel_limit: false,
+        }
+    }
+
+    #[test]
+    fn linear_is_exact_on_a_line() {
+        // Δδ = 0.8·K_s·(TD − 0.3) with TD > 0.3 everywhere.
+        let s: Vec<_> = (0..20)
+            .map(|i| {
+                let td = 0.5 + 0.1 * i as f64;
+                let ks = 0.01 * (1.0 + 0.05 * i as f64);
+                sample(0.8 * ks * (td - 0.3), ks, td)
+            })
+            .collect();
+        let fit =
+            estimate(EstimatorKind::Linear, &s, 1e9, &SelectionOptions::default()).expect("fit");
+        assert!((fit.sensitivity_gain.value - 0.8).abs() < 1e-10);
+        assert!((fit.min_difficulty.value - 0.3).abs() < 1e-10);
+        assert!(fit.status.is_plausible());
+    }
+
+    #[test]
+    fn negative_threshold_is_reported_not_clamped() {
+        let s: Vec<_> = (0..20)
+            .map(|i| {
+                let td = 0.1 * i as f64;
+                let ks = 0.01 * (1.0 + 0.05 * i as f64);
+                sample(ks * (td + 0.2), ks, td)
+            })
+            .collect();
+        for kind in [EstimatorKind::Linear, EstimatorKind::DeadZone] {
+            let fit = estimate(kind, &s, 1e9, &SelectionOptions::default()).expect("fit");
+            assert!(
+                (fit.min_difficulty.value + 0.2).abs() < 1e-6,
+                "{kind:?} {fit:?}"
+            );
+            match &fit.status {
+                FitStatus::Implausible { reasons } => {
+                    assert_eq!(reasons.len(), 1);
+                    assert_eq!(
+                        reasons[0].condition,
+                        BoundingCondition::MinDifficultyNegative
+                    );
+                }
+                other => panic!("expected implausible, got {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn negative_gain_is_implausible() {
+        let s: Vec<_> = (0..20)
+            .map(|i| {
+                let td = 0.5 + 0.1 * i as f64;
+                sample(-0.5 * 0.01 * (td - 0.1), 0.01 * (1.0 + 0.1 * i as f64), td)
+            })
+            .collect();
+        let fit =
+            estimate(EstimatorKind::Linear, &s, 1e9, &SelectionOptions::default()).expect("fit");
+        assert!(fit.sensitivity_gain.value < 0.0);
+        assert!(matches!(fit.status, FitStatus::Implausible { ref reasons }
+            if reasons.iter().any(|r| r.condition == BoundingCondition::SensitivityGainNotPositive)));
+    }
+
+    #[test]
+    fn local_slope_is_exact_on_a_ramp_and_plain_max_matches_eq_50() {
+        let x: Vec<f64> = (0..30).map(|i| 0.2 * i as f64).collect();
+        let plain = max_steering_wheel_rate(&x, 0.5, RateMethod::Maximum).expect("rate");
+        let slope = max_steering_wheel_rate(&x, 0.5, RateMethod::default()).expect("rate");
+        assert!((plain - 0.4).abs() < 1e-12);
+        assert!((slope - 0.4).abs() < 1e-12);
+        // A single jump: the plain maximum sees it whole.
+        let y = [0.0, 0.0, 1.0, 1.0];
+        let plain = max_steering_wheel_rate(&y, 0.1, RateMethod::Maximum).expect("rate");
+        assert!((plain - 10.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn standard_errors_shrink_with_samples() {
+        // Deterministic pseudo-noise; more samples → smaller standard errors.
+        let make = |n: usize| -> Vec<RegressionSample> {
+            (0..n)
+                .map(|i| {
+                    let td = 0.5 + (i % 17) as f64 * 0.1;
+                    let ks = 0.01 * (1.0 + 0.03 * (i % 7) as f64);
+                    let noise = 1e-4 * (((i * 7919) % 101) as f64 / 50.0 - 1.0);
+                    sample(0.9 * ks * (td - 0.2) + noise, ks, td)
+                })
+                .collect()
+        };
+        let opts = SelectionOptions::default();
+        let small = estimate(EstimatorKind::Linear, &make(50), 1e9, &opts).expect("fit");
+        let large = estimate(EstimatorKind::Linear, &make(800), 1e9, &opts).expect("fit");
+        let se = |f: &EstimatorFit| f.sensitivity_gain.standard_error.expect("se");
+        assert!(
+            se(&large) < 0.5 * se(&small),
+            "{} {}",
+            se(&large),
+            se(&small)
+        );
+    }
+}

@@ -1,0 +1,719 @@
+//! Driving logs: streaming CSV and JSON parsing into compact columns, validation, and the
+//! resampling to the driver's sample time T_s that precedes the estimation of §4.2.
+//!
+//! A log holds eight `f64` columns (64 bytes a row): time `t` (s), centre-of-mass position `x`,
+//! `y` (m), `yaw` (rad), centre-of-mass velocity `vx`, `vy` (m/s, world frame like every vector
+//! of the model), `yaw_rate` (rad/s) and `steering_wheel_angle` (rad of steering wheel).
+
+use std::fmt;
+use std::io::Read;
+
+use serde::de::{self, DeserializeSeed, IgnoredAny, MapAccess, SeqAccess, Visitor};
+use serde::{Deserialize, Serialize};
+
+/// One column of a log, in the order of [`Column::ALL`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Column {
+    /// Time, s; strictly increasing.
+    T,
+    /// Centre-of-mass x, m.
+    X,
+    /// Centre-of-mass y, m.
+    Y,
+    /// Yaw, rad.
+    Yaw,
+    /// Centre-of-mass velocity along world x, m/s.
+    Vx,
+    /// Centre-of-mass velocity along world y, m/s.
+    Vy,
+    /// Yaw rate, rad/s.
+    YawRate,
+    /// Steering-wheel angle, rad (road-wheel angle × steering ratio).
+    SteeringWheelAngle,
+}
+
+impl Column {
+    /// Every column, in storage order.
+    pub const ALL: [Column; 8] = [
+        Column::T,
+        Column::X,
+        Column::Y,
+        Column::Yaw,
+        Column::Vx,
+        Column::Vy,
+        Column::YawRate,
+        Column::SteeringWheelAngle,
+    ];
+
+    /// The column's name in CSV headers and JSON samples.
+    pub fn name(self) -> &'static str {
+        match self {
+            Column::T => "t",
+            Column::X => "x",
+            Column::Y => "y",
+            Column::Yaw => "yaw",
+            Column::Vx => "vx",
+            Column::Vy => "vy",
+            Column::YawRate => "yaw_rate",
+            Column::SteeringWheelAngle => "steering_wheel_angle",
+        }
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+
+    fn from_name(name: &[u8]) -> Option<Column> {
+        Column::ALL
+            .into_iter()
+            .find(|c| c.name().as_bytes() == name)
+    }
+}
+
+/// One row of a log (see the module documentation for units and frames).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LogSample {
+    /// Time, s.
+    pub t: f64,
+    /// Centre-of-mass x, m.
+    pub x: f64,
+    /// Centre-of-mass y, m.
+    pub y: f64,
+    /// Yaw, rad.
+    pub yaw: f64,
+    /// Centre-of-mass velocity along world x, m/s.
+    pub vx: f64,
+    /// Centre-of-mass velocity along world y, m/s.
+    pub vy: f64,
+    /// Yaw rate, rad/s.
+    pub yaw_rate: f64,
+    /// Steering-wheel angle, rad.
+    pub steering_wheel_angle: f64,
+}
+
+impl LogSample {
+    fn from_values(v: [f64; 8]) -> Self {
+        Self {
+            t: v[0],
+            x: v[1],
+            y: v[2],
+            yaw: v[3],
+            vx: v[4],
+            vy: v[5],
+            yaw_rate: v[6],
+            steering_wheel_angle: v[7],
+        }
+    }
+
+    fn values(&self) -> [f64; 8] {
+        [
+            self.t,
+            self.x,
+            self.y,
+            self.yaw,
+            self.vx,
+            self.vy,
+            self.yaw_rate,
+            self.steering_wheel_angle,
+        ]
+    }
+}
+
+/// A bad log: which data row (1-based) and column, and why.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, thiserror::Error)]
+pub struct LogError {
+    /// 1-based data row (the header is not counted; JSON: index in `samples` + 1).
+    pub row: Option<usize>,
+    /// The column's name.
+    pub column: Option<String>,
+    /// JSON pointer to the offending value, for JSON logs (`/samples/12/t`).
+    pub pointer: Option<String>,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl fmt::Display for LogError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if let Some(row) = self.row {
+            write!(f, "row {row}: ")?;
+        }
+        if let Some(column) = &self.column {
+            write!(f, "column `{column}`: ")?;
+        }
+        if let Some(pointer) = &self.pointer {
+            write!(f, "at {pointer}: ")?;
+        }
+        f.write_str(&self.message)
+    }
+}
+
+impl LogError {
+    fn whole(message: impl Into<String>) -> Self {
+        Self {
+            row: None,
+            column: None,
+            pointer: None,
+            message: message.into(),
+        }
+    }
+}
+
+/// Where a value came from, for error messages.
+#[derive(Clone, Copy)]
+enum Origin {
+    Csv,
+    Json,
+}
+
+fn cell_error(origin: Origin, row: usize, column: Column, message: String) -> LogError {
+    LogError {
+        row: Some(row),
+        column: Some(column.name().to_owned()),
+        pointer: match origin {
+            Origin::Csv => None,
+            Origin::Json => Some(format!("/samples/{}/{}", row - 1, column.name())),
+        },
+        message,
+    }
+}
+
+/// A validated driving log in columns: at least one row, finite values, time strictly
+/// increasing.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Log {
+    columns: [Vec<f64>; 8],
+}
+
+impl Log {
+    /// Build a log from rows, validating them like the parsers do (rows named 1-based).
+    pub fn from_samples<I: IntoIterator<Item = LogSample>>(samples: I) -> Result<Self, LogError> {
+        let mut log = Log::default();
+        for (i, s) in samples.into_iter().enumerate() {
+            log.push_checked(Origin::Csv, i + 1, s.values())?;
+        }
+        log.require_rows()?;
+        Ok(log)
+    }
+
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.columns[0].len()
+    }
+
+    /// Whether the log has no rows (never true for a parsed log).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// One column's values.
+    pub fn column(&self, column: Column) -> &[f64] {
+        &self.columns[column.index()]
+    }
+
+    /// The times, s.
+    pub fn times(&self) -> &[f64] {
+        self.column(Column::T)
+    }
+
+    /// The steering-wheel angles, rad.
+    pub fn steering_wheel_angles(&self) -> &[f64] {
+        self.column(Column::SteeringWheelAngle)
+    }
+
+    /// Row `i` (0-based). Panics if out of range, like slice indexing.
+    pub fn sample(&self, i: usize) -> LogSample {
+        let mut v = [0.0; 8];
+        for (slot, col) in v.iter_mut().zip(&self.columns) {
+            *slot = col[i];
+        }
+        LogSample::from_values(v)
+    }
+
+    /// Time span t_last − t_first, s.
+    pub fn duration(&self) -> f64 {
+        match (self.times().first(), self.times().last()) {
+            (Some(a), Some(b)) => b - a,
+            _ => 0.0,
+        }
+    }
+
+    fn push_checked(&mut self, origin: Origin, row: usize, v: [f64; 8]) -> Result<(), LogError> {
+        for column in Column::ALL {
+            let value = v[column.index()];
+            if !value.is_finite() {
+                return Err(cell_error(
+                    origin,
+                    row,
+                    column,
+                    format!("value {value} is not finite"),
+                ));
+            }
+        }
+        if let Some(&previous) = self.columns[0].last()
+            && v[0] <= previous
+        {
+            return Err(cell_error(
+                origin,
+                row,
+                Column::T,
+                format!(
+                    "time {} s does not increase (previous row: {previous} s)",
+                    v[0]
+                ),
+            ));
+        }
+        for (col, value) in self.columns.iter_mut().zip(v) {
+            col.push(value);
+        }
+        Ok(())
+    }
+
+    fn require_rows(&self) -> Result<(), LogError> {
+        if self.is_empty() {
+            Err(LogError::whole("the log has no samples"))
+        } else {
+            Ok(())
+        }
+    }
+
+    /// Parse a CSV log with a header row naming at least the eight columns (others are
+    /// ignored), streaming from `reader`: one reused record, no allocation per row beyond the
+    /// columns' growth. More than `max_rows` data rows is an error.
+    pub fn from_csv<R: Read>(reader: R, max_rows: usize) -> Result<Self, LogError> {
+        let mut csv = csv::ReaderBuilder::new()
+            .has_headers(true)
+            .trim(csv::Trim::All)
+            .from_reader(reader);
+        let headers = csv
+            .byte_headers()
+            .map_err(|e| LogError::whole(format!("cannot read the CSV header: {e}")))?
+            .clone();
+        let mut index = [usize::MAX; 8];
+        for (i, name) in headers.iter().enumerate() {
+            if let Some(c) = Column::from_name(name)
+                && index[c.index()] == usize::MAX
+            {
+                index[c.index()] = i;
+            }
+        }
+        for column in Column::ALL {
+            if index[column.index()] == usize::MAX {
+                return Err(LogError {
+                    row: None,
+                    column: Some(column.name().to_owned()),
+                    pointer: None,
+                    message: "missing column in the CSV header".to_owned(),
+                });
+            }
+        }
+        let mut log = Log::default();
+        let mut record = csv::ByteRecord::new();
+        let mut row = 0usize;
+        loop {
+            match csv.read_byte_record(&mut record) {
+                Ok(false) => break,
+                Ok(true) => {}
+                Err(e) => {
+                    return Err(LogError {
+                        row: Some(row + 1),
+                        column: None,
+                        pointer: None,
+                        message: format!("malformed CSV: {e}"),
+                    });
+                }
+            }
+            row += 1;
+            if row > max_rows {
+                return Err(LogError {
+                    row: Some(row),
+                    column: None,
+                    pointer: None,
+                    message: format!("the log exceeds the limit of {max_rows} rows"),
+                });
+            }
+            let mut v = [0.0; 8];
+            for column in Column::ALL {
+                let cell = record.get(index[column.index()]).unwrap_or(b"");
+                v[column.index()] = parse_cell(cell).ok_or_else(|| {
+                    cell_error(
+                        Origin::Csv,
+                        row,
+                        column,
+                        format!("`{}` is not a number", String::from_utf8_lossy(cell)),
+                    )
+                })?;
+            }
+            log.push_checked(Origin::Csv, row, v)?;
+        }
+        log.require_rows()?;
+        Ok(log)
+    }
+
+    /// Parse a JSON log `{"samples": [{"t": …, "x": …, …}, …], …}` streaming from `reader`
+    /// (other keys, such as `environment`, and other fields of a sample are skipped). Errors
+    /// name the row and column and give the JSON pointer of the value.
+    pub fn from_json<R: Read>(reader: R, max_rows: usize) -> Result<Self, LogError> {
+        let mut log = Log::default();
+        let mut error = None;
+        let mut found = false;
+        let result = {
+            let mut de = serde_json::Deserializer::from_reader(std::io::BufReader::new(reader));
+            let seed = RootSeed {
+                ctx: Ctx {
+                    log: &mut log,
+                    error: &mut error,
+                    max_rows,
+                },
+                found: &mut found,
+            };
+            seed.deserialize(&mut de).and_then(|()| de.end())
+        };
+        if let Some(e) = error {
+            return Err(e);
+        }
+        if let Err(e) = result {
+            return Err(LogError::whole(format!("malformed JSON log: {e}")));
+        }
+        if !found {
+            return Err(LogError {
+                row: None,
+                column: None,
+                pointer: Some("/samples".to_owned()),
+                message: "missing `samples` array".to_owned(),
+            });
+        }
+        log.require_rows()?;
+        Ok(log)
+    }
+
+    /// The log linearly interpolated on the grid t₀ + k·T_s up to its last time (§4.2 needs
+    /// differences at the driver's own step). Yaw is unwrapped first, so the result's yaw is
+    /// continuous. A log shorter than T_s comes back with its first row only.
+    pub fn resample(&self, sample_time: f64) -> Log {
+        let n = self.len();
+        let mut out = Log::default();
+        if n == 0 || !(sample_time > 0.0) {
+            return out;
+        }
+        let t = self.times();
+        let yaw = unwrap(self.column(Column::Yaw));
+        let t0 = t[0];
+        let span = t[n - 1] - t0;
+        // A relative tolerance so that a grid point landing on the last time by rounding is
+        // kept.
+        let steps = ((span / sample_time) * (1.0 + 1e-12) + 1e-9).floor() as usize;
+        for col in &mut out.columns {
+            col.reserve(steps + 1);
+        }
+        let mut j = 0usize;
+        for k in 0..=steps {
+            let tk = (t0 + k as f64 * sample_time).min(t[n - 1]);
+            while j + 2 < n && t[j + 1] < tk {
+                j += 1;
+            }
+            let (a, b) = if n == 1 { (0, 0) } else { (j, j + 1) };
+            let w = if a == b {
+                0.0
+            } else {
+                ((tk - t[a]) / (t[b] - t[a])).clamp(0.0, 1.0)
+            };
+            for (ci, col) in out.columns.iter_mut().enumerate() {
+                let src: &[f64] = if ci == Column::Yaw.index() {
+                    &yaw
+                } else {
+                    &self.columns[ci]
+                };
+                let value = if ci == 0 {
+                    tk
+                } else {
+                    src[a] + w * (src[b] - src[a])
+                };
+                col.push(value);
+            }
+        }
+        out
+    }
+}
+
+/// Unwrap an angle series: steps larger than π are taken the short way round.
+fn unwrap(angles: &[f64]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(angles.len());
+    let mut acc = 0.0;
+    for (i, &a) in angles.iter().enumerate() {
+        if i == 0 {
+            acc = a;
+        } else {
+            let d = a - angles[i - 1];
+            acc +=
+                (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        }
+        out.push(acc);
+    }
+    out
+}
+
+fn parse_cell(cell: &[u8]) -> Option<f64> {
+    std::str::from_utf8(cell).ok()?.trim().parse::<f64>().ok()
+}
+
+// ---- JSON: a DeserializeSeed chain that writes straight into the columns. Errors found while
+// visiting are stored in `Ctx::error` (with row, column and pointer) and the visit is aborted
+// with a generic serde error, which the caller then replaces by the stored one.
+
+struct Ctx<'a> {
+    log: &'a mut Log,
+    error: &'a mut Option<LogError>,
+    max_rows: usize,
+}
+
+struct RootSeed<'a> {
+    ctx: Ctx<'a>,
+    found: &'a mut bool,
+}
+
+impl<'de> DeserializeSeed<'de> for RootSeed<'_> {
+    type Value = ();
+    fn deserialize<D: de::Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+        d.deserialize_map(self)
+    }
+}
+
+impl<'de> Visitor<'de> for RootSeed<'_> {
+    type Value = ();
+    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("an object with a `samples` array")
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<(), A::Error> {
+        let RootSeed { ctx, found } = self;
+        let mut ctx = Some(ctx);
+        while let Some(key) = map.next_key::<RootKey>()? {
+            match (key, ctx.take()) {
+                (RootKey::Samples, Some(c)) => {
+                    *found = true;
+                    map.next_value_seed(SamplesSeed(c))?;
+                }
+                (RootKey::Samples, None) => {
+                    return Err(de::Error::custom("duplicate `samples`"));
+                }
+                (RootKey::Other, c) => {
+                    ctx = c;
+                    map.next_value::<IgnoredAny>()?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+enum RootKey {
+    Samples,
+    Other,
+}
+
+impl<'de> Deserialize<'de> for RootKey {
+    fn deserialize<D: de::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl Visitor<'_> for V {
+            type Value = RootKey;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a key")
+            }
+            fn visit_str<E: de::Error>(self, s: &str) -> Result<RootKey, E> {
+                Ok(if s == "samples" {
+                    RootKey::Samples
+                } else {
+                    RootKey::Other
+                })
+            }
+        }
+        d.deserialize_identifier(V)
+    }
+}
+
+struct SamplesSeed<'a>(Ctx<'a>);
+
+impl<'de> DeserializeSeed<'de> for SamplesSeed<'_> {
+    type Value = ();
+    fn deserialize<D: de::Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+        d.deserialize_seq(self)
+    }
+}
+
+impl<'de> Visitor<'de> for SamplesSeed<'_> {
+    type Value = ();
+    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("an array of samples")
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+        let ctx = self.0;
+        let mut row = 0usize;
+        loop {
+            if row >= ctx.max_rows {
+                // One element more than the limit is an error; exactly the limit is fine.
+                let more = seq.next_element::<IgnoredAny>()?;
+                if more.is_some() {
+                    *ctx.error = Some(LogError {
+                        row: Some(row + 1),
+                        column: None,
+                        pointer: Some(format!("/samples/{row}")),
+                        message: format!("the log exceeds the limit of {} rows", ctx.max_rows),
+                    });
+                    return Err(de::Error::custom("row limit"));
+                }
+                return Ok(());
+            }
+            let seed = SampleSeed { row: row + 1 };
+            match seq.next_element_seed(seed) {
+                Ok(None) => return Ok(()),
+                Ok(Some(Ok(values))) => {
+                    if let Err(e) = ctx.log.push_checked(Origin::Json, row + 1, values) {
+                        *ctx.error = Some(e);
+                        return Err(de::Error::custom("invalid sample"));
+                    }
+                }
+                Ok(Some(Err(e))) => {
+                    *ctx.error = Some(e);
+                    return Err(de::Error::custom("invalid sample"));
+                }
+                Err(e) => return Err(e),
+            }
+            row += 1;
+        }
+    }
+}
+
+struct SampleSeed {
+    row: usize,
+}
+
+impl<'de> DeserializeSeed<'de> for SampleSeed {
+    type Value = Result<[f64; 8], LogError>;
+    fn deserialize<D: de::Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+        d.deserialize_map(self)
+    }
+}
+
+impl<'de> Visitor<'de> for SampleSeed {
+    type Value = Result<[f64; 8], LogError>;
+    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("a sample object")
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+        let mut values = [f64::NAN; 8];
+        let mut seen = [false; 8];
+        let mut first_error = None;
+        while let Some(key) = map.next_key::<SampleKey>()? {
+            match key {
+                SampleKey::Known(column) => {
+                    let value = map.next_value::<serde_json::Value>()?;
+                    match value.as_f64() {
+                        Some(v) => values[column.index()] = v,
+                        None => {
+                            first_error.get_or_insert_with(|| {
+                                cell_error(
+                                    Origin::Json,
+                                    self.row,
+                                    column,
+                                    format!("`{value}` is not a number"),
+                                )
+                            });
+                        }
+                    }
+                    seen[column.index()] = true;
+                }
+                SampleKey::Other => {
+                    map.next_value::<IgnoredAny>()?;
+                }
+            }
+        }
+        if let Some(e) = first_error {
+            return Ok(Err(e));
+        }
+        for column in Column::ALL {
+            if !seen[column.index()] {
+                return Ok(Err(cell_error(
+                    Origin::Json,
+                    self.row,
+                    column,
+                    "missing value".to_owned(),
+                )));
+            }
+        }
+        Ok(Ok(values))
+    }
+    fn visit_unit<E: de::Error>(self) -> Result<Self::Value, E> {
+        Ok(Err(LogError {
+            row: Some(self.row),
+            column: None,
+            pointer: Some(format!("/samples/{}", self.row - 1)),
+            message: "a sample is null, not an object".to_owned(),
+        }))
+    }
+}
+
+enum SampleKey {
+    Known(Column),
+    Other,
+}
+
+impl<'de> Deserialize<'de> for SampleKey {
+    fn deserialize<D: de::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl Visitor<'_> for V {
+            type Value = SampleKey;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a key")
+            }
+            fn visit_str<E: de::Error>(self, s: &str) -> Result<SampleKey, E> {
+                Ok(match Column::from_name(s.as_bytes()) {
+                    Some(c) => SampleKey::Known(c),
+                    None => SampleKey::Other,
+                })
+            }
+        }
+        d.deserialize_identifier(V)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HEADER: &str = "t,x,y,yaw,vx,vy,yaw_rate,steering_wheel_angle\n";
+
+    #[test]
+    fn unwrap_crosses_pi() {
+        let u = unwrap(&[3.0, -3.0, -2.9]);
+        assert!((u[1] - (-3.0 + std::f64::consts::TAU)).abs() < 1e-12);
+        assert!((u[2] - (-2.9 + std::f64::consts::TAU)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn csv_ignores_extra_columns_and_order() {
+        let text = "extra,steering_wheel_angle,t,x,y,yaw,vx,vy,yaw_rate\nfoo,0.5,0,1,2,3,4,5,6\nbar,0.6,0.1,1,2,3,4,5,6\n";
+        let log = Log::from_csv(text.as_bytes(), 10).expect("valid log");
+        assert_eq!(log.len(), 2);
+        assert_eq!(log.steering_wheel_angles(), &[0.5, 0.6]);
+        assert_eq!(log.sample(1).t, 0.1);
+        assert_eq!(log.sample(0).yaw_rate, 6.0);
+    }
+
+    #[test]
+    fn csv_row_limit_is_inclusive() {
+        let text = format!("{HEADER}0,0,0,0,0,0,0,0\n1,0,0,0,0,0,0,0\n");
+        assert!(Log::from_csv(text.as_bytes(), 2).is_ok());
+        let e = Log::from_csv(text.as_bytes(), 1).expect_err("over the limit");
+        assert_eq!(e.row, Some(2));
+    }
+
+    #[test]
+    fn json_row_limit_is_inclusive() {
+        let text = r#"{"samples":[{"t":0,"x":0,"y":0,"yaw":0,"vx":0,"vy":0,"yaw_rate":0,"steering_wheel_angle":0},
+                                 {"t":1,"x":0,"y":0,"yaw":0,"vx":0,"vy":0,"yaw_rate":0,"steering_wheel_angle":0}]}"#;
+        assert!(Log::from_json(text.as_bytes(), 2).is_ok());
+        let e = Log::from_json(text.as_bytes(), 1).expect_err("over the limit");
+        assert_eq!(e.row, Some(2));
+        assert_eq!(e.pointer.as_deref(), Some("/samples/1"));
+    }
+}

@@ -1,0 +1,559 @@
+//! Fitting the human parameters of §4 (K_sen, TD_min, δ̇_max; eqs. 48–54) from driving logs,
+//! and the goodness of fit of Table 3.
+//!
+//! The pipeline, per log: resample to the driver's T_s ([`Log::resample`]); at every step
+//! k → k+1 evaluate the snapshot (ideal driver, logged state and steering angle, ego
+//! acceleration from the bicycle model) to get each object's TD and K_s; keep, per side, the
+//! object that drives the steering; pool the steps of all logs; estimate δ̇_max (eq. 50 or a
+//! noise-robust slope), select the unsaturated steps (eq. 51) and run the linear (eqs. 52–54)
+//! and dead-zone least squares; check §4.1's bounding conditions; replay the fitted driver
+//! open loop along the logged trajectory (and closed loop through [`ClosedLoopReplay`] when
+//! one is given) for Table 3's statistics.
+//!
+//! # Which object drives the steering (eq. 45)
+//! Per side, the per-side reading of eq. 45 (NOTES.md) keeps the right-side objects asking
+//! for Δδ_i > 0 and the left-side objects asking for Δδ_i < 0; of those the driving one is the
+//! most demanding, the largest |K_s|·TD (the ideal driver's |Δδ_i|), ties broken by TD then
+//! |K_s|. Both sides add (eq. 45 sums them), so the regressors are summed over the two
+//! driving objects: φ = [Σ K_s·TD, −Σ K_s]. With one object per side the ranking does not
+//! depend on the unknown TD_min; with several on a side and different gains it could (an
+//! object of larger TD but smaller gain may win once TD_min is subtracted): the ideal
+//! ranking is used and this is an approximation there.
+//!
+//! # The dead zone
+//! Under eq. 45's per-side rule, a right object (K_s > 0) with TD < TD_min asks for
+//! K_sen·K_s·(TD − TD_min) < 0, which max(0, ·) drops: eq. 48 has a dead zone and the model
+//! is Δδ = K_sen·Σ K_s·(TD − TD_min)⁺. The paper's linear fit ignores the ⁺ and is biased
+//! whenever used steps sit in the dead zone; [`EstimatorKind::DeadZone`] respects it and is
+//! the default.
+
+pub mod estimator;
+pub mod log;
+pub mod statistics;
+pub mod synthetic;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::snapshot::{EgoState, Evaluation, ObjectEvaluation, ObstacleState, RoadEdge, Snapshot};
+use super::types::{BicycleParameters, DriverParameters, RoadEdgeMethod, Side, Vec2};
+
+pub use estimator::{
+    BoundingCondition, Driving, Estimate, EstimationError, EstimatorFit, EstimatorKind, FitStatus,
+    Implausibility, RateMethod, RegressionSample, SelectionOptions,
+};
+pub use log::{Column, Log, LogError, LogSample};
+pub use statistics::{FitStatistics, StatisticsError, statistics};
+
+/// What the driver faced: obstacles over time and road edges (a resolved scenario implements
+/// it).
+pub trait Environment: Sync {
+    /// The driver's sample time T_s, s.
+    fn sample_time(&self) -> f64;
+    /// The road edges, world frame.
+    fn road_edges(&self) -> &[RoadEdge];
+    /// The obstacles at time `t` (s, the log's clock), written into `out` (cleared first by
+    /// the implementation).
+    fn obstacles_at(&self, t: f64, out: &mut Vec<ObstacleState>);
+    /// The ego's footprint (length, width), m.
+    fn ego_footprint(&self) -> (f64, f64);
+    /// The ego's bicycle parameters (gain, and acceleration where the log has none).
+    fn bicycle_parameters(&self) -> BicycleParameters;
+    /// How collision points on road edges are found.
+    fn road_edge_method(&self) -> RoadEdgeMethod;
+}
+
+/// Closed-loop replay of a driver from the log's initial state (the scenario engine
+/// implements it at merge): returns the simulated steering-wheel angle, rad, at the given
+/// times.
+pub trait ClosedLoopReplay {
+    /// Simulate `driver` from `initial` and sample its steering-wheel angle at `times`.
+    fn replay(
+        &self,
+        driver: &DriverParameters,
+        initial: &LogSample,
+        times: &[f64],
+    ) -> Result<Vec<f64>, FitError>;
+}
+
+/// The snapshot model the fit evaluates (the seam lets tests use a synthetic one).
+pub trait SnapshotModel: Sync {
+    /// Evaluate one snapshot (paper §2.4).
+    fn evaluate(&self, snapshot: &Snapshot) -> Evaluation;
+}
+
+/// The paper's model, [`crate::model::snapshot::evaluate`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PaperModel;
+
+impl SnapshotModel for PaperModel {
+    fn evaluate(&self, snapshot: &Snapshot) -> Evaluation {
+        super::snapshot::evaluate(snapshot)
+    }
+}
+
+/// Options of [`fit`]. Every field has a default (`#[serde(default)]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FitOptions {
+    /// The estimator whose K_sen and TD_min become the result (default: dead zone).
+    pub estimator: EstimatorKind,
+    /// How δ̇_max is estimated (default: local slope over 7 samples).
+    pub rate_method: RateMethod,
+    /// Which steps enter the least squares.
+    pub selection: SelectionOptions,
+    /// Fewest samples a log must have after resampling to T_s (default 20).
+    pub min_samples: usize,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        Self {
+            estimator: EstimatorKind::DeadZone,
+            rate_method: RateMethod::default(),
+            selection: SelectionOptions::default(),
+            min_samples: 20,
+        }
+    }
+}
+
+/// One estimator's outcome.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "outcome", rename_all = "snake_case")]
+pub enum EstimatorOutcome {
+    /// The estimator produced values.
+    Fitted(EstimatorFit),
+    /// It could not (too few samples, degenerate regressors).
+    Failed {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// Both estimators' outcomes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Estimators {
+    /// The paper's linear least squares (eqs. 52–54).
+    pub linear: EstimatorOutcome,
+    /// The dead-zone least squares.
+    pub dead_zone: EstimatorOutcome,
+}
+
+/// The maximum steering-wheel rate estimates, rad/s of steering wheel.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RateEstimates {
+    /// Eq. 50: the largest one-step rate.
+    pub maximum: f64,
+    /// The rate by the chosen method.
+    pub selected: f64,
+    /// The chosen method.
+    pub method: RateMethod,
+}
+
+/// How many steps went where.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SampleCounts {
+    /// Steps k → k+1 over all resampled logs.
+    pub steps: usize,
+    /// Steps with an object driving the steering.
+    pub informative: usize,
+    /// Informative steps dropped by eq. 51 (or at the road-wheel limit).
+    pub saturated: usize,
+    /// Steps in the selected estimator's least squares.
+    pub used: usize,
+}
+
+/// The result of [`fit`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FitResult {
+    /// The fitted driver: the selected estimator's K_sen and TD_min and the selected δ̇_max
+    /// (rad/s of steering wheel). Not clamped: see `status`.
+    pub parameters: DriverParameters,
+    /// The selected estimator's bounding conditions (§4.1).
+    pub status: FitStatus,
+    /// The estimator behind `parameters`.
+    pub selected: EstimatorKind,
+    /// Both estimators.
+    pub estimators: Estimators,
+    /// δ̇_max estimates.
+    pub max_steering_wheel_rate: RateEstimates,
+    /// Step counts.
+    pub samples: SampleCounts,
+    /// Table 3 for the open-loop replay along the logged trajectories, all logs pooled.
+    pub open_loop: FitStatistics,
+    /// Table 3 for the closed-loop replay, when replays were given.
+    pub closed_loop: Option<FitStatistics>,
+}
+
+/// Why a fit failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FitError {
+    /// No logs were given.
+    #[error("no logs to fit")]
+    NoLogs,
+    /// A log is unusable.
+    #[error("log {index}: {error}")]
+    Log {
+        /// 0-based index of the log.
+        index: usize,
+        /// What is wrong with it.
+        error: LogError,
+    },
+    /// An environment is unusable.
+    #[error("log {index}: environment: {message}")]
+    Environment {
+        /// 0-based index of the log.
+        index: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// The logs never turn the steering wheel, so δ̇_max and the selection are undefined.
+    #[error("the steering wheel never moves in the logs")]
+    NoSteering,
+    /// No step has an object with a gain that drives the steering.
+    #[error("no step has an object driving the steering (no difficulty anywhere in the logs)")]
+    NoInformativeSamples,
+    /// The selected estimator failed.
+    #[error("{kind:?} estimator: {error}")]
+    Estimation {
+        /// Which estimator.
+        kind: EstimatorKind,
+        /// Why.
+        error: EstimationError,
+    },
+    /// A closed-loop replay failed or returned the wrong number of samples.
+    #[error("closed-loop replay: {0}")]
+    Replay(String),
+    /// The statistics could not be computed.
+    #[error("statistics: {0}")]
+    Statistics(#[from] StatisticsError),
+}
+
+/// The default row limit of a log, generous for 100 Hz over hours.
+pub const DEFAULT_MAX_ROWS: usize = 2_000_000;
+
+/// Fit the human parameters to one or more logs of one driver (samples pooled), with the
+/// paper's snapshot model and no closed-loop replay.
+pub fn fit(logs: &[(Log, &dyn Environment)], options: &FitOptions) -> Result<FitResult, FitError> {
+    fit_with(logs, options, &PaperModel, None)
+}
+
+/// [`fit`] with a chosen snapshot model and, optionally, one closed-loop replay per log
+/// (same order) for `closed_loop` statistics.
+pub fn fit_with(
+    logs: &[(Log, &dyn Environment)],
+    options: &FitOptions,
+    model: &dyn SnapshotModel,
+    replays: Option<&[&dyn ClosedLoopReplay]>,
+) -> Result<FitResult, FitError> {
+    if logs.is_empty() {
+        return Err(FitError::NoLogs);
+    }
+    if let Some(r) = replays
+        && r.len() != logs.len()
+    {
+        return Err(FitError::Replay(format!(
+            "{} replays for {} logs",
+            r.len(),
+            logs.len()
+        )));
+    }
+    let mut resampled = Vec::with_capacity(logs.len());
+    for (index, (log, env)) in logs.iter().enumerate() {
+        let ts = env.sample_time();
+        if !(ts > 0.0 && ts.is_finite()) {
+            return Err(FitError::Environment {
+                index,
+                message: format!("sample time {ts} s is not positive"),
+            });
+        }
+        let p = env.bicycle_parameters();
+        if !(p.steering_ratio > 0.0 && p.steering_ratio.is_finite()) {
+            return Err(FitError::Environment {
+                index,
+                message: format!("steering ratio {} is not positive", p.steering_ratio),
+            });
+        }
+        let r = log.resample(ts);
+        if r.len() < options.min_samples.max(3) {
+            return Err(FitError::Log {
+                index,
+                error: LogError {
+                    row: None,
+                    column: None,
+                    pointer: None,
+                    message: format!(
+                        "{} samples after resampling to T_s = {ts} s ({} rows over {:.3} s); \
+                         the fit needs at least {}",
+                        r.len(),
+                        log.len(),
+                        log.duration(),
+                        options.min_samples.max(3)
+                    ),
+                },
+            });
+        }
+        resampled.push(r);
+    }
+
+    // δ̇_max, pooled: the largest over the logs.
+    let mut maximum = 0.0f64;
+    let mut selected_rate = 0.0f64;
+    for (r, (_, env)) in resampled.iter().zip(logs) {
+        let ts = env.sample_time();
+        let swa = r.steering_wheel_angles();
+        maximum = maximum
+            .max(estimator::max_steering_wheel_rate(swa, ts, RateMethod::Maximum).unwrap_or(0.0));
+        selected_rate = selected_rate
+            .max(estimator::max_steering_wheel_rate(swa, ts, options.rate_method).unwrap_or(0.0));
+    }
+    if !(selected_rate > 0.0) {
+        return Err(FitError::NoSteering);
+    }
+
+    let mut samples = Vec::new();
+    for (r, (_, env)) in resampled.iter().zip(logs) {
+        samples.extend(regression_samples(r, *env, model));
+    }
+    let informative = samples.iter().filter(|s| s.is_informative()).count();
+    if informative == 0 {
+        return Err(FitError::NoInformativeSamples);
+    }
+    let unsaturated = estimator::unsaturated_mask(&samples, selected_rate, &options.selection);
+    let saturated = informative - unsaturated.iter().filter(|m| **m).count();
+
+    let run = |kind| estimator::estimate(kind, &samples, selected_rate, &options.selection);
+    let (linear, dead_zone) = (run(EstimatorKind::Linear), run(EstimatorKind::DeadZone));
+    let chosen = match options.estimator {
+        EstimatorKind::Linear => &linear,
+        EstimatorKind::DeadZone => &dead_zone,
+    }
+    .clone()
+    .map_err(|error| FitError::Estimation {
+        kind: options.estimator,
+        error,
+    })?;
+    let outcome = |r: Result<EstimatorFit, EstimationError>| match r {
+        Ok(f) => EstimatorOutcome::Fitted(f),
+        Err(e) => EstimatorOutcome::Failed {
+            reason: e.to_string(),
+        },
+    };
+    let parameters = DriverParameters {
+        sensitivity_gain: chosen.sensitivity_gain.value,
+        min_difficulty: chosen.min_difficulty.value,
+        max_steering_wheel_rate: Some(selected_rate),
+    };
+
+    let mut model_swa = Vec::new();
+    let mut log_swa = Vec::new();
+    for (r, (_, env)) in resampled.iter().zip(logs) {
+        model_swa.extend(open_loop_replay(r, *env, model, &parameters));
+        log_swa.extend_from_slice(r.steering_wheel_angles());
+    }
+    let open_loop = statistics(&model_swa, &log_swa)?;
+
+    let closed_loop = match replays {
+        None => None,
+        Some(replays) => {
+            let mut model_swa = Vec::new();
+            let mut log_swa = Vec::new();
+            for (r, replay) in resampled.iter().zip(replays) {
+                model_swa.extend(replay_resampled(r, *replay, &parameters)?);
+                log_swa.extend_from_slice(r.steering_wheel_angles());
+            }
+            Some(statistics(&model_swa, &log_swa)?)
+        }
+    };
+
+    Ok(FitResult {
+        parameters,
+        status: chosen.status.clone(),
+        selected: options.estimator,
+        samples: SampleCounts {
+            steps: samples.len(),
+            informative,
+            saturated,
+            used: chosen.samples_used,
+        },
+        estimators: Estimators {
+            linear: outcome(linear),
+            dead_zone: outcome(dead_zone),
+        },
+        max_steering_wheel_rate: RateEstimates {
+            maximum,
+            selected: selected_rate,
+            method: options.rate_method,
+        },
+        open_loop,
+        closed_loop,
+    })
+}
+
+/// Table 3 for a closed-loop replay of `driver` against one log (resampled to the
+/// environment's T_s first).
+pub fn closed_loop_statistics(
+    log: &Log,
+    env: &dyn Environment,
+    replay: &dyn ClosedLoopReplay,
+    driver: &DriverParameters,
+) -> Result<FitStatistics, FitError> {
+    let r = log.resample(env.sample_time());
+    let model = replay_resampled(&r, replay, driver)?;
+    Ok(statistics(&model, r.steering_wheel_angles())?)
+}
+
+fn replay_resampled(
+    r: &Log,
+    replay: &dyn ClosedLoopReplay,
+    driver: &DriverParameters,
+) -> Result<Vec<f64>, FitError> {
+    if r.is_empty() {
+        return Err(FitError::Replay("empty log".to_owned()));
+    }
+    let out = replay.replay(driver, &r.sample(0), r.times())?;
+    if out.len() != r.len() {
+        return Err(FitError::Replay(format!(
+            "{} angles returned for {} times",
+            out.len(),
+            r.len()
+        )));
+    }
+    Ok(out)
+}
+
+/// The snapshot at row `k` of a (resampled) log with road-wheel angle `steering_angle`.
+pub fn snapshot_at(
+    log: &Log,
+    k: usize,
+    env: &dyn Environment,
+    steering_angle: f64,
+    driver: DriverParameters,
+    obstacles: Vec<ObstacleState>,
+) -> Snapshot {
+    let s = log.sample(k);
+    let (length, width) = env.ego_footprint();
+    Snapshot {
+        ego: EgoState {
+            position: Vec2::new(s.x, s.y),
+            yaw: s.yaw,
+            velocity: Vec2::new(s.vx, s.vy),
+            // The log has no accelerations: the bicycle model supplies them (eqs. 20–21).
+            acceleration: None,
+            yaw_rate: s.yaw_rate,
+            yaw_acceleration: None,
+            steering_angle,
+            length,
+            width,
+            vehicle: env.bicycle_parameters(),
+        },
+        obstacles,
+        road_edges: env.road_edges().to_vec(),
+        driver,
+        sample_time: env.sample_time(),
+        road_edge_method: env.road_edge_method(),
+    }
+}
+
+/// Per side, the object that drives the steering (see the module documentation):
+/// (right, left).
+pub fn driving_objects(objects: &[ObjectEvaluation]) -> (Option<Driving>, Option<Driving>) {
+    let mut right: Option<Driving> = None;
+    let mut left: Option<Driving> = None;
+    let key = |d: &Driving| (d.gain.abs() * d.difficulty, d.difficulty, d.gain.abs());
+    for o in objects {
+        let Some(gain) = o.gain else { continue };
+        if !gain.is_finite() || !o.task_difficulty.is_finite() {
+            continue;
+        }
+        let d = Driving {
+            gain,
+            difficulty: o.task_difficulty.max(0.0),
+        };
+        let slot = match (o.side, gain > 0.0, gain < 0.0) {
+            (Side::Right, true, _) => &mut right,
+            (Side::Left, _, true) => &mut left,
+            // A request toward the object's own side is dropped (eq. 45, per side).
+            _ => continue,
+        };
+        let better = match slot {
+            None => true,
+            Some(cur) => key(&d)
+                .partial_cmp(&key(cur))
+                .is_some_and(|o| o == std::cmp::Ordering::Greater),
+        };
+        if better {
+            *slot = Some(d);
+        }
+    }
+    (right, left)
+}
+
+/// The regression samples of one resampled log: one per step k → k+1.
+pub fn regression_samples(
+    r: &Log,
+    env: &dyn Environment,
+    model: &dyn SnapshotModel,
+) -> Vec<RegressionSample> {
+    let n = r.len();
+    if n < 2 {
+        return Vec::new();
+    }
+    let p = env.bicycle_parameters();
+    let ratio = p.steering_ratio;
+    let ts = env.sample_time();
+    let swa = r.steering_wheel_angles();
+    let t = r.times();
+    (0..n - 1)
+        .into_par_iter()
+        .map_init(Vec::new, |obstacles, k| {
+            env.obstacles_at(t[k], obstacles);
+            let snap = snapshot_at(
+                r,
+                k,
+                env,
+                swa[k] / ratio,
+                DriverParameters::ideal(),
+                obstacles.clone(),
+            );
+            let eval = model.evaluate(&snap);
+            let (right, left) = driving_objects(&eval.objects);
+            let next = swa[k + 1] / ratio;
+            RegressionSample {
+                change: next - swa[k] / ratio,
+                right,
+                left,
+                sample_time: ts,
+                steering_ratio: ratio,
+                at_wheel_limit: next.abs() >= p.max_road_wheel_angle * (1.0 - 1e-9),
+            }
+        })
+        .collect()
+}
+
+/// Open-loop replay along a resampled log: δ₀ from the log, then δ_{k+1} = the snapshot
+/// model's steering angle at the logged state k with the model's own δ_k and `driver`
+/// (eqs. 46, 48, 49). Returns steering-wheel angles, rad, one per row.
+pub fn open_loop_replay(
+    r: &Log,
+    env: &dyn Environment,
+    model: &dyn SnapshotModel,
+    driver: &DriverParameters,
+) -> Vec<f64> {
+    let n = r.len();
+    let ratio = env.bicycle_parameters().steering_ratio;
+    let mut out = Vec::with_capacity(n);
+    if n == 0 {
+        return out;
+    }
+    let mut delta = r.steering_wheel_angles()[0] / ratio;
+    out.push(delta * ratio);
+    let mut obstacles = Vec::new();
+    for k in 0..n - 1 {
+        env.obstacles_at(r.times()[k], &mut obstacles);
+        let snap = snapshot_at(r, k, env, delta, *driver, obstacles.clone());
+        delta = model.evaluate(&snap).steering_angle;
+        out.push(delta * ratio);
+    }
+    out
+}
