@@ -105,7 +105,7 @@ pub fn max_steering_wheel_rate(
     method: RateMethod,
 ) -> Option<f64> {
     let x = steering_wheel_angle;
-    if x.len() < 2 || !(sample_time > 0.0) {
+    if x.len() < 2 || sample_time.is_nan() || sample_time <= 0.0 {
         return None;
     }
     let m = match method {
@@ -180,7 +180,7 @@ impl FitStatus {
     /// The status of K_sen and TD_min against §4.1's bounding conditions.
     pub fn check(sensitivity_gain: f64, min_difficulty: f64) -> Self {
         let mut reasons = Vec::new();
-        if !(sensitivity_gain > 0.0) {
+        if sensitivity_gain.is_nan() || sensitivity_gain <= 0.0 {
             reasons.push(Implausibility {
                 condition: BoundingCondition::SensitivityGainNotPositive,
                 explanation: "K_sen <= 0: the driver turned toward the most demanding object \
@@ -300,7 +300,7 @@ struct RawFit {
 fn invert_sym2(a: f64, b: f64, c: f64) -> Option<[f64; 3]> {
     // [[a, b], [b, c]]⁻¹ = [[c, −b], [−b, a]] / (ac − b²); "singular" relative to the scale.
     let det = a * c - b * b;
-    if !(det > 1e-12 * (a * c).abs()) || !det.is_finite() {
+    if !det.is_finite() || det <= 1e-12 * (a * c).abs() {
         return None;
     }
     Some([c / det, -b / det, a / det])
@@ -389,7 +389,7 @@ fn dead_zone_raw(
         .filter(|(_, m)| **m)
         .flat_map(|(s, _)| s.sides().map(|d| d.difficulty))
         .fold(0.0f64, f64::max);
-    if !(td_max > 0.0) {
+    if td_max <= 0.0 {
         return Err(EstimationError::Degenerate("no used sample has TD > 0"));
     }
     let lo = tau_linear
@@ -436,7 +436,7 @@ fn dead_zone_raw(
         best.1
     };
     let (rss, k_sen) = profile_rss(samples, mask, tau);
-    if !(k_sen.abs() > 0.0) {
+    if k_sen == 0.0 || k_sen.is_nan() {
         return Err(EstimationError::Degenerate(
             "the best dead-zone fit has K_sen = 0: no reaction to any difficulty",
         ));

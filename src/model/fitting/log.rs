@@ -393,7 +393,7 @@ impl Log {
     pub fn resample(&self, sample_time: f64) -> Log {
         let n = self.len();
         let mut out = Log::default();
-        if n == 0 || !(sample_time > 0.0) {
+        if n == 0 || sample_time.is_nan() || sample_time <= 0.0 {
             return out;
         }
         let t = self.times();

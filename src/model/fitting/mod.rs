@@ -307,7 +307,7 @@ pub fn fit_with(
         selected_rate = selected_rate
             .max(estimator::max_steering_wheel_rate(swa, ts, options.rate_method).unwrap_or(0.0));
     }
-    if !(selected_rate > 0.0) {
+    if selected_rate <= 0.0 {
         return Err(FitError::NoSteering);
     }
 
