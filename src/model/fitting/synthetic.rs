@@ -60,6 +60,71 @@ impl Environment for StraightRoad {
     }
 }
 
+/// The 90° turn of the paper's experiment (§4.3): an 8 m wide road, a straight along x to
+/// x = `straight` (200 m in the paper), then a left turn with inner (left) edge radius 30 m and
+/// outer (right) edge radius 38 m about (straight, 34), then a straight along y. The ego
+/// starts on the centreline y = 0. Edges are polylines with a point every degree of the arc.
+#[derive(Debug, Clone)]
+pub struct TurnRoad {
+    edges: Vec<RoadEdge>,
+    sample_time: f64,
+}
+
+impl TurnRoad {
+    /// Inner radius of the paper's turn, m.
+    pub const INNER_RADIUS: f64 = 30.0;
+    /// Outer radius of the paper's turn, m.
+    pub const OUTER_RADIUS: f64 = 38.0;
+
+    /// The turn after `straight` metres, with driver step `sample_time` (s).
+    pub fn new(straight: f64, sample_time: f64) -> Self {
+        let centre_radius = 0.5 * (Self::INNER_RADIUS + Self::OUTER_RADIUS);
+        let centre = Vec2::new(straight, centre_radius);
+        let edge = |id: &str, radius: f64, side| {
+            let mut points = vec![Vec2::new(-100.0, centre.y - radius)];
+            // From −90° (below the centre) to 0° (to its right), counter-clockwise.
+            for deg in 0..=90 {
+                let a = (deg as f64 - 90.0).to_radians();
+                points.push(centre + radius * Vec2::new(a.cos(), a.sin()));
+            }
+            points.push(Vec2::new(centre.x + radius, centre.y + 200.0));
+            RoadEdge {
+                id: id.to_owned(),
+                points,
+                side: Some(side),
+            }
+        };
+        Self {
+            edges: vec![
+                edge("inner", Self::INNER_RADIUS, Side::Left),
+                edge("outer", Self::OUTER_RADIUS, Side::Right),
+            ],
+            sample_time,
+        }
+    }
+}
+
+impl Environment for TurnRoad {
+    fn sample_time(&self) -> f64 {
+        self.sample_time
+    }
+    fn road_edges(&self) -> &[RoadEdge] {
+        &self.edges
+    }
+    fn obstacles_at(&self, _t: f64, out: &mut Vec<ObstacleState>) {
+        out.clear();
+    }
+    fn ego_footprint(&self) -> (f64, f64) {
+        (SEDAN_LENGTH, SEDAN_WIDTH)
+    }
+    fn bicycle_parameters(&self) -> BicycleParameters {
+        BicycleParameters::sedan()
+    }
+    fn road_edge_method(&self) -> RoadEdgeMethod {
+        RoadEdgeMethod::Perpendicular
+    }
+}
+
 /// One side's difficulty and gain over time: TD(t) = base + peak·exp(−((t − centre)/width)²),
 /// K_s(t) = gain·(1 + gain_variation·sin(t)). `gain` is the magnitude; the sign follows the
 /// side (right > 0, left < 0).
@@ -283,5 +348,67 @@ impl ClosedLoopReplay for SyntheticReplay<'_> {
             out.push(delta * ratio);
         }
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn turn_geometry_matches_section_4_3() {
+        let road = TurnRoad::new(200.0, 1.0 / 24.0);
+        let [inner, outer] = road.road_edges() else {
+            panic!("two edges")
+        };
+        assert_eq!(
+            (inner.side, outer.side),
+            (Some(Side::Left), Some(Side::Right))
+        );
+        let centre = Vec2::new(200.0, 34.0);
+        for (edge, radius) in [(inner, 30.0), (outer, 38.0)] {
+            // Arc points (all but the two straight ends) sit on their radius.
+            for p in &edge.points[1..edge.points.len() - 1] {
+                assert!(((p - centre).norm() - radius).abs() < 1e-9);
+            }
+        }
+        // The straight is 8 m wide and centred on y = 0; the exit straight too, about x = 234.
+        assert!((inner.points[0].y - 4.0).abs() < 1e-12 && (outer.points[0].y + 4.0).abs() < 1e-12);
+        let (a, b) = (
+            inner.points.last().expect("end"),
+            outer.points.last().expect("end"),
+        );
+        assert!((a.x - 230.0).abs() < 1e-12 && (b.x - 238.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn synthetic_model_mirrors() {
+        // Swapping sides flips the steering change (the mirror symmetry y → −y).
+        let p = SideProfile {
+            base: 0.0,
+            peak: 1.0,
+            centre: 1.0,
+            width: 1.0,
+            gain: 0.01,
+            gain_variation: 0.0,
+        };
+        let a = SyntheticModel {
+            speed: 10.0,
+            right: Some(p),
+            left: None,
+        };
+        let b = SyntheticModel {
+            speed: 10.0,
+            right: None,
+            left: Some(p),
+        };
+        let env = StraightRoad::new(4.0, 100.0, 0.1);
+        let driver = DriverParameters::ideal();
+        let sa = driver_series(&a, &env, &driver, 20);
+        let sb = driver_series(&b, &env, &driver, 20);
+        assert!(sa[20] > 0.0);
+        for (x, y) in sa.iter().zip(&sb) {
+            assert!((x + y).abs() < 1e-15);
+        }
     }
 }
