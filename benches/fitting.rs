@@ -5,7 +5,9 @@
 use std::io::Read;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use tdsteer::model::fitting::synthetic::{SideProfile, StraightRoad, SyntheticModel, generate_log};
+use tdsteer::model::fitting::synthetic::{
+    SideProfile, StraightRoad, SyntheticModel, driver_series, generate_log,
+};
 use tdsteer::model::fitting::{self, Environment, FitOptions, Log};
 use tdsteer::model::types::DriverParameters;
 
@@ -41,26 +43,30 @@ fn truth() -> DriverParameters {
     }
 }
 
-/// A CSV log of `rows` rows at 100 Hz produced on the fly: the bytes never exist at once.
-struct CsvGenerator {
+/// A CSV log of `rows` rows at 100 Hz produced on the fly (the bytes never exist at once):
+/// the synthetic driver's 16 s period (`series`, one angle per T_s = 1/24 s) repeated, linearly
+/// interpolated, with a small deterministic wobble standing in for noise.
+struct CsvGenerator<'a> {
     rows: usize,
     next: usize,
     line: Vec<u8>,
     pos: usize,
+    series: &'a [f64],
 }
 
-impl CsvGenerator {
-    fn new(rows: usize) -> Self {
+impl<'a> CsvGenerator<'a> {
+    fn new(rows: usize, series: &'a [f64]) -> Self {
         Self {
             rows,
             next: 0,
             line: b"t,x,y,yaw,vx,vy,yaw_rate,steering_wheel_angle,comment\n".to_vec(),
             pos: 0,
+            series,
         }
     }
 }
 
-impl Read for CsvGenerator {
+impl Read for CsvGenerator<'_> {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         let mut written = 0;
         while written < buf.len() {
@@ -69,8 +75,12 @@ impl Read for CsvGenerator {
                     break;
                 }
                 let t = self.next as f64 * 0.01;
-                // A steering wave with a period of 8 s, and some noise-like wobble.
-                let swa = 1.5 * (t * 0.785).sin() + 0.004 * ((self.next * 7919 % 13) as f64 - 6.0);
+                let steps = (self.series.len() - 1) as f64;
+                let tau = (t * 24.0).rem_euclid(steps);
+                let k = (tau.floor() as usize).min(self.series.len() - 2);
+                let f = tau - k as f64;
+                let wobble = 0.002 * ((self.next * 7919 % 13) as f64 - 6.0) / 6.0;
+                let swa = self.series[k] + f * (self.series[k + 1] - self.series[k]) + wobble;
                 self.line.clear();
                 use std::io::Write;
                 writeln!(self.line, "{t},{},0,0,{SPEED},0,0,{swa},ok", SPEED * t)
@@ -124,14 +134,43 @@ fn bench(c: &mut Criterion) {
             fitting::fit_with(&logs, &FitOptions::default(), &model, None).expect("fits")
         })
     });
+    // A periodic world: equal bumps on both sides, so the wheel comes back to zero each period.
+    let symmetric = SyntheticModel {
+        left: model.right.map(|p| SideProfile {
+            centre: 11.0,
+            gain_variation: 0.0,
+            ..p
+        }),
+        right: model.right.map(|p| SideProfile {
+            gain_variation: 0.0,
+            ..p
+        }),
+        ..model
+    };
+    let series = driver_series(&symmetric, &env, &truth(), 16 * 24);
+    let periodic = Periodic(symmetric, 16.0);
+    let log = Log::from_csv(CsvGenerator::new(1_000_000, &series), 2_000_000).expect("parses");
+    let logs: Vec<(Log, &dyn Environment)> = vec![(log, &env)];
+    match fitting::fit_with(&logs, &FitOptions::default(), &periodic, None) {
+        Ok(r) => println!(
+            "1M rows: K_sen {:.4}, TD_min {:.4}, rate {:.1} deg/s, {:?}, steps {:?}",
+            r.parameters.sensitivity_gain,
+            r.parameters.min_difficulty,
+            r.max_steering_wheel_rate.selected.to_degrees(),
+            r.status,
+            r.samples
+        ),
+        Err(e) => println!("1M rows: fit failed: {e}"),
+    }
+    drop(logs);
     group.sample_size(10);
     group.bench_function("parse_csv_1m_rows", |b| {
-        b.iter(|| Log::from_csv(CsvGenerator::new(1_000_000), 2_000_000).expect("parses"))
+        b.iter(|| Log::from_csv(CsvGenerator::new(1_000_000, &series), 2_000_000).expect("parses"))
     });
-    let periodic = Periodic(model, 16.0);
     group.bench_function("parse_and_fit_csv_1m_rows", |b| {
         b.iter(|| {
-            let log = Log::from_csv(CsvGenerator::new(1_000_000), 2_000_000).expect("parses");
+            let log =
+                Log::from_csv(CsvGenerator::new(1_000_000, &series), 2_000_000).expect("parses");
             let logs: Vec<(Log, &dyn Environment)> = vec![(log, &env)];
             fitting::fit_with(&logs, &FitOptions::default(), &periodic, None)
         })
