@@ -5,9 +5,13 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::types::{
-    BicycleParameters, DriverParameters, ObjectKind, RoadEdgeMethod, Side, Vec2,
+use super::bicycle::{self, BodyState};
+use super::geometry::{
+    self, Rectangle, RigidMotion, TIE_TOLERANCE, body_from_world, is_finite, perp, world_from_body,
 };
+use super::steering::{self, SideContribution};
+use super::task_difficulty::{self as td, RelativeKinematics};
+use super::types::{BicycleParameters, DriverParameters, ObjectKind, RoadEdgeMethod, Side, Vec2};
 
 /// The ego vehicle at the instant of the snapshot. `position` is the centre of mass and the
 /// centre of the rectangle.
@@ -115,14 +119,415 @@ pub struct Evaluation {
     pub objects: Vec<ObjectEvaluation>,
 }
 
-/// Evaluate a snapshot (paper §2.4, steps 1–8). Never returns NaN or infinity in a number.
-pub fn evaluate(snapshot: &Snapshot) -> Evaluation {
-    // PLACEHOLDER until the snapshot-model work lands: no objects evaluated, no steering.
-    Evaluation {
+/// The ego as the model sees it: its rectangle, its motion (with the acceleration completed
+/// by the bicycle model where the snapshot lacks it) and its body-frame state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EgoKinematics {
+    /// The footprint, centred on the centre of mass.
+    pub rectangle: Rectangle,
+    /// Velocity, acceleration, yaw rate and yaw acceleration of the centre of mass.
+    pub motion: RigidMotion,
+    /// (u, v, r) in the body frame, for the bicycle model.
+    pub body: BodyState,
+}
+
+impl EgoKinematics {
+    /// From the snapshot's ego; a missing acceleration or yaw acceleration comes from the
+    /// bicycle model at the current steering angle (eqs. 20–21): world acceleration =
+    /// world_from_body · f(Z, δ), yaw acceleration g(Z, δ).
+    pub fn new(ego: &EgoState) -> Self {
+        let rectangle = Rectangle::new(ego.position, ego.yaw, ego.length, ego.width);
+        let vb = body_from_world(ego.velocity, ego.yaw);
+        let body = BodyState {
+            u: vb.x,
+            v: vb.y,
+            r: ego.yaw_rate,
+        };
+        let model = (ego.acceleration.is_none() || ego.yaw_acceleration.is_none())
+            .then(|| bicycle::accelerations(&ego.vehicle, &body, ego.steering_angle));
+        let acceleration = ego
+            .acceleration
+            .or_else(|| model.map(|m| world_from_body(m.f, ego.yaw)))
+            .unwrap_or_else(Vec2::zeros);
+        let yaw_acceleration = ego.yaw_acceleration.or(model.map(|m| m.g)).unwrap_or(0.0);
+        Self {
+            rectangle,
+            motion: RigidMotion {
+                centre: ego.position,
+                velocity: ego.velocity,
+                acceleration,
+                yaw_rate: ego.yaw_rate,
+                yaw_acceleration,
+            },
+            body,
+        }
+    }
+
+    fn is_finite(&self) -> bool {
+        let m = &self.motion;
+        self.rectangle.is_finite()
+            && is_finite(m.velocity)
+            && is_finite(m.acceleration)
+            && m.yaw_rate.is_finite()
+            && m.yaw_acceleration.is_finite()
+    }
+}
+
+/// The side of the ego a world point is on: y in the ego's body frame ≥ 0 → left (§2.4).
+pub fn side_of(ego: &Rectangle, point: Vec2) -> Side {
+    if ego.body_point(point).y >= 0.0 {
+        Side::Left
+    } else {
+        Side::Right
+    }
+}
+
+/// The quantities of one candidate pair of collision points (eqs. 9–14).
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    ego_point: Vec2,
+    target_point: Vec2,
+    kin: RelativeKinematics,
+    demand: f64,
+}
+
+impl Candidate {
+    fn new(ego_point: Vec2, target_point: Vec2, kin: RelativeKinematics) -> Self {
+        Self {
+            ego_point,
+            target_point,
+            kin,
+            demand: td::task_demand(&kin),
+        }
+    }
+}
+
+/// An evaluation with no collision point: D = C = TD = 0, no gain, no steering.
+fn empty_evaluation(id: &str, kind: ObjectKind, side: Side, distance: f64) -> ObjectEvaluation {
+    ObjectEvaluation {
+        id: id.to_owned(),
+        kind,
+        side,
+        demand: 0.0,
+        capability: 0.0,
+        task_difficulty: 0.0,
+        ttc: None,
+        tta: None,
+        gain: None,
         steering_change: 0.0,
-        steering_angle: snapshot.ego.steering_angle,
-        most_demanding_left: None,
-        most_demanding_right: None,
-        objects: Vec::new(),
+        collision_point: None,
+        distance: if distance.is_finite() { distance } else { 0.0 },
+        closing_speed: 0.0,
+    }
+}
+
+/// Steps 3–6 of §2.4 for one pair of collision points: D, C, TD (eqs. 9, 11, 30), the gain
+/// (eqs. 31, 33 with R_rel in the vehicle frame) and Δδ_i (eqs. 32, 48).
+fn evaluate_candidate(
+    id: &str,
+    kind: ObjectKind,
+    side: Side,
+    cand: &Candidate,
+    ego: &EgoKinematics,
+    ego_state: &EgoState,
+    driver: &DriverParameters,
+) -> ObjectEvaluation {
+    let kin = &cand.kin;
+    let demand = cand.demand;
+    let capability = td::capability(kin);
+    let difficulty = td::task_difficulty(demand, capability);
+    let gain = if demand > 0.0 {
+        let p = &ego_state.vehicle;
+        let point_body = ego.rectangle.body_point(cand.ego_point);
+        let r_body = body_from_world(kin.position, ego_state.yaw);
+        let dh = bicycle::point_acceleration_steering_derivative(
+            p,
+            &ego.body,
+            ego_state.steering_angle,
+            point_body,
+        );
+        steering::steering_gain(
+            kin.velocity.dot(&kin.position),
+            dh.dot(&r_body),
+            dh.norm() * r_body.norm(),
+        )
+    } else {
+        None
+    };
+    let change = steering::object_steering_change(
+        gain,
+        difficulty,
+        driver,
+        ego_state.vehicle.max_road_wheel_angle,
+    );
+    let distance = kin.distance();
+    ObjectEvaluation {
+        id: id.to_owned(),
+        kind,
+        side,
+        demand,
+        capability,
+        task_difficulty: difficulty,
+        ttc: td::time_to_collision(kin),
+        tta: td::time_to_avoidance(kin),
+        gain,
+        steering_change: change,
+        collision_point: Some(CollisionPoint {
+            ego: cand.ego_point,
+            target: cand.target_point,
+        }),
+        distance,
+        closing_speed: -kin.distance_rate(),
+    }
+}
+
+/// The motion of an obstacle as a rigid body.
+fn obstacle_motion(o: &ObstacleState) -> RigidMotion {
+    RigidMotion {
+        centre: o.position,
+        velocity: o.velocity,
+        acceleration: o.acceleration,
+        yaw_rate: o.yaw_rate,
+        yaw_acceleration: o.yaw_acceleration,
+    }
+}
+
+fn obstacle_is_finite(o: &ObstacleState) -> bool {
+    is_finite(o.position)
+        && is_finite(o.velocity)
+        && is_finite(o.acceleration)
+        && [o.yaw, o.yaw_rate, o.yaw_acceleration, o.length, o.width]
+            .iter()
+            .all(|x| x.is_finite())
+}
+
+/// Evaluate one obstacle (§2.2): the ray contact along the relative velocity of the centres,
+/// then eqs. 12–14 at those points. No contact: D = C = 0, no collision point, `distance` the
+/// parry distance between the rectangles and `closing_speed` 0.
+pub fn evaluate_obstacle(
+    ego: &EgoKinematics,
+    ego_state: &EgoState,
+    obstacle: &ObstacleState,
+    driver: &DriverParameters,
+) -> ObjectEvaluation {
+    let rect = Rectangle::new(
+        obstacle.position,
+        obstacle.yaw,
+        obstacle.length,
+        obstacle.width,
+    );
+    let finite = ego.is_finite() && obstacle_is_finite(obstacle);
+    let side = if finite {
+        side_of(&ego.rectangle, obstacle.position)
+    } else {
+        Side::Left
+    };
+    if !finite {
+        return empty_evaluation(&obstacle.id, ObjectKind::Obstacle, side, 0.0);
+    }
+    let motion = obstacle_motion(obstacle);
+    let Some(contact) =
+        geometry::obstacle_contact(&ego.rectangle, ego.motion.velocity, &rect, motion.velocity)
+    else {
+        let distance = ego.rectangle.distance_to(&rect);
+        return empty_evaluation(&obstacle.id, ObjectKind::Obstacle, side, distance);
+    };
+    let (p, c) = (contact.ego, contact.target);
+    let kin = RelativeKinematics {
+        position: c - p,
+        velocity: motion.point_velocity(c) - ego.motion.point_velocity(p),
+        acceleration: motion.point_acceleration(c) - ego.motion.point_acceleration(p),
+    };
+    let cand = Candidate::new(p, c, kin);
+    evaluate_candidate(
+        &obstacle.id,
+        ObjectKind::Obstacle,
+        side,
+        &cand,
+        ego,
+        ego_state,
+        driver,
+    )
+}
+
+/// The perpendicular candidate of one ego point on a road edge: the foot Q of P on the edge,
+/// sliding along the edge with P. Q's velocity is P's tangential velocity (v_P·t̂)t̂, so
+/// Ṙ = (v_P·t̂)t̂ − v_P; its acceleration is (a_P·t̂)t̂ plus the centripetal v_t²·κ toward the
+/// centre of curvature, κ·perp(t̂) with κ signed positive to the left of the polyline, so
+/// R̈ = (a_P·t̂)t̂ + v_t²·κ·perp(t̂) − a_P. `None` when P lies beyond the edge's ends.
+fn perpendicular_candidate(points: &[Vec2], ego: &EgoKinematics, p: Vec2) -> Option<Candidate> {
+    let foot = geometry::nearest_on_polyline(points, p)?;
+    if foot.beyond_end {
+        return None;
+    }
+    let t = foot.tangent;
+    let v_p = ego.motion.point_velocity(p);
+    let a_p = ego.motion.point_acceleration(p);
+    let v_t = v_p.dot(&t);
+    let kappa = geometry::polyline_curvature(points, &foot);
+    let kin = RelativeKinematics {
+        position: foot.point - p,
+        velocity: t * v_t - v_p,
+        acceleration: t * a_p.dot(&t) + perp(t) * (v_t * v_t * kappa) - a_p,
+    };
+    Some(Candidate::new(p, foot.point, kin))
+}
+
+/// The paper's literal road-edge candidate of one ego point (§2.2): the ray from P along the
+/// ego's direction of travel (its centre-of-mass velocity) meets the fixed edge at C, so
+/// Ṙ = −v_P and R̈ = −a_P.
+fn ray_candidate(points: &[Vec2], ego: &EgoKinematics, p: Vec2) -> Option<Candidate> {
+    let v = ego.motion.velocity;
+    let speed = v.norm();
+    if !(speed > 0.0) {
+        return None;
+    }
+    let (c, _) = geometry::ray_polyline_hit(points, p, v / speed)?;
+    let kin = RelativeKinematics {
+        position: c - p,
+        velocity: -ego.motion.point_velocity(p),
+        acceleration: -ego.motion.point_acceleration(p),
+    };
+    Some(Candidate::new(p, c, kin))
+}
+
+/// Evaluate one road edge: each ego vertex's candidate by `method`, the largest demand wins;
+/// with the perpendicular method a tie (a side parallel to the edge) is resolved by the
+/// candidate of the midpoint of the tied vertices. No approaching vertex: D = C = 0, no
+/// collision point, `distance` the parry distance between the ego and the polyline.
+pub fn evaluate_road_edge(
+    ego: &EgoKinematics,
+    ego_state: &EgoState,
+    edge: &RoadEdge,
+    method: RoadEdgeMethod,
+    driver: &DriverParameters,
+) -> ObjectEvaluation {
+    let points = edge.points.as_slice();
+    let finite = ego.is_finite() && points.iter().all(|p| is_finite(*p));
+    let nearest_side = || {
+        geometry::nearest_on_polyline(points, ego.rectangle.centre)
+            .map_or(Side::Left, |f| side_of(&ego.rectangle, f.point))
+    };
+    let side = edge
+        .side
+        .unwrap_or_else(|| if finite { nearest_side() } else { Side::Left });
+    if !finite {
+        return empty_evaluation(&edge.id, ObjectKind::RoadEdge, side, 0.0);
+    }
+    let candidate = |p: Vec2| match method {
+        RoadEdgeMethod::Perpendicular => perpendicular_candidate(points, ego, p),
+        RoadEdgeMethod::Rays => ray_candidate(points, ego, p),
+    };
+    let vertices = ego.rectangle.vertices();
+    let mut cands: [Option<Candidate>; 4] = [None; 4];
+    for (slot, &p) in cands.iter_mut().zip(&vertices) {
+        *slot = candidate(p);
+    }
+    let best = cands
+        .iter()
+        .flatten()
+        .map(|c| c.demand)
+        .fold(0.0_f64, f64::max);
+    if !(best > 0.0) {
+        let distance = ego.rectangle.distance_to_polyline(points);
+        return empty_evaluation(&edge.id, ObjectKind::RoadEdge, side, distance);
+    }
+    let tol = TIE_TOLERANCE * best;
+    let mut tied = cands
+        .iter()
+        .flatten()
+        .filter(|c| (c.demand - best).abs() <= tol);
+    let first = *tied.next().expect("the best candidate is tied with itself");
+    let chosen = match (method, tied.next()) {
+        // Adjacent vertices of one side tie when it is parallel to the edge: use the middle
+        // of that side (the midpoint of the tied contact segment).
+        (RoadEdgeMethod::Perpendicular, Some(second)) => {
+            perpendicular_candidate(points, ego, (first.ego_point + second.ego_point) * 0.5)
+                .filter(|c| c.demand > 0.0)
+                .unwrap_or(first)
+        }
+        _ => first,
+    };
+    evaluate_candidate(
+        &edge.id,
+        ObjectKind::RoadEdge,
+        side,
+        &chosen,
+        ego,
+        ego_state,
+        driver,
+    )
+}
+
+/// Replace a non-finite number by 0 (a last line of defence: no NaN or infinity leaves the
+/// model).
+fn finite_or_zero(x: f64) -> f64 {
+    if x.is_finite() { x } else { 0.0 }
+}
+
+/// Evaluate a snapshot (paper §2.4, steps 1–8). Never returns NaN or infinity in a number.
+///
+/// Each obstacle and road edge is evaluated on its own ([`evaluate_obstacle`],
+/// [`evaluate_road_edge`]); their steering changes are combined by side (eq. 45), capped by
+/// the driver's rate (eq. 49) and added to the current angle (eq. 46) within the vehicle's
+/// road-wheel limit. Objects with non-finite inputs (or all of them, when the ego's are not
+/// finite) are reported with no demand and no steering.
+pub fn evaluate(snapshot: &Snapshot) -> Evaluation {
+    let ego_state = &snapshot.ego;
+    let ego = EgoKinematics::new(ego_state);
+    let driver = &snapshot.driver;
+    let mut objects = Vec::with_capacity(snapshot.obstacles.len() + snapshot.road_edges.len());
+    for o in &snapshot.obstacles {
+        objects.push(evaluate_obstacle(&ego, ego_state, o, driver));
+    }
+    for e in &snapshot.road_edges {
+        objects.push(evaluate_road_edge(
+            &ego,
+            ego_state,
+            e,
+            snapshot.road_edge_method,
+            driver,
+        ));
+    }
+    for o in &mut objects {
+        o.demand = finite_or_zero(o.demand);
+        o.capability = finite_or_zero(o.capability);
+        o.task_difficulty = finite_or_zero(o.task_difficulty);
+        o.steering_change = finite_or_zero(o.steering_change);
+        o.distance = finite_or_zero(o.distance);
+        o.closing_speed = finite_or_zero(o.closing_speed);
+        o.ttc = o.ttc.filter(|x| x.is_finite());
+        o.tta = o.tta.filter(|x| x.is_finite());
+        o.gain = o.gain.filter(|x| x.is_finite());
+        if o.collision_point
+            .is_some_and(|c| !is_finite(c.ego) || !is_finite(c.target))
+        {
+            o.collision_point = None;
+        }
+    }
+    let combined = steering::combine_sides(objects.iter().map(|o| SideContribution {
+        side: o.side,
+        steering_change: o.steering_change,
+        demand: o.demand,
+    }));
+    let vehicle = &ego_state.vehicle;
+    let change = finite_or_zero(steering::rate_cap(
+        combined.steering_change,
+        driver.max_steering_wheel_rate,
+        vehicle.steering_ratio,
+        snapshot.sample_time,
+    ));
+    let steering_angle = finite_or_zero(steering::new_steering_angle(
+        finite_or_zero(ego_state.steering_angle),
+        change,
+        vehicle.max_road_wheel_angle,
+    ));
+    let name = |i: Option<usize>| i.map(|i| objects[i].id.clone());
+    Evaluation {
+        steering_change: change,
+        steering_angle,
+        most_demanding_left: name(combined.most_demanding_left),
+        most_demanding_right: name(combined.most_demanding_right),
+        objects,
     }
 }
