@@ -6,6 +6,8 @@
 //! inside the other shape must not report its exit point) together with the edge it crossed;
 //! parry is used for the distances between shapes, and as the oracle in the tests.
 
+use std::cmp::Ordering;
+
 use parry2d_f64::math::{Pose, Vector};
 use parry2d_f64::query;
 use parry2d_f64::shape::{Cuboid, Segment};
@@ -179,7 +181,7 @@ fn entering_time(origin: Vec2, dir: Vec2, a: Vec2, b: Vec2) -> Option<f64> {
     let e = b - a;
     // cross(dir, e) = dir · (e_y, −e_x) = dir · outward normal.
     let denom = cross(dir, e);
-    if !(denom < 0.0) {
+    if denom.partial_cmp(&0.0) != Some(Ordering::Less) {
         return None;
     }
     // origin + t·dir = a + s·e: cross with e gives t, cross with dir gives s.
@@ -342,7 +344,7 @@ pub fn nearest_on_polyline(points: &[Vec2], p: Vec2) -> Option<PolylineFoot> {
         let (a, b) = (points[i], points[i + 1]);
         let e = b - a;
         let len2 = e.norm_squared();
-        if !(len2 > 1e-18) {
+        if len2.partial_cmp(&1e-18) != Some(Ordering::Greater) {
             continue;
         }
         let raw = (p - a).dot(&e) / len2;
@@ -370,7 +372,7 @@ pub fn nearest_on_polyline(points: &[Vec2], p: Vec2) -> Option<PolylineFoot> {
 /// turns left (centre of curvature on the left), 0 for collinear or coincident points.
 pub fn circumcircle_curvature(a: Vec2, b: Vec2, c: Vec2) -> f64 {
     let den = (b - a).norm() * (c - b).norm() * (c - a).norm();
-    if !(den > 1e-18) {
+    if den.partial_cmp(&1e-18) != Some(Ordering::Greater) {
         return 0.0;
     }
     2.0 * cross(b - a, c - b) / den

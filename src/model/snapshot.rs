@@ -3,6 +3,8 @@
 //! INTERFACE FIXED BY THE LEAD: the types and the signature of [`evaluate`] are used by the
 //! service and the scenario engine. Add fields freely; rename none without telling the lead.
 
+use std::cmp::Ordering;
+
 use serde::{Deserialize, Serialize};
 
 use super::bicycle::{self, BodyState};
@@ -379,7 +381,7 @@ fn perpendicular_candidate(points: &[Vec2], ego: &EgoKinematics, p: Vec2) -> Opt
 fn ray_candidate(points: &[Vec2], ego: &EgoKinematics, p: Vec2) -> Option<Candidate> {
     let v = ego.motion.velocity;
     let speed = v.norm();
-    if !(speed > 0.0) {
+    if speed.partial_cmp(&0.0) != Some(Ordering::Greater) {
         return None;
     }
     let (c, _) = geometry::ray_polyline_hit(points, p, v / speed)?;
@@ -392,8 +394,8 @@ fn ray_candidate(points: &[Vec2], ego: &EgoKinematics, p: Vec2) -> Option<Candid
 }
 
 /// Evaluate one road edge: each ego vertex's candidate by `method`, the largest demand wins;
-/// with the perpendicular method a tie (a side parallel to the edge) is resolved by the
-/// candidate of the midpoint of the tied vertices. No approaching vertex: D = C = 0, no
+/// with the perpendicular method a tie (a side parallel to a straight edge) is resolved by
+/// the candidate of the midpoint of the tied vertices when that midpoint ties as well. No approaching vertex: D = C = 0, no
 /// collision point, `distance` the parry distance between the ego and the polyline.
 pub fn evaluate_road_edge(
     ego: &EgoKinematics,
@@ -428,7 +430,8 @@ pub fn evaluate_road_edge(
         .flatten()
         .map(|c| c.demand)
         .fold(0.0_f64, f64::max);
-    if !(best > 0.0) {
+    // `best` folds from 0 with f64::max, which skips NaN.
+    if best <= 0.0 {
         let distance = ego.rectangle.distance_to_polyline(points);
         return empty_evaluation(&edge.id, ObjectKind::RoadEdge, side, distance);
     }
@@ -442,8 +445,10 @@ pub fn evaluate_road_edge(
         // Adjacent vertices of one side tie when it is parallel to the edge: use the middle
         // of that side (the midpoint of the tied contact segment).
         (RoadEdgeMethod::Perpendicular, Some(second)) => {
+            // Only a true contact segment: the midpoint must tie too (on a curved edge two
+            // corners may tie while the middle of the side is farther away).
             perpendicular_candidate(points, ego, (first.ego_point + second.ego_point) * 0.5)
-                .filter(|c| c.demand > 0.0)
+                .filter(|c| (c.demand - best).abs() <= tol)
                 .unwrap_or(first)
         }
         _ => first,

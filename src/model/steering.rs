@@ -7,6 +7,8 @@
 //! D − C − (∂h/∂δ·R)/(Ṙ·R)·Δδ ≤ 0, whose smallest solution is Δδ = K_s·(D − C) with
 //! K_s = (Ṙ·R)/(∂h/∂δ·R) (eqs. 29, 31): R, not Ṙ, in the denominator (NOTES.md error 2).
 
+use std::cmp::Ordering;
+
 use super::types::{DriverParameters, Side};
 
 /// |∂h/∂δ·R| below this fraction of |∂h/∂δ|·|R| counts as singular: the steering does not
@@ -28,7 +30,7 @@ pub fn steering_gain(
     sensitivity_norm_times_distance: f64,
 ) -> Option<f64> {
     let tol = SINGULAR_COSINE * sensitivity_norm_times_distance.abs();
-    if !(sensitivity_dot_position.abs() > tol) {
+    if sensitivity_dot_position.abs().partial_cmp(&tol) != Some(Ordering::Greater) {
         return None;
     }
     let k = rel_velocity_dot_position / sensitivity_dot_position;
@@ -45,7 +47,7 @@ pub fn object_steering_change(
 ) -> f64 {
     let Some(k) = gain else { return 0.0 };
     let excess = task_difficulty - driver.min_difficulty;
-    if !(excess > 0.0) {
+    if excess.partial_cmp(&0.0) != Some(Ordering::Greater) {
         return 0.0;
     }
     let change = driver.sensitivity_gain * k * excess;

@@ -6,6 +6,9 @@
 //! C = −S̈/Ṡ; eq. 11 is that ratio written with the vectors:
 //! C = −(Ṙ·Ṙ + R̈·R)/(Ṙ·R) − D.
 
+use std::cmp::Ordering;
+
+use super::geometry::cross;
 use super::types::Vec2;
 
 /// Largest demand or capability the model reports, 1/s (a time to collision of 1 ms). The
@@ -43,12 +46,12 @@ impl RelativeKinematics {
     /// S̈ (eq. 10), m/s²; 0 when S = 0.
     pub fn distance_acceleration(&self) -> f64 {
         let s = self.distance();
-        if !(s > 0.0) {
+        if s.partial_cmp(&0.0) != Some(Ordering::Greater) {
             return 0.0;
         }
-        let rv = self.velocity.dot(&self.position);
-        (self.velocity.norm_squared() + self.acceleration.dot(&self.position)) / s
-            - rv * rv / (s * s * s)
+        // (Ṙ·Ṙ)/S − (Ṙ·R)²/S³ = (Ṙ × R)²/S³ (Lagrange's identity), without cancellation.
+        let cr = cross(self.velocity, self.position);
+        cr * cr / (s * s * s) + self.acceleration.dot(&self.position) / s
     }
 
     /// `true` when every component is finite.
@@ -77,11 +80,15 @@ pub fn task_demand(k: &RelativeKinematics) -> f64 {
 /// 0; bounded by [`MAX_RATE`].
 pub fn capability(k: &RelativeKinematics) -> f64 {
     let d = raw_demand(k);
-    if !(d > 0.0) || !d.is_finite() {
+    if d.partial_cmp(&0.0) != Some(Ordering::Greater) || !d.is_finite() {
         return 0.0;
     }
+    // Eq. 11 as written cancels two large terms (Ṙ·Ṙ/(Ṙ·R) and D) and leaves round-off where
+    // the answer is exactly 0. With |Ṙ|²|R|² − (Ṙ·R)² = (Ṙ × R)² (Lagrange's identity in the
+    // plane) the same quantity is C = −((Ṙ × R)²/(R·R) + R̈·R)/(Ṙ·R), free of cancellation.
     let rv = k.velocity.dot(&k.position);
-    let c = -(k.velocity.norm_squared() + k.acceleration.dot(&k.position)) / rv - d;
+    let cr = cross(k.velocity, k.position);
+    let c = -(cr * cr / k.position.norm_squared() + k.acceleration.dot(&k.position)) / rv;
     if c.is_finite() {
         c.clamp(0.0, MAX_RATE)
     } else {
