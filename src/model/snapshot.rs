@@ -357,6 +357,8 @@ pub fn evaluate_obstacle(
 /// Ṙ = (v_P·t̂)t̂ − v_P; its acceleration is (a_P·t̂)t̂ plus the centripetal v_t²·κ toward the
 /// centre of curvature, κ·perp(t̂) with κ signed positive to the left of the polyline, so
 /// R̈ = (a_P·t̂)t̂ + v_t²·κ·perp(t̂) − a_P. `None` when P lies beyond the edge's ends.
+/// R is unsigned: a vertex already across the edge sees the edge behind it, moving away
+/// (D = 0); the crossing itself is the closed loop's collision check, not the model's.
 fn perpendicular_candidate(points: &[Vec2], ego: &EgoKinematics, p: Vec2) -> Option<Candidate> {
     let foot = geometry::nearest_on_polyline(points, p)?;
     if foot.beyond_end {
