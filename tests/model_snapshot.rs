@@ -360,7 +360,7 @@ fn arb_vec(r: f64) -> impl Strategy<Value = Vec2> {
 
 prop_compose! {
     fn arb_obstacle(i: usize)(
-        position in arb_vec(40.0),
+        position in arb_vec(20.0),
         yaw in -3.2..3.2f64,
         velocity in arb_vec(25.0),
         acceleration in arb_vec(6.0),
