@@ -1,0 +1,532 @@
+//! The closed loop: the driver model (§2.4) acting every T_s on a [`Plant`], with the
+//! obstacles moving along their trajectories and collision checks on a fine fixed step.
+
+use std::collections::BTreeMap;
+
+use parry2d_f64::math::{Pose, Vector};
+use parry2d_f64::query;
+use parry2d_f64::shape::{Cuboid, Polyline, Shape};
+
+use super::results::{Collision, RunResult, Summary, Trace};
+use super::spec::{PlantKind, ResolvedScenario, ScenarioError, single_track_parameters};
+use crate::model::MODEL_VERSION;
+use crate::model::plant::{Controls, Kinematics, Plant, TIRE_NAMES, TireState};
+use crate::model::single_track::SingleTrack;
+use crate::model::snapshot::{self, EgoState, Evaluation, ObstacleState, RoadEdge, Snapshot};
+use crate::model::types::{BicycleParameters, Side};
+
+/// Largest interval between two collision checks, s.
+pub const COLLISION_STEP: f64 = 0.005;
+/// Gravity, m/s², for the speed controller's rolling-resistance feed-forward.
+const GRAVITY: f64 = 9.81;
+/// Rolling-resistance coefficient assumed by the speed controller's feed-forward.
+const FEED_FORWARD_ROLLING: f64 = 0.01;
+/// Bound on the speed controller's integral state, m.
+const INTEGRAL_LIMIT: f64 = 20.0;
+
+/// Build the plant a resolved scenario names, at the ego's initial state.
+///
+/// The one place where a plant is chosen: the 14-DOF vehicle is wired in here at merge.
+pub fn build_plant(spec: &ResolvedScenario) -> Result<Box<dyn Plant>, ScenarioError> {
+    let e = &spec.ego;
+    match spec.plant {
+        PlantKind::SingleTrack => {
+            let p = single_track_parameters(&spec.vehicle).map_err(ScenarioError::Invalid)?;
+            Ok(Box::new(SingleTrack::new(p, e.position, e.yaw, spec.speed())))
+        }
+        PlantKind::FourteenDof => Err(ScenarioError::PlantUnavailable(
+            PlantKind::FourteenDof.name().to_string(),
+        )),
+    }
+}
+
+/// Build the plant and run the scenario.
+pub fn simulate(spec: &ResolvedScenario) -> Result<RunResult, ScenarioError> {
+    let mut plant = build_plant(spec)?;
+    Ok(run(spec, plant.as_mut(), None))
+}
+
+/// Collision geometry: the ego box and each object's shape.
+struct CollisionWorld {
+    ego: Cuboid,
+    obstacles: Vec<Cuboid>,
+    edges: Vec<Polyline>,
+}
+
+fn vector(v: crate::model::types::Vec2) -> Vector {
+    Vector::new(v.x, v.y)
+}
+
+impl CollisionWorld {
+    fn new(spec: &ResolvedScenario, footprint: (f64, f64)) -> Self {
+        let half = |l: f64, w: f64| Cuboid::new(Vector::new(0.5 * l, 0.5 * w));
+        Self {
+            ego: half(footprint.0, footprint.1),
+            obstacles: spec
+                .obstacles
+                .iter()
+                .map(|o| half(o.length, o.width))
+                .collect(),
+            edges: spec
+                .road_edges
+                .iter()
+                .map(|e| Polyline::new(e.points.iter().map(|p| vector(*p)).collect(), None))
+                .collect(),
+        }
+    }
+
+    /// Distances from the ego to each obstacle, then each edge, into `out`.
+    fn distances(&self, ego: &Pose, obstacles: &[ObstacleState], out: &mut Vec<f64>) {
+        out.clear();
+        let dist = |pose: &Pose, shape: &dyn Shape| {
+            query::distance(ego, &self.ego, pose, shape).map_or(f64::INFINITY, |d| d.distance)
+        };
+        for (shape, o) in self.obstacles.iter().zip(obstacles) {
+            out.push(dist(&Pose::new(vector(o.position), o.yaw), shape));
+        }
+        for e in &self.edges {
+            out.push(dist(&Pose::IDENTITY, e));
+        }
+    }
+}
+
+/// Trace column layout.
+struct Columns {
+    names: Vec<String>,
+    n_objects: usize,
+}
+
+/// Fixed trace columns, before the per-tire and per-object ones.
+const BASE_COLUMNS: [&str; 20] = [
+    "t",
+    "x",
+    "y",
+    "yaw",
+    "vx",
+    "vy",
+    "yaw_rate",
+    "longitudinal_speed",
+    "lateral_acceleration",
+    "steering_angle",
+    "steering_wheel_angle",
+    "steering_change",
+    "demand_left",
+    "demand_right",
+    "capability_left",
+    "capability_right",
+    "task_difficulty_left",
+    "task_difficulty_right",
+    "drive_torque",
+    "brake_torque",
+];
+
+impl Columns {
+    fn new(spec: &ResolvedScenario) -> Self {
+        let mut names: Vec<String> = BASE_COLUMNS.iter().map(|s| s.to_string()).collect();
+        for q in ["slip_angle", "lateral_force", "longitudinal_force", "normal_load"] {
+            for t in TIRE_NAMES {
+                names.push(format!("{q}_{t}"));
+            }
+        }
+        names.push("roll".into());
+        names.push("pitch".into());
+        for o in &spec.obstacles {
+            for q in ["x", "y", "yaw"] {
+                names.push(format!("obstacle_{}_{q}", o.id));
+            }
+        }
+        let ids = spec
+            .obstacles
+            .iter()
+            .map(|o| &o.id)
+            .chain(spec.road_edges.iter().map(|e| &e.id));
+        let ids: Vec<&String> = ids.collect();
+        for id in &ids {
+            names.push(format!("steering_change_{id}"));
+        }
+        for id in &ids {
+            names.push(format!("task_difficulty_{id}"));
+        }
+        Self {
+            names,
+            n_objects: ids.len(),
+        }
+    }
+}
+
+/// Everything one trace row needs.
+struct RowInput<'a> {
+    t: f64,
+    kin: &'a Kinematics,
+    tires: &'a [TireState; 4],
+    roll_pitch: (f64, f64),
+    delta: f64,
+    ratio: f64,
+    eval: Option<&'a Evaluation>,
+    controls: &'a Controls,
+    obstacles: &'a [ObstacleState],
+}
+
+fn fill_row(row: &mut Vec<f64>, n_objects: usize, r: &RowInput<'_>) {
+    row.clear();
+    let k = r.kin;
+    let side_values = |side: Side| -> [f64; 3] {
+        let Some(e) = r.eval else { return [0.0; 3] };
+        let id = match side {
+            Side::Left => e.most_demanding_left.as_ref(),
+            Side::Right => e.most_demanding_right.as_ref(),
+        };
+        id.and_then(|id| e.objects.iter().find(|o| &o.id == id))
+            .map_or([0.0; 3], |o| [o.demand, o.capability, o.task_difficulty])
+    };
+    let left = side_values(Side::Left);
+    let right = side_values(Side::Right);
+    row.extend_from_slice(&[
+        r.t,
+        k.position.x,
+        k.position.y,
+        k.yaw,
+        k.velocity.x,
+        k.velocity.y,
+        k.yaw_rate,
+        k.longitudinal_speed(),
+        k.lateral_acceleration(),
+        r.delta,
+        r.delta * r.ratio,
+        r.eval.map_or(0.0, |e| e.steering_change),
+        left[0],
+        right[0],
+        left[1],
+        right[1],
+        left[2],
+        right[2],
+        r.controls.drive_torque,
+        r.controls.brake_torque,
+    ]);
+    row.extend(r.tires.iter().map(|t| t.slip_angle));
+    row.extend(r.tires.iter().map(|t| t.lateral_force));
+    row.extend(r.tires.iter().map(|t| t.longitudinal_force));
+    row.extend(r.tires.iter().map(|t| t.normal_load));
+    row.push(r.roll_pitch.0);
+    row.push(r.roll_pitch.1);
+    for o in r.obstacles {
+        row.extend_from_slice(&[o.position.x, o.position.y, o.yaw]);
+    }
+    for i in 0..n_objects {
+        row.push(r.eval.and_then(|e| e.objects.get(i)).map_or(0.0, |o| o.steering_change));
+    }
+    for i in 0..n_objects {
+        row.push(r.eval.and_then(|e| e.objects.get(i)).map_or(0.0, |o| o.task_difficulty));
+    }
+}
+
+/// The longitudinal PI controller of [`super::spec::SpeedControl`].
+struct SpeedHold {
+    target: f64,
+    integral: f64,
+}
+
+impl SpeedHold {
+    fn controls(
+        &mut self,
+        spec: &ResolvedScenario,
+        bicycle: &BicycleParameters,
+        kin: &Kinematics,
+        h: f64,
+        delta: f64,
+    ) -> Controls {
+        if !spec.hold_speed {
+            return Controls {
+                road_wheel_angle: delta,
+                ..Controls::default()
+            };
+        }
+        let c = &spec.speed_control;
+        let u = kin.longitudinal_speed();
+        let e = self.target - u;
+        self.integral = (self.integral + e * h).clamp(-INTEGRAL_LIMIT, INTEGRAL_LIMIT);
+        let m = bicycle.mass;
+        let force = m * (c.proportional_gain * e + c.integral_gain * self.integral)
+            + 0.5 * bicycle.drag_coefficient * u * u
+            + FEED_FORWARD_ROLLING * m * GRAVITY;
+        let torque = force * c.wheel_radius;
+        Controls {
+            road_wheel_angle: delta,
+            drive_torque: torque.max(0.0),
+            brake_torque: (-torque).max(0.0),
+        }
+    }
+}
+
+/// Running maxima of the summary.
+#[derive(Default)]
+struct Maxima {
+    task_difficulty: f64,
+    steering_wheel_angle: f64,
+    steering_wheel_rate: f64,
+    lateral_acceleration: f64,
+    slip_angle: f64,
+}
+
+/// Run a resolved scenario on `plant` (already at the ego's initial state), calling
+/// `progress` with the fraction done.
+///
+/// Row k of the trace is the state at t_k = k·T_s and the steering commanded at t_k for
+/// the step that follows (held: zero-order hold); with `trace_step`, rows between driver
+/// steps repeat the last evaluation's columns. The plant is stepped in chunks of at most
+/// [`COLLISION_STEP`] (it sub-steps inside), with a collision check after each; the run
+/// stops at the first collision, with a last row at its time.
+pub fn run(
+    spec: &ResolvedScenario,
+    plant: &mut dyn Plant,
+    progress: Option<&dyn Fn(f64)>,
+) -> RunResult {
+    let ts = spec.sample_time;
+    let n_driver = ((spec.duration / ts) - 1e-9).ceil().max(1.0) as usize;
+    let rows_per_step = spec
+        .trace_step
+        .map_or(1, |s| (ts / s).round().max(1.0) as usize);
+    let checks_per_step = (ts / COLLISION_STEP).ceil().max(1.0) as usize;
+    let chunks_per_row = checks_per_step.div_ceil(rows_per_step);
+    let chunks = chunks_per_row * rows_per_step;
+    let h = ts / chunks as f64;
+
+    let footprint = plant.footprint();
+    let bicycle = plant.bicycle_parameters();
+    let ratio = bicycle.steering_ratio;
+    let world = CollisionWorld::new(spec, footprint);
+    let columns = Columns::new(spec);
+    let mut trace = Trace::new(columns.names.clone());
+    let mut row = Vec::with_capacity(columns.names.len());
+
+    let ids: Vec<String> = spec
+        .obstacles
+        .iter()
+        .map(|o| o.id.clone())
+        .chain(spec.road_edges.iter().map(|e| e.id.clone()))
+        .collect();
+    let mut min_clearance = vec![f64::INFINITY; ids.len()];
+    let mut distances = Vec::with_capacity(ids.len());
+
+    let kin0 = plant.kinematics();
+    let mut snap = Snapshot {
+        ego: ego_state(&kin0, 0.0, footprint, bicycle),
+        obstacles: spec
+            .obstacles
+            .iter()
+            .map(|o| obstacle_state(&o.id, o.length, o.width, &o.trajectory, 0.0))
+            .collect(),
+        road_edges: spec
+            .road_edges
+            .iter()
+            .map(|e| RoadEdge {
+                id: e.id.clone(),
+                points: e.points.clone(),
+                side: e.side,
+            })
+            .collect(),
+        driver: spec.driver,
+        sample_time: ts,
+        road_edge_method: spec.road_edge_method,
+    };
+
+    let mut hold = SpeedHold {
+        target: spec.speed(),
+        integral: 0.0,
+    };
+    let mut maxima = Maxima::default();
+    let mut delta = spec.open_loop_steering.map_or(0.0, |p| p.angle(0.0));
+    let mut eval: Option<Evaluation> = None;
+    let mut collision: Option<Collision> = None;
+    let mut controls = Controls {
+        road_wheel_angle: delta,
+        ..Controls::default()
+    };
+    let mut t = 0.0;
+
+    'outer: for k in 0..=n_driver {
+        t = k as f64 * ts;
+        let kin = plant.kinematics();
+        update_obstacles(spec, &mut snap.obstacles, t);
+        // The driver acts (closed loop) or the profile is read (open loop).
+        let previous = delta;
+        match &spec.open_loop_steering {
+            None => {
+                snap.ego = ego_state(&kin, delta, footprint, bicycle);
+                let e = snapshot::evaluate(&snap);
+                delta = e
+                    .steering_angle
+                    .clamp(-bicycle.max_road_wheel_angle, bicycle.max_road_wheel_angle);
+                for o in &e.objects {
+                    maxima.task_difficulty = maxima.task_difficulty.max(o.task_difficulty);
+                }
+                if k > 0 {
+                    let rate = (delta - previous).abs() * ratio / ts;
+                    maxima.steering_wheel_rate = maxima.steering_wheel_rate.max(rate);
+                }
+                eval = Some(e);
+            }
+            Some(p) => delta = p.angle(t),
+        }
+        maxima.steering_wheel_angle = maxima.steering_wheel_angle.max(delta.abs() * ratio);
+        controls = hold.controls(spec, &bicycle, &kin, 0.0, delta);
+        let tires = plant.tires();
+        fill_row(
+            &mut row,
+            columns.n_objects,
+            &RowInput {
+                t,
+                kin: &kin,
+                tires: &tires,
+                roll_pitch: plant.roll_pitch(),
+                delta,
+                ratio,
+                eval: eval.as_ref(),
+                controls: &controls,
+                obstacles: &snap.obstacles,
+            },
+        );
+        trace.push_row(&row);
+        if k == n_driver {
+            break;
+        }
+        if let Some(p) = progress
+            && k % 24 == 0
+        {
+            p(k as f64 / n_driver as f64);
+        }
+        let mut applied = delta;
+        for j in 0..chunks {
+            let tj = t + j as f64 * h;
+            let kin = plant.kinematics();
+            if let Some(p) = &spec.open_loop_steering {
+                let next = p.angle(tj);
+                let rate = (next - applied).abs() * ratio / h;
+                maxima.steering_wheel_rate = maxima.steering_wheel_rate.max(rate);
+                applied = next;
+                maxima.steering_wheel_angle = maxima.steering_wheel_angle.max(applied.abs() * ratio);
+            }
+            controls = hold.controls(spec, &bicycle, &kin, h, applied);
+            plant.step(&controls, h);
+            let t_after = t + (j + 1) as f64 * h;
+            let kin = plant.kinematics();
+            let tires = plant.tires();
+            maxima.lateral_acceleration = maxima
+                .lateral_acceleration
+                .max(kin.lateral_acceleration().abs());
+            for tire in &tires {
+                maxima.slip_angle = maxima.slip_angle.max(tire.slip_angle.abs());
+            }
+            update_obstacles(spec, &mut snap.obstacles, t_after);
+            let ego_pose = Pose::new(vector(kin.position), kin.yaw);
+            world.distances(&ego_pose, &snap.obstacles, &mut distances);
+            for (m, d) in min_clearance.iter_mut().zip(&distances) {
+                *m = m.min(*d);
+            }
+            let hit = distances.iter().position(|d| *d <= 0.0);
+            let row_due = (j + 1) % chunks_per_row == 0 && j + 1 < chunks;
+            if hit.is_some() || row_due {
+                fill_row(
+                    &mut row,
+                    columns.n_objects,
+                    &RowInput {
+                        t: t_after,
+                        kin: &kin,
+                        tires: &tires,
+                        roll_pitch: plant.roll_pitch(),
+                        delta: applied,
+                        ratio,
+                        eval: eval.as_ref(),
+                        controls: &controls,
+                        obstacles: &snap.obstacles,
+                    },
+                );
+                trace.push_row(&row);
+            }
+            if let Some(i) = hit {
+                t = t_after;
+                collision = Some(Collision {
+                    time: t_after,
+                    object: ids[i].clone(),
+                });
+                break 'outer;
+            }
+        }
+    }
+    let _ = controls;
+    if let Some(p) = progress {
+        p(1.0);
+    }
+    RunResult {
+        summary: Summary {
+            collided: collision.is_some(),
+            collision,
+            min_clearance: ids.into_iter().zip(min_clearance).collect::<BTreeMap<_, _>>(),
+            max_task_difficulty: maxima.task_difficulty,
+            max_steering_wheel_angle: maxima.steering_wheel_angle,
+            max_steering_wheel_rate: maxima.steering_wheel_rate,
+            max_lateral_acceleration: maxima.lateral_acceleration,
+            max_slip_angle: maxima.slip_angle,
+            final_time: t,
+            ego_length: footprint.0,
+            ego_width: footprint.1,
+            model_version: MODEL_VERSION.to_string(),
+            scenario: spec.clone(),
+        },
+        trace,
+    }
+}
+
+fn ego_state(
+    kin: &Kinematics,
+    delta: f64,
+    footprint: (f64, f64),
+    vehicle: BicycleParameters,
+) -> EgoState {
+    EgoState {
+        position: kin.position,
+        yaw: kin.yaw,
+        velocity: kin.velocity,
+        acceleration: Some(kin.acceleration),
+        yaw_rate: kin.yaw_rate,
+        yaw_acceleration: Some(kin.yaw_acceleration),
+        steering_angle: delta,
+        length: footprint.0,
+        width: footprint.1,
+        vehicle,
+    }
+}
+
+fn obstacle_state(
+    id: &str,
+    length: f64,
+    width: f64,
+    trajectory: &super::trajectory::Trajectory,
+    t: f64,
+) -> ObstacleState {
+    let m = trajectory.state(t);
+    ObstacleState {
+        id: id.to_string(),
+        position: m.position,
+        yaw: m.yaw,
+        velocity: m.velocity,
+        acceleration: m.acceleration,
+        yaw_rate: m.yaw_rate,
+        yaw_acceleration: m.yaw_acceleration,
+        length,
+        width,
+    }
+}
+
+/// Move the snapshot's obstacles to time `t` in place (no allocation).
+fn update_obstacles(spec: &ResolvedScenario, obstacles: &mut [ObstacleState], t: f64) {
+    for (o, s) in obstacles.iter_mut().zip(&spec.obstacles) {
+        let m = s.trajectory.state(t);
+        o.position = m.position;
+        o.yaw = m.yaw;
+        o.velocity = m.velocity;
+        o.acceleration = m.acceleration;
+        o.yaw_rate = m.yaw_rate;
+        o.yaw_acceleration = m.yaw_acceleration;
+    }
+}
