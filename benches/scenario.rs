@@ -25,8 +25,15 @@ fn table1_scan(c: &mut Criterion) {
     g.sample_size(10);
     g.bench_function("table1_full_scan", |b| {
         b.iter(|| {
-            table1::table1(&TightGap::default(), &Settings::default(), 20.0, 250.0, 1.0, None)
-                .expect("table 1 runs")
+            table1::table1(
+                &TightGap::default(),
+                &Settings::default(),
+                20.0,
+                250.0,
+                1.0,
+                None,
+            )
+            .expect("table 1 runs")
         })
     });
     g.finish();

@@ -227,32 +227,55 @@ pub fn list_text(format: Format) -> anyhow::Result<String> {
     for b in list {
         out.push_str(&format!("{}\n  {}\n", b.name, b.doc));
         for p in b.parameters {
-            out.push_str(&format!("    {:<22} = {:<14} {}\n", p.name, p.default.to_string(), p.doc));
+            out.push_str(&format!(
+                "    {:<22} = {:<14} {}\n",
+                p.name,
+                p.default.to_string(),
+                p.doc
+            ));
         }
     }
     Ok(out)
 }
 
 fn table1_command(format: Format, min: f64, max: f64, step: f64) -> anyhow::Result<()> {
-    let n = table1::speed_grid(min, max, step).len() * table1::TABLE1_GAPS.len() * table1::TABLE1_DX.len();
+    let n = table1::speed_grid(min, max, step).len()
+        * table1::TABLE1_GAPS.len()
+        * table1::TABLE1_DX.len();
     let bar = if std::io::stderr().is_terminal() {
         indicatif::ProgressBar::new(n as u64)
     } else {
         indicatif::ProgressBar::hidden()
     };
     let tick = || bar.inc(1);
-    let table = table1::table1(&TightGap::default(), &Settings::default(), min, max, step, Some(&tick))
-        .map_err(BadSpec)?;
+    let table = table1::table1(
+        &TightGap::default(),
+        &Settings::default(),
+        min,
+        max,
+        step,
+        Some(&tick),
+    )
+    .map_err(BadSpec)?;
     bar.finish_and_clear();
     match format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&table)?),
         Format::Text => {
-            println!("Table 1: max speed (km/h) before the first collision, ours/paper [windows above]");
+            println!(
+                "Table 1: max speed (km/h) before the first collision, ours/paper [windows above]"
+            );
             for c in &table.cells {
-                let ours = c.max_speed_kmh.map_or("-".to_string(), |v| format!("{v:.0}"));
-                let ratio = c.max_speed_kmh.map_or(String::new(), |v| format!(" ({:.2})", v / c.paper_kmh));
-                let windows: Vec<String> =
-                    c.windows_kmh.iter().map(|[a, b]| format!("{a:.0}-{b:.0}")).collect();
+                let ours = c
+                    .max_speed_kmh
+                    .map_or("-".to_string(), |v| format!("{v:.0}"));
+                let ratio = c
+                    .max_speed_kmh
+                    .map_or(String::new(), |v| format!(" ({:.2})", v / c.paper_kmh));
+                let windows: Vec<String> = c
+                    .windows_kmh
+                    .iter()
+                    .map(|[a, b]| format!("{a:.0}-{b:.0}"))
+                    .collect();
                 println!(
                     "gap {:.1} m, dx {:>2.0} m: {:>4}/{:.0}{}{}",
                     c.gap,
@@ -260,7 +283,11 @@ fn table1_command(format: Format, min: f64, max: f64, step: f64) -> anyhow::Resu
                     ours,
                     c.paper_kmh,
                     ratio,
-                    if windows.is_empty() { String::new() } else { format!(" [{}]", windows.join(", ")) }
+                    if windows.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" [{}]", windows.join(", "))
+                    }
                 );
             }
         }
@@ -309,12 +336,20 @@ pub fn sweep(text: &str, vary: &[String], max_speed: Option<&str>) -> anyhow::Re
                 let mut plant = build_plant(&resolved).map_err(BadSpec)?;
                 let r = run_scenario(&resolved, plant.as_mut(), None);
                 let s = r.summary;
-                let clearance = s.min_clearance.values().copied().fold(f64::INFINITY, f64::min);
+                let clearance = s
+                    .min_clearance
+                    .values()
+                    .copied()
+                    .fold(f64::INFINITY, f64::min);
                 row.insert("collided".into(), json!(s.collided));
                 row.insert("collision".into(), json!(s.collision));
                 row.insert(
                     "min_clearance".into(),
-                    json!(if clearance.is_finite() { Some(clearance) } else { None }),
+                    json!(if clearance.is_finite() {
+                        Some(clearance)
+                    } else {
+                        None
+                    }),
                 );
                 row.insert("max_task_difficulty".into(), json!(s.max_task_difficulty));
                 row.insert(

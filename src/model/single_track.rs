@@ -221,7 +221,9 @@ impl SingleTrack {
         let d_full = p.friction_coefficient * fz;
         // Friction ellipse: what longitudinal force uses is not available laterally; keep
         // at least 10% so the axle never loses all its lateral grip numerically.
-        let d = (d_full * d_full - fx * fx).max(0.01 * d_full * d_full).sqrt();
+        let d = (d_full * d_full - fx * fx)
+            .max(0.01 * d_full * d_full)
+            .sqrt();
         let shape = p.shape_factor;
         // Slope at α = 0 is B·C·D = c.
         let b = c / (shape * d);
@@ -245,8 +247,14 @@ impl SingleTrack {
         let brake_sign = (u / 0.1).clamp(-1.0, 1.0);
         let fx_f = -brake * p.brake_front_share * brake_sign;
         let fx_r = drive - brake * (1.0 - p.brake_front_share) * brake_sign;
-        let fx_f = fx_f.clamp(-p.friction_coefficient * fz_f, p.friction_coefficient * fz_f);
-        let fx_r = fx_r.clamp(-p.friction_coefficient * fz_r, p.friction_coefficient * fz_r);
+        let fx_f = fx_f.clamp(
+            -p.friction_coefficient * fz_f,
+            p.friction_coefficient * fz_f,
+        );
+        let fx_r = fx_r.clamp(
+            -p.friction_coefficient * fz_r,
+            p.friction_coefficient * fz_r,
+        );
         AxleForces {
             alpha_f,
             alpha_r,

@@ -5,9 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::types::{
-    BicycleParameters, DriverParameters, ObjectKind, RoadEdgeMethod, Side, Vec2,
-};
+use super::types::{BicycleParameters, DriverParameters, ObjectKind, RoadEdgeMethod, Side, Vec2};
 
 /// The ego vehicle at the instant of the snapshot. `position` is the centre of mass and the
 /// centre of the rectangle.

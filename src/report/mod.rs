@@ -129,7 +129,11 @@ pub fn trajectory_svg(result: &RunResult) -> String {
     let caption = format!(
         "{}: trajectory{}{}",
         scenario.name,
-        if exaggerated { " (lateral scale exaggerated)" } else { "" },
+        if exaggerated {
+            " (lateral scale exaggerated)"
+        } else {
+            ""
+        },
         match &s.collision {
             Some(c) => format!(", collision with {} at {:.2} s", c.object, c.time),
             None => ", no collision".to_string(),
@@ -139,7 +143,9 @@ pub fn trajectory_svg(result: &RunResult) -> String {
     let snapshot_rows: Vec<usize> = if n == 0 {
         Vec::new()
     } else {
-        let mut v: Vec<usize> = (0..SNAPSHOTS).map(|i| i * (n - 1) / (SNAPSHOTS - 1)).collect();
+        let mut v: Vec<usize> = (0..SNAPSHOTS)
+            .map(|i| i * (n - 1) / (SNAPSHOTS - 1))
+            .collect();
         v.dedup();
         v
     };
@@ -178,7 +184,10 @@ pub fn trajectory_svg(result: &RunResult) -> String {
         let ego_style = BLUE.mix(0.45).filled();
         chart
             .draw_series(snapshot_rows.iter().map(|&i| {
-                Polygon::new(corners(x[i], y[i], yaw[i], s.ego_length, s.ego_width), ego_style)
+                Polygon::new(
+                    corners(x[i], y[i], yaw[i], s.ego_length, s.ego_width),
+                    ego_style,
+                )
             }))
             .map_err(err)?;
         let palette = [RED, MAGENTA, GREEN, CYAN, RGBColor(200, 120, 0)];
@@ -224,10 +233,7 @@ fn series_svg(result: &RunResult, title: &str, panels: &[Panel<'_>]) -> String {
         let areas = root.split_evenly((panels.len(), 1));
         for (area, (name, ylabel, series)) in areas.iter().zip(panels) {
             let values = series.iter().flat_map(|(c, _, _, scale)| {
-                tr.column(c)
-                    .unwrap_or(&[])
-                    .iter()
-                    .map(move |v| v * scale)
+                tr.column(c).unwrap_or(&[]).iter().map(move |v| v * scale)
             });
             let (y_lo, y_hi) = padded(values.chain([0.0]), 0.08);
             let mut chart = ChartBuilder::on(area)
@@ -244,7 +250,9 @@ fn series_svg(result: &RunResult, title: &str, panels: &[Panel<'_>]) -> String {
                 .draw()
                 .map_err(err)?;
             for (col, legend, color, scale) in series {
-                let Some(values) = tr.column(col) else { continue };
+                let Some(values) = tr.column(col) else {
+                    continue;
+                };
                 let color = *color;
                 chart
                     .draw_series(LineSeries::new(
@@ -291,7 +299,12 @@ pub fn steering_svg(result: &RunResult) -> String {
             (
                 "steering-wheel angle",
                 "angle (deg)",
-                vec![("steering_wheel_angle".into(), "steering-wheel angle".into(), BLUE, deg)],
+                vec![(
+                    "steering_wheel_angle".into(),
+                    "steering-wheel angle".into(),
+                    BLUE,
+                    deg,
+                )],
             ),
             (
                 "steering-wheel angle change per driver step",
@@ -314,7 +327,12 @@ pub fn task_difficulty_svg(result: &RunResult) -> String {
     let side = |s: &str| {
         vec![
             (format!("demand_{s}"), "demand D".to_string(), RED, 1.0),
-            (format!("capability_{s}"), "capability C".to_string(), BLUE, 1.0),
+            (
+                format!("capability_{s}"),
+                "capability C".to_string(),
+                BLUE,
+                1.0,
+            ),
             (
                 format!("task_difficulty_{s}"),
                 "task difficulty TD".to_string(),

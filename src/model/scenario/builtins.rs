@@ -97,7 +97,9 @@ impl Builtin {
                 ("obstacle_width", p.obstacle_width),
                 ("ego_width", p.ego_width),
             ],
-            Builtin::MultiObstacle(p) => vec![("speed_kmh", p.speed_kmh), ("ego_length", p.ego_length)],
+            Builtin::MultiObstacle(p) => {
+                vec![("speed_kmh", p.speed_kmh), ("ego_length", p.ego_length)]
+            }
             Builtin::NinetyDegreeTurn(p) => vec![
                 ("speed_kmh", p.speed_kmh),
                 ("straight_length", p.straight_length),
@@ -116,7 +118,10 @@ impl Builtin {
         match self {
             Builtin::TightGap(p) => {
                 if !(p.sigmoid_threshold > 0.0 && p.sigmoid_threshold < 0.5) {
-                    out.push(FieldError::new("/sigmoid_threshold", "must be within (0, 0.5)"));
+                    out.push(FieldError::new(
+                        "/sigmoid_threshold",
+                        "must be within (0, 0.5)",
+                    ));
                 }
                 for (n, v) in [
                     ("edge_offset", p.edge_offset),
@@ -147,7 +152,10 @@ impl Builtin {
                     out.push(FieldError::new("/start_time", "times must be non-negative"));
                 }
                 if !(p.road_wheel_angle_deg.abs() <= 35.0) {
-                    out.push(FieldError::new("/road_wheel_angle_deg", "within ±35 degrees"));
+                    out.push(FieldError::new(
+                        "/road_wheel_angle_deg",
+                        "within ±35 degrees",
+                    ));
                 }
             }
             Builtin::MultiObstacle(_) => {}
@@ -444,7 +452,10 @@ impl NinetyDegreeTurn {
         let n = (90.0 / self.arc_step_deg).ceil().max(1.0) as usize;
         for i in 0..=n {
             let phi = std::f64::consts::FRAC_PI_2 * i as f64 / n as f64;
-            pts.push(Vec2::new(c.x + radius * phi.sin(), c.y - radius * phi.cos()));
+            pts.push(Vec2::new(
+                c.x + radius * phi.sin(),
+                c.y - radius * phi.cos(),
+            ));
         }
         pts.push(Vec2::new(c.x + radius, c.y + self.exit_length));
         pts
@@ -556,31 +567,111 @@ pub struct BuiltinInfo {
 
 /// Parameter docs, by built-in and field; the defaults come from the `Default` impls.
 const PARAM_DOCS: &[(&str, &str, &str)] = &[
-    ("tight_gap", "gap", "gap left beside the ego pressed against the edge, m"),
-    ("tight_gap", "dx", "distance over which the sigmoid goes from threshold to 1 - threshold, m"),
-    ("tight_gap", "speed_kmh", "speed of the ego and of the obstacle, km/h"),
-    ("tight_gap", "edge_offset", "road edge distance from the ego's left side, m"),
-    ("tight_gap", "lateral_separation", "initial centre-to-centre lateral distance to the obstacle, m"),
-    ("tight_gap", "longitudinal_offset", "initial distance of the obstacle's centre ahead of the ego's, m"),
-    ("tight_gap", "sigmoid_threshold", "fraction of the lateral motion at the start (and left at the end) of dx"),
-    ("tight_gap", "lead_in", "time from the start until the sigmoid reaches the threshold, s"),
-    ("tight_gap", "settle_time", "time the run continues after the lateral motion ends, s"),
+    (
+        "tight_gap",
+        "gap",
+        "gap left beside the ego pressed against the edge, m",
+    ),
+    (
+        "tight_gap",
+        "dx",
+        "distance over which the sigmoid goes from threshold to 1 - threshold, m",
+    ),
+    (
+        "tight_gap",
+        "speed_kmh",
+        "speed of the ego and of the obstacle, km/h",
+    ),
+    (
+        "tight_gap",
+        "edge_offset",
+        "road edge distance from the ego's left side, m",
+    ),
+    (
+        "tight_gap",
+        "lateral_separation",
+        "initial centre-to-centre lateral distance to the obstacle, m",
+    ),
+    (
+        "tight_gap",
+        "longitudinal_offset",
+        "initial distance of the obstacle's centre ahead of the ego's, m",
+    ),
+    (
+        "tight_gap",
+        "sigmoid_threshold",
+        "fraction of the lateral motion at the start (and left at the end) of dx",
+    ),
+    (
+        "tight_gap",
+        "lead_in",
+        "time from the start until the sigmoid reaches the threshold, s",
+    ),
+    (
+        "tight_gap",
+        "settle_time",
+        "time the run continues after the lateral motion ends, s",
+    ),
     ("tight_gap", "obstacle_length", "obstacle length, m"),
     ("tight_gap", "obstacle_width", "obstacle width, m"),
-    ("tight_gap", "ego_width", "ego width used to place the edge and the obstacle, m"),
+    (
+        "tight_gap",
+        "ego_width",
+        "ego width used to place the edge and the obstacle, m",
+    ),
     ("multi_obstacle", "speed_kmh", "ego speed, km/h"),
-    ("multi_obstacle", "x_v", "reading of Table 2's x_V: rear_bumper (feasible) or centre"),
-    ("multi_obstacle", "ego_length", "ego length for the rear-bumper reading, m"),
+    (
+        "multi_obstacle",
+        "x_v",
+        "reading of Table 2's x_V: rear_bumper (feasible) or centre",
+    ),
+    (
+        "multi_obstacle",
+        "ego_length",
+        "ego length for the rear-bumper reading, m",
+    ),
     ("ninety_degree_turn", "speed_kmh", "ego speed, km/h"),
-    ("ninety_degree_turn", "straight_length", "straight before the turn, m"),
-    ("ninety_degree_turn", "inner_radius", "inner (left) edge radius, m"),
-    ("ninety_degree_turn", "outer_radius", "outer (right) edge radius, m"),
-    ("ninety_degree_turn", "exit_length", "straight after the turn, m"),
-    ("ninety_degree_turn", "lead_length", "edges start this far behind the ego, m"),
-    ("ninety_degree_turn", "arc_step_deg", "angular sampling of the arcs, degrees"),
-    ("ninety_degree_turn", "exit_run", "distance driven after the turn by the default duration, m"),
+    (
+        "ninety_degree_turn",
+        "straight_length",
+        "straight before the turn, m",
+    ),
+    (
+        "ninety_degree_turn",
+        "inner_radius",
+        "inner (left) edge radius, m",
+    ),
+    (
+        "ninety_degree_turn",
+        "outer_radius",
+        "outer (right) edge radius, m",
+    ),
+    (
+        "ninety_degree_turn",
+        "exit_length",
+        "straight after the turn, m",
+    ),
+    (
+        "ninety_degree_turn",
+        "lead_length",
+        "edges start this far behind the ego, m",
+    ),
+    (
+        "ninety_degree_turn",
+        "arc_step_deg",
+        "angular sampling of the arcs, degrees",
+    ),
+    (
+        "ninety_degree_turn",
+        "exit_run",
+        "distance driven after the turn by the default duration, m",
+    ),
     ("step_steer", "speed_kmh", "initial speed, km/h"),
-    ("step_steer", "road_wheel_angle_deg", "final road-wheel angle, degrees (positive: left)"),
+    (
+        "step_steer",
+        "road_wheel_angle_deg",
+        "final road-wheel angle, degrees (positive: left)",
+    ),
     ("step_steer", "start_time", "time the ramp starts, s"),
     ("step_steer", "ramp_time", "duration of the ramp, s"),
 ];

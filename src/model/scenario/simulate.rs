@@ -32,7 +32,12 @@ pub fn build_plant(spec: &ResolvedScenario) -> Result<Box<dyn Plant>, ScenarioEr
     match spec.plant {
         PlantKind::SingleTrack => {
             let p = single_track_parameters(&spec.vehicle).map_err(ScenarioError::Invalid)?;
-            Ok(Box::new(SingleTrack::new(p, e.position, e.yaw, spec.speed())))
+            Ok(Box::new(SingleTrack::new(
+                p,
+                e.position,
+                e.yaw,
+                spec.speed(),
+            )))
         }
         PlantKind::FourteenDof => Err(ScenarioError::PlantUnavailable(
             PlantKind::FourteenDof.name().to_string(),
@@ -123,7 +128,12 @@ const BASE_COLUMNS: [&str; 20] = [
 impl Columns {
     fn new(spec: &ResolvedScenario) -> Self {
         let mut names: Vec<String> = BASE_COLUMNS.iter().map(|s| s.to_string()).collect();
-        for q in ["slip_angle", "lateral_force", "longitudinal_force", "normal_load"] {
+        for q in [
+            "slip_angle",
+            "lateral_force",
+            "longitudinal_force",
+            "normal_load",
+        ] {
             for t in TIRE_NAMES {
                 names.push(format!("{q}_{t}"));
             }
@@ -213,10 +223,18 @@ fn fill_row(row: &mut Vec<f64>, n_objects: usize, r: &RowInput<'_>) {
         row.extend_from_slice(&[o.position.x, o.position.y, o.yaw]);
     }
     for i in 0..n_objects {
-        row.push(r.eval.and_then(|e| e.objects.get(i)).map_or(0.0, |o| o.steering_change));
+        row.push(
+            r.eval
+                .and_then(|e| e.objects.get(i))
+                .map_or(0.0, |o| o.steering_change),
+        );
     }
     for i in 0..n_objects {
-        row.push(r.eval.and_then(|e| e.objects.get(i)).map_or(0.0, |o| o.task_difficulty));
+        row.push(
+            r.eval
+                .and_then(|e| e.objects.get(i))
+                .map_or(0.0, |o| o.task_difficulty),
+        );
     }
 }
 
@@ -404,7 +422,8 @@ pub fn run(
                 let rate = (next - applied).abs() * ratio / h;
                 maxima.steering_wheel_rate = maxima.steering_wheel_rate.max(rate);
                 applied = next;
-                maxima.steering_wheel_angle = maxima.steering_wheel_angle.max(applied.abs() * ratio);
+                maxima.steering_wheel_angle =
+                    maxima.steering_wheel_angle.max(applied.abs() * ratio);
             }
             controls = hold.controls(spec, &bicycle, &kin, h, applied);
             plant.step(&controls, h);
@@ -461,7 +480,10 @@ pub fn run(
         summary: Summary {
             collided: collision.is_some(),
             collision,
-            min_clearance: ids.into_iter().zip(min_clearance).collect::<BTreeMap<_, _>>(),
+            min_clearance: ids
+                .into_iter()
+                .zip(min_clearance)
+                .collect::<BTreeMap<_, _>>(),
             max_task_difficulty: maxima.task_difficulty,
             max_steering_wheel_angle: maxima.steering_wheel_angle,
             max_steering_wheel_rate: maxima.steering_wheel_rate,

@@ -275,6 +275,7 @@ pub struct ObstacleSpec {
     /// Width, m.
     pub width: f64,
     /// Motion of the centre.
+    #[serde(with = "crate::model::scenario::trajectory::tagged")]
     pub trajectory: Trajectory,
 }
 
@@ -350,6 +351,15 @@ pub struct ScenarioSpec {
     pub settings: Settings,
 }
 
+/// Separates a nested pointer from its message in errors raised inside a `Deserialize`
+/// impl (where serde's own path ends); [`from_value_at`] splices it back.
+const POINTER_MARK: char = '\u{1f}';
+
+/// An error message carrying a pointer relative to the value being deserialised.
+pub(crate) fn marked_error(pointer: &str, message: &str) -> String {
+    format!("{POINTER_MARK}{pointer}{POINTER_MARK}{message}")
+}
+
 /// Deserialize `value` into `T`, turning the error into a [`FieldError`] whose pointer is
 /// `prefix` + the path serde reached.
 pub(crate) fn from_value_at<T: DeserializeOwned>(
@@ -370,7 +380,13 @@ pub(crate) fn from_value_at<T: DeserializeOwned>(
             }
         }
         let message = e.inner().to_string();
-        // serde_json appends " at line L column C" only when parsing text; keep the message.
+        // A nested Deserialize impl marks its own path: splice it on.
+        if let Some(rest) = message.strip_prefix(POINTER_MARK)
+            && let Some((inner, msg)) = rest.split_once(POINTER_MARK)
+        {
+            pointer.push_str(inner);
+            return FieldError::new(pointer, msg);
+        }
         FieldError::new(pointer, message)
     })
 }
@@ -677,7 +693,10 @@ fn scene_problems(scene: &CustomScene) -> Vec<FieldError> {
     if !(e.speed_kmh.is_finite() && e.speed_kmh > 0.0 && e.speed_kmh <= MAX_SPEED_KMH) {
         out.push(FieldError::new(
             "/ego/speed_kmh",
-            format!("must be within (0, {MAX_SPEED_KMH}] km/h, got {}", e.speed_kmh),
+            format!(
+                "must be within (0, {MAX_SPEED_KMH}] km/h, got {}",
+                e.speed_kmh
+            ),
         ));
     }
     if !(e.position.x.is_finite() && e.position.y.is_finite()) {
@@ -689,7 +708,10 @@ fn scene_problems(scene: &CustomScene) -> Vec<FieldError> {
     if scene.obstacles.len() > MAX_OBSTACLES {
         out.push(FieldError::new(
             "/obstacles",
-            format!("at most {MAX_OBSTACLES} obstacles, got {}", scene.obstacles.len()),
+            format!(
+                "at most {MAX_OBSTACLES} obstacles, got {}",
+                scene.obstacles.len()
+            ),
         ));
     }
     let mut ids = std::collections::HashSet::new();
@@ -708,7 +730,10 @@ fn scene_problems(scene: &CustomScene) -> Vec<FieldError> {
         }
         let id = o.id.clone().unwrap_or_else(|| format!("obstacle_{i}"));
         if !ids.insert(id.clone()) {
-            out.push(FieldError::new(format!("{at}/id"), format!("duplicate id {id:?}")));
+            out.push(FieldError::new(
+                format!("{at}/id"),
+                format!("duplicate id {id:?}"),
+            ));
         }
     }
     for (i, edge) in scene.road_edges.iter().enumerate() {
@@ -725,11 +750,17 @@ fn scene_problems(scene: &CustomScene) -> Vec<FieldError> {
             .iter()
             .position(|p| !(p.x.is_finite() && p.y.is_finite()))
         {
-            out.push(FieldError::new(format!("{at}/points/{j}"), "must be finite"));
+            out.push(FieldError::new(
+                format!("{at}/points/{j}"),
+                "must be finite",
+            ));
         }
         let id = edge.id.clone().unwrap_or_else(|| format!("edge_{i}"));
         if !ids.insert(id.clone()) {
-            out.push(FieldError::new(format!("{at}/id"), format!("duplicate id {id:?}")));
+            out.push(FieldError::new(
+                format!("{at}/id"),
+                format!("duplicate id {id:?}"),
+            ));
         }
     }
     if let Some(SteeringProfile::Step {
@@ -777,6 +808,7 @@ pub struct ResolvedObstacle {
     /// Width, m.
     pub width: f64,
     /// Motion of the centre.
+    #[serde(with = "crate::model::scenario::trajectory::tagged")]
     pub trajectory: Trajectory,
 }
 

@@ -5,8 +5,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::builtins::{Builtin, TightGap};
-use super::spec::{ResolvedScenario, ScenarioError, ScenarioSpec, Scene, Settings};
 use super::simulate::simulate;
+use super::spec::{ResolvedScenario, ScenarioError, ScenarioSpec, Scene, Settings};
 
 /// The paper's gaps, m (rows of Table 1).
 pub const TABLE1_GAPS: [f64; 4] = [0.2, 0.4, 0.6, 0.9];

@@ -24,8 +24,12 @@ fn sig_derivatives(t: f64, a: f64, b: f64) -> [f64; 4] {
 }
 
 /// How an obstacle moves. Positions are the rectangle's centre, world frame.
+///
+/// In a spec it is written internally tagged, `{"type": "sigmoid", ...}`, through
+/// [`tagged`]; the derives here are the externally tagged form used underneath, which keeps
+/// the path of an error inside a variant.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum Trajectory {
     /// p(t) = position + velocity·t.
     ConstantVelocity {
@@ -67,6 +71,61 @@ pub enum Trajectory {
     },
 }
 
+/// Serde adapters writing a [`Trajectory`] as `{"type": variant, ...fields}`; use with
+/// `#[serde(with = "tagged")]`. Errors inside keep their JSON pointer.
+pub mod tagged {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    use serde_json::{Map, Value};
+
+    use super::Trajectory;
+    use crate::model::scenario::spec::{from_value_at, marked_error};
+
+    /// Write `{"type": variant, ...}`.
+    pub fn serialize<S: Serializer>(t: &Trajectory, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::Error;
+        let v = serde_json::to_value(t).map_err(S::Error::custom)?;
+        let Value::Object(outer) = v else {
+            return Err(S::Error::custom("trajectory is not an object"));
+        };
+        let mut out = Map::new();
+        for (name, inner) in outer {
+            out.insert("type".into(), Value::String(name));
+            if let Value::Object(fields) = inner {
+                out.extend(fields);
+            }
+        }
+        Value::Object(out).serialize(s)
+    }
+
+    /// Read `{"type": variant, ...}`.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Trajectory, D::Error> {
+        use serde::de::Error;
+        let v = Value::deserialize(d)?;
+        let Value::Object(mut m) = v else {
+            return Err(D::Error::custom("a trajectory must be an object"));
+        };
+        let name = match m.remove("type") {
+            Some(Value::String(n)) => n,
+            _ => {
+                return Err(D::Error::custom(marked_error(
+                    "/type",
+                    "missing: constant_velocity, sigmoid or waypoints",
+                )));
+            }
+        };
+        let mut ext = Map::new();
+        ext.insert(name, Value::Object(m));
+        from_value_at::<Trajectory>(Value::Object(ext), "").map_err(|e| {
+            let pointer = if e.pointer.is_empty() {
+                "/type"
+            } else {
+                &e.pointer
+            };
+            D::Error::custom(marked_error(pointer, &e.message))
+        })
+    }
+}
+
 fn zero_vec() -> Vec2 {
     Vec2::zeros()
 }
@@ -104,7 +163,12 @@ impl Trajectory {
         match self {
             Trajectory::ConstantVelocity {
                 position, velocity, ..
-            } => [position + velocity * t, *velocity, Vec2::zeros(), Vec2::zeros()],
+            } => [
+                position + velocity * t,
+                *velocity,
+                Vec2::zeros(),
+                Vec2::zeros(),
+            ],
             Trajectory::Sigmoid {
                 start,
                 velocity,
@@ -185,8 +249,11 @@ impl Trajectory {
                 midpoint,
                 ..
             } => {
-                for (name, v) in [("start", start), ("velocity", velocity), ("amplitude", amplitude)]
-                {
+                for (name, v) in [
+                    ("start", start),
+                    ("velocity", velocity),
+                    ("amplitude", amplitude),
+                ] {
                     if !finite(v) {
                         out.push((format!("/{name}"), "must be finite".into()));
                     }
@@ -228,7 +295,12 @@ fn hermite(points: &[Waypoint], t: f64) -> [Vec2; 4] {
         return [Vec2::zeros(); 4];
     }
     if n == 1 {
-        return [points[0].position, Vec2::zeros(), Vec2::zeros(), Vec2::zeros()];
+        return [
+            points[0].position,
+            Vec2::zeros(),
+            Vec2::zeros(),
+            Vec2::zeros(),
+        ];
     }
     let tangent = |i: usize| -> Vec2 {
         let (a, b) = if i == 0 {
@@ -242,7 +314,12 @@ fn hermite(points: &[Waypoint], t: f64) -> [Vec2; 4] {
     };
     if t <= points[0].t {
         let v = tangent(0);
-        return [points[0].position + v * (t - points[0].t), v, Vec2::zeros(), Vec2::zeros()];
+        return [
+            points[0].position + v * (t - points[0].t),
+            v,
+            Vec2::zeros(),
+            Vec2::zeros(),
+        ];
     }
     if t >= points[n - 1].t {
         let v = tangent(n - 1);
@@ -253,7 +330,10 @@ fn hermite(points: &[Waypoint], t: f64) -> [Vec2; 4] {
             Vec2::zeros(),
         ];
     }
-    let i = points.partition_point(|w| w.t <= t).saturating_sub(1).min(n - 2);
+    let i = points
+        .partition_point(|w| w.t <= t)
+        .saturating_sub(1)
+        .min(n - 2);
     let (p0, p1) = (points[i].position, points[i + 1].position);
     let h = points[i + 1].t - points[i].t;
     let (m0, m1) = (tangent(i) * h, tangent(i + 1) * h);
@@ -264,10 +344,14 @@ fn hermite(points: &[Waypoint], t: f64) -> [Vec2; 4] {
         + m0 * (s3 - 2.0 * s2 + s)
         + p1 * (-2.0 * s3 + 3.0 * s2)
         + m1 * (s3 - s2);
-    let d1 = p0 * (6.0 * s2 - 6.0 * s) + m0 * (3.0 * s2 - 4.0 * s + 1.0)
+    let d1 = p0 * (6.0 * s2 - 6.0 * s)
+        + m0 * (3.0 * s2 - 4.0 * s + 1.0)
         + p1 * (-6.0 * s2 + 6.0 * s)
         + m1 * (3.0 * s2 - 2.0 * s);
-    let d2 = p0 * (12.0 * s - 6.0) + m0 * (6.0 * s - 4.0) + p1 * (-12.0 * s + 6.0) + m1 * (6.0 * s - 2.0);
+    let d2 = p0 * (12.0 * s - 6.0)
+        + m0 * (6.0 * s - 4.0)
+        + p1 * (-12.0 * s + 6.0)
+        + m1 * (6.0 * s - 2.0);
     let d3 = p0 * 12.0 + m0 * 6.0 - p1 * 12.0 + m1 * 6.0;
     [pos, d1 / h, d2 / (h * h), d3 / (h * h * h)]
 }
@@ -283,7 +367,11 @@ mod tests {
         let da = (c.velocity - a.velocity) / (2.0 * h);
         let dr = (c.yaw - a.yaw) / (2.0 * h);
         let drr = (c.yaw_rate - a.yaw_rate) / (2.0 * h);
-        assert!((dv - b.velocity).norm() < 1e-6 * (1.0 + b.velocity.norm()), "{dv} {}", b.velocity);
+        assert!(
+            (dv - b.velocity).norm() < 1e-6 * (1.0 + b.velocity.norm()),
+            "{dv} {}",
+            b.velocity
+        );
         assert!((da - b.acceleration).norm() < 1e-5 * (1.0 + b.acceleration.norm()));
         assert!((dr - b.yaw_rate).abs() < 1e-6 * (1.0 + b.yaw_rate.abs()));
         assert!((drr - b.yaw_acceleration).abs() < 1e-4 * (1.0 + b.yaw_acceleration.abs()));
@@ -308,10 +396,22 @@ mod tests {
     fn waypoint_derivatives_match_finite_differences_inside_segments() {
         let tr = Trajectory::Waypoints {
             points: vec![
-                Waypoint { t: 0.0, position: Vec2::new(0.0, 0.0) },
-                Waypoint { t: 1.0, position: Vec2::new(10.0, 1.0) },
-                Waypoint { t: 2.5, position: Vec2::new(25.0, -1.0) },
-                Waypoint { t: 4.0, position: Vec2::new(40.0, 0.0) },
+                Waypoint {
+                    t: 0.0,
+                    position: Vec2::new(0.0, 0.0),
+                },
+                Waypoint {
+                    t: 1.0,
+                    position: Vec2::new(10.0, 1.0),
+                },
+                Waypoint {
+                    t: 2.5,
+                    position: Vec2::new(25.0, -1.0),
+                },
+                Waypoint {
+                    t: 4.0,
+                    position: Vec2::new(40.0, 0.0),
+                },
             ],
             yaw: None,
         };
