@@ -50,7 +50,10 @@ fn padded(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
     if !lo.is_finite() {
         return (-1.0, 1.0);
     }
-    let span = (hi - lo).max(1e-3);
+    if hi - lo < 1e-6 {
+        return (lo - 1.0, hi + 1.0);
+    }
+    let span = hi - lo;
     (lo - pad * span, hi + pad * span)
 }
 
@@ -94,20 +97,24 @@ pub fn trajectory_svg(result: &RunResult) -> String {
         })
         .collect();
     // The range covers the ego's path and the obstacles, and the edges within it.
-    let mut xs: Vec<f64> = x.to_vec();
-    let mut ys: Vec<f64> = y.to_vec();
-    for (_, ox, oy, _) in &obstacle_cols {
-        xs.extend(ox.unwrap_or(&[]).iter());
-        ys.extend(oy.unwrap_or(&[]).iter());
+    // Boxes reach half their diagonal beyond their centres.
+    let ego_r = 0.5 * s.ego_length.hypot(s.ego_width);
+    let mut xs: Vec<f64> = x.iter().flat_map(|v| [v - ego_r, v + ego_r]).collect();
+    let mut ys: Vec<f64> = y.iter().flat_map(|v| [v - ego_r, v + ego_r]).collect();
+    for (o, ox, oy, _) in &obstacle_cols {
+        let r = 0.5 * o.length.hypot(o.width);
+        xs.extend(ox.unwrap_or(&[]).iter().flat_map(|v| [v - r, v + r]));
+        ys.extend(oy.unwrap_or(&[]).iter().flat_map(|v| [v - r, v + r]));
     }
-    let (x_lo, x_hi) = padded(xs.iter().copied(), 0.05);
+    let (x_lo, x_hi) = padded(xs.iter().copied(), 0.02);
+    // Edge segments that overlap the x range.
     for e in &scenario.road_edges {
-        ys.extend(
-            e.points
-                .iter()
-                .filter(|p| p.x >= x_lo && p.x <= x_hi)
-                .map(|p| p.y),
-        );
+        for w in e.points.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            if a.x.max(b.x) >= x_lo && a.x.min(b.x) <= x_hi {
+                ys.extend([a.y, b.y]);
+            }
+        }
     }
     let (mut y_lo, mut y_hi) = padded(ys.iter().copied(), 0.1);
     let (mut x_lo, mut x_hi) = (x_lo, x_hi);
@@ -163,15 +170,19 @@ pub fn trajectory_svg(result: &RunResult) -> String {
             .y_desc("y (m)")
             .draw()
             .map_err(err)?;
-        for e in &scenario.road_edges {
+        let edge_colors = [BLACK, RGBColor(120, 120, 120), RGBColor(90, 60, 20)];
+        for (i, e) in scenario.road_edges.iter().enumerate() {
+            let color = edge_colors[i % edge_colors.len()];
             chart
                 .draw_series(LineSeries::new(
                     e.points.iter().map(|p| (p.x, p.y)),
-                    BLACK.stroke_width(2),
+                    color.stroke_width(2),
                 ))
                 .map_err(err)?
                 .label(format!("edge {}", e.id))
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
         }
         chart
             .draw_series(LineSeries::new(
