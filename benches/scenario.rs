@@ -9,12 +9,18 @@ use tdsteer::model::scenario::spec::{ScenarioSpec, Settings};
 use tdsteer::model::scenario::{simulate, table1};
 
 fn ten_seconds(c: &mut Criterion) {
-    // tight_gap at 20 km/h, d_x 40 m lasts 2 + 7.2 + 3 ≈ 12 s; cap it at 10 s.
+    // The tight gap with a 2 m gap: no collision even without steering, so the run lasts
+    // the full 10 s with the driver evaluating every T_s (240 evaluations).
     let spec = ScenarioSpec::from_json(
-        r#"{"builtin": "tight_gap", "gap": 0.4, "dx": 40, "speed_kmh": 60, "duration": 10}"#,
+        r#"{"builtin": "tight_gap", "gap": 2.0, "dx": 40, "speed_kmh": 60, "duration": 10}"#,
     )
     .and_then(|s| s.resolve())
     .expect("the bench spec is valid");
+    let check = simulate(&spec).expect("single track is available");
+    assert!(
+        !check.summary.collided && check.summary.final_time >= 10.0,
+        "the bench run must last 10 s"
+    );
     c.bench_function("tight_gap_10s_closed_loop", |b| {
         b.iter(|| simulate(std::hint::black_box(&spec)).expect("single track is available"))
     });

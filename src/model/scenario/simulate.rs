@@ -356,10 +356,7 @@ pub fn run(
     let mut delta = spec.open_loop_steering.map_or(0.0, |p| p.angle(0.0));
     let mut eval: Option<Evaluation> = None;
     let mut collision: Option<Collision> = None;
-    let mut controls = Controls {
-        road_wheel_angle: delta,
-        ..Controls::default()
-    };
+    let mut controls: Controls;
     let mut t = 0.0;
 
     'outer: for k in 0..=n_driver {
@@ -414,9 +411,11 @@ pub fn run(
             p(k as f64 / n_driver as f64);
         }
         let mut applied = delta;
+        // The state before each chunk is the one after the previous (one evaluation each).
+        let mut kin_before = kin;
         for j in 0..chunks {
             let tj = t + j as f64 * h;
-            let kin = plant.kinematics();
+            let kin = kin_before;
             if let Some(p) = &spec.open_loop_steering {
                 let next = p.angle(tj);
                 let rate = (next - applied).abs() * ratio / h;
@@ -429,6 +428,7 @@ pub fn run(
             plant.step(&controls, h);
             let t_after = t + (j + 1) as f64 * h;
             let kin = plant.kinematics();
+            kin_before = kin;
             let tires = plant.tires();
             maxima.lateral_acceleration = maxima
                 .lateral_acceleration
@@ -472,7 +472,6 @@ pub fn run(
             }
         }
     }
-    let _ = controls;
     if let Some(p) = progress {
         p(1.0);
     }
