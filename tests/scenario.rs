@@ -113,6 +113,14 @@ fn bad_specs_name_the_field() {
         errors(json!({"builtin": "step_steer", "driver": {"profile": "alice"}})),
         ["/driver/profile"]
     );
+    assert_eq!(
+        errors(json!({"builtin": "tight_gap", "driver": {"sensitivity_gainn": 1.0}})),
+        ["/driver/sensitivity_gainn"]
+    );
+    assert_eq!(
+        errors(json!({"builtin": "tight_gap", "driver": {"min_difficulty": "x"}})),
+        ["/driver/min_difficulty"]
+    );
     let ego = json!({"speed_kmh": 50.0});
     // Type errors deep inside give the full pointer.
     assert_eq!(
@@ -513,8 +521,8 @@ fn trace_columns_and_csv() {
     } else {
         t.len() - 1
     };
-    for k in 0..=steps {
-        assert!((t[k] - k as f64 * DEFAULT_SAMPLE_TIME).abs() < 1e-12);
+    for (k, tk) in t.iter().enumerate().take(steps + 1) {
+        assert!((tk - k as f64 * DEFAULT_SAMPLE_TIME).abs() < 1e-12);
     }
     let csv = tr.to_csv();
     let mut lines = csv.lines();

@@ -318,7 +318,7 @@ impl SingleTrack {
 
 impl Plant for SingleTrack {
     fn step(&mut self, controls: &Controls, dt: f64) {
-        if !(dt > 0.0) {
+        if dt.is_nan() || dt <= 0.0 {
             return;
         }
         let n = (dt / self.params.max_step).ceil().max(1.0) as usize;

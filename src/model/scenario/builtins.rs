@@ -137,7 +137,7 @@ impl Builtin {
                 }
             }
             Builtin::NinetyDegreeTurn(p) => {
-                if !(p.outer_radius > p.inner_radius) {
+                if p.outer_radius.is_nan() || p.outer_radius <= p.inner_radius {
                     out.push(FieldError::new(
                         "/outer_radius",
                         "must be larger than inner_radius",
@@ -151,7 +151,7 @@ impl Builtin {
                 if !(p.start_time >= 0.0 && p.ramp_time >= 0.0) {
                     out.push(FieldError::new("/start_time", "times must be non-negative"));
                 }
-                if !(p.road_wheel_angle_deg.abs() <= 35.0) {
+                if p.road_wheel_angle_deg.is_nan() || p.road_wheel_angle_deg.abs() > 35.0 {
                     out.push(FieldError::new(
                         "/road_wheel_angle_deg",
                         "within ±35 degrees",
@@ -334,7 +334,8 @@ impl Default for MultiObstacle {
 
 /// Table 2's rows: id, length, width, x offset, y at t = −∞, sigmoid amplitude (x, y),
 /// sigmoid (a, b).
-const TABLE2: [(&str, f64, f64, f64, f64, f64, f64, f64, f64); 4] = [
+type Table2Row = (&'static str, f64, f64, f64, f64, f64, f64, f64, f64);
+const TABLE2: [Table2Row; 4] = [
     ("bus", 8.6, 2.5, 5.0, 5.0, 0.0, 0.0, 1.0, 0.0),
     ("motorcycle", 1.6, 0.4, 2.0, -5.0, 2.3, 6.6, 4.34, 6.1),
     ("sedan", 3.6, 1.6, -2.0, -6.0, 0.0, 7.0, 4.55, 6.1),

@@ -60,12 +60,12 @@ pub fn set_dotted(spec: &mut Value, path: &str, value: Value) -> Result<(), Fiel
     Ok(())
 }
 
+/// One grid point: the (path, value) assignments and the spec they give.
+pub type GridPoint = (Vec<(String, Value)>, Value);
+
 /// The cartesian product of `axes` applied to `base`: each point's assignments and spec.
-pub fn expand_grid(
-    base: &Value,
-    axes: &[Axis],
-) -> Result<Vec<(Vec<(String, Value)>, Value)>, FieldError> {
-    let mut points: Vec<(Vec<(String, Value)>, Value)> = vec![(Vec::new(), base.clone())];
+pub fn expand_grid(base: &Value, axes: &[Axis]) -> Result<Vec<GridPoint>, FieldError> {
+    let mut points: Vec<GridPoint> = vec![(Vec::new(), base.clone())];
     for axis in axes {
         let mut next = Vec::with_capacity(points.len() * axis.values.len());
         for (assign, spec) in &points {

@@ -152,11 +152,12 @@ impl<'de> Deserialize<'de> for DriverSpec {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         use serde::de::Error;
         let v = Value::deserialize(d)?;
+        let mark = |e: FieldError| D::Error::custom(marked_error(&e.pointer, &e.message));
         if v.get("profile").is_some() {
-            let p: ProfileRef = serde_json::from_value(v).map_err(D::Error::custom)?;
+            let p: ProfileRef = from_value_at(v, "").map_err(mark)?;
             Ok(DriverSpec::Profile { profile: p.profile })
         } else {
-            let o: DriverOverrides = serde_json::from_value(v).map_err(D::Error::custom)?;
+            let o: DriverOverrides = from_value_at(v, "").map_err(mark)?;
             Ok(DriverSpec::Parameters(o))
         }
     }

@@ -273,7 +273,7 @@ impl Trajectory {
                     if !(w.t.is_finite() && finite(&w.position)) {
                         out.push((format!("/points/{i}"), "must be finite".into()));
                     }
-                    if i > 0 && !(w.t > points[i - 1].t) {
+                    if i > 0 && (w.t.is_nan() || w.t <= points[i - 1].t) {
                         out.push((format!("/points/{i}/t"), "times must increase".into()));
                     }
                 }
