@@ -668,14 +668,24 @@ pub fn overlay(base: &mut Value, overrides: &Map<String, Value>) {
     }
 }
 
+/// A plant's parameters: its `preset` overlaid with the spec's `vehicle` object and read
+/// back into the parameter struct; errors point into `/vehicle`. The 14-DOF arm of
+/// `build_plant` uses it with `VehicleParameters::sedan()`.
+pub fn overlay_parameters<T: Serialize + DeserializeOwned>(
+    preset: &T,
+    vehicle: &Map<String, Value>,
+) -> Result<T, Vec<FieldError>> {
+    let mut base = serde_json::to_value(preset)
+        .map_err(|e| vec![FieldError::new("/vehicle", e.to_string())])?;
+    overlay(&mut base, vehicle);
+    from_value_at(base, "/vehicle").map_err(|e| vec![e])
+}
+
 /// The single track's parameters: the sedan preset overlaid with `vehicle`, validated.
 pub fn single_track_parameters(
     vehicle: &Map<String, Value>,
 ) -> Result<SingleTrackParameters, Vec<FieldError>> {
-    let mut base = serde_json::to_value(SingleTrackParameters::sedan())
-        .map_err(|e| vec![FieldError::new("/vehicle", e.to_string())])?;
-    overlay(&mut base, vehicle);
-    let p: SingleTrackParameters = from_value_at(base, "/vehicle").map_err(|e| vec![e])?;
+    let p = overlay_parameters(&SingleTrackParameters::sedan(), vehicle)?;
     let problems: Vec<FieldError> = p
         .problems()
         .into_iter()
