@@ -10,9 +10,7 @@ use tdsteer::model::scenario::builtins::{
 use tdsteer::model::scenario::grid::{expand_grid, parse_axis};
 use tdsteer::model::scenario::spec::{PlantKind, single_track_parameters};
 use tdsteer::model::scenario::trajectory::sig;
-use tdsteer::model::scenario::{
-    ResolvedScenario, RunResult, ScenarioError, ScenarioSpec, build_plant, simulate,
-};
+use tdsteer::model::scenario::{ResolvedScenario, RunResult, ScenarioSpec, build_plant, simulate};
 use tdsteer::model::single_track::SingleTrackParameters;
 use tdsteer::model::types::DEFAULT_SAMPLE_TIME;
 use tdsteer::report;
@@ -42,7 +40,7 @@ fn builtin_defaults_are_filled_and_round_trip() {
     let r = spec.resolve().expect("resolves");
     assert_eq!(r.name, "tight_gap");
     assert_eq!(r.sample_time, DEFAULT_SAMPLE_TIME);
-    assert_eq!(r.plant, PlantKind::SingleTrack);
+    assert_eq!(r.plant, PlantKind::FourteenDof);
     assert!(r.hold_speed);
     assert_eq!(r.ego.speed_kmh, 110.0);
     let Some(Builtin::TightGap(p)) = &r.builtin else {
@@ -176,13 +174,17 @@ fn limits_are_enforced() {
 }
 
 #[test]
-fn fourteen_dof_is_not_yet_available_here() {
-    let r = resolve(json!({"builtin": "step_steer", "plant": "fourteen_dof"}));
-    match build_plant(&r) {
-        Err(ScenarioError::PlantUnavailable(p)) => assert_eq!(p, "fourteen_dof"),
-        Err(e) => panic!("unexpected error {e}"),
-        Ok(_) => panic!("no 14-DOF plant in this branch"),
-    }
+fn fourteen_dof_is_the_default_plant_and_names_bad_fields() {
+    let r = resolve(json!({"builtin": "step_steer"}));
+    assert_eq!(r.plant, PlantKind::FourteenDof);
+    let plant = build_plant(&r).expect("the 14-DOF sedan builds");
+    let (length, width) = plant.footprint();
+    assert_eq!((length, width), (4.4, 1.7));
+    let err = ScenarioSpec::from_value(json!({"builtin": "step_steer", "vehicle": {"mass": -1.0}}))
+        .and_then(|s| s.resolve())
+        .expect_err("a negative mass is rejected");
+    let text = format!("{err:?}");
+    assert!(text.contains("/vehicle/mass"), "{text}");
 }
 
 #[test]
@@ -349,7 +351,12 @@ fn straight_run_without_obstacles_stays_straight_at_the_held_speed() {
 fn step_steer_settles_to_the_single_track_steady_yaw_rate() {
     let p = SingleTrackParameters::sedan();
     // Small angle: the magic formula is linear to well under 1%.
-    let r = run(json!({"builtin": "step_steer", "road_wheel_angle_deg": 0.5, "duration": 8.0}));
+    let r = run(json!({
+        "builtin": "step_steer",
+        "road_wheel_angle_deg": 0.5,
+        "duration": 8.0,
+        "plant": "single_track"
+    }));
     let u = r.trace.last("longitudinal_speed").expect("u");
     let yaw_rate = r.trace.last("yaw_rate").expect("r");
     let expected = p.linear_steady_yaw_rate(u, 0.5f64.to_radians());
@@ -672,7 +679,7 @@ fn table4_drivers() -> [(f64, f64, f64); 3] {
 }
 
 #[test]
-#[ignore = "needs the snapshot model"]
+
 fn tight_gap_20cm_50m_at_85kmh_avoids_collision() {
     let r = run(json!({"builtin": "tight_gap", "gap": 0.2, "dx": 50, "speed_kmh": 85}));
     assert!(!r.summary.collided, "{:?}", r.summary.collision);
@@ -680,14 +687,14 @@ fn tight_gap_20cm_50m_at_85kmh_avoids_collision() {
 }
 
 #[test]
-#[ignore = "needs the snapshot model"]
+
 fn tight_gap_20cm_20m_at_120kmh_collides() {
     let r = run(json!({"builtin": "tight_gap", "gap": 0.2, "dx": 20, "speed_kmh": 120}));
     assert!(r.summary.collided);
 }
 
 #[test]
-#[ignore = "needs the snapshot model"]
+
 fn multi_obstacle_at_80kmh_avoids_all_four() {
     let r = run(json!({"builtin": "multi_obstacle", "speed_kmh": 80}));
     assert!(!r.summary.collided, "{:?}", r.summary.collision);
@@ -695,7 +702,7 @@ fn multi_obstacle_at_80kmh_avoids_all_four() {
 }
 
 #[test]
-#[ignore = "needs the snapshot model"]
+
 fn ninety_degree_turn_at_50kmh_stays_on_the_road() {
     let mut drivers = vec![json!({})];
     for (k, td, rate_deg) in table4_drivers() {

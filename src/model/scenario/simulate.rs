@@ -8,12 +8,15 @@ use parry2d_f64::query;
 use parry2d_f64::shape::{Cuboid, Polyline, Shape};
 
 use super::results::{Collision, RunResult, Summary, Trace};
-use super::spec::{PlantKind, ResolvedScenario, ScenarioError, single_track_parameters};
+use super::spec::{
+    PlantKind, ResolvedScenario, ScenarioError, fourteen_dof_parameters, single_track_parameters,
+};
 use crate::model::MODEL_VERSION;
 use crate::model::plant::{Controls, Kinematics, Plant, TIRE_NAMES, TireState};
 use crate::model::single_track::SingleTrack;
 use crate::model::snapshot::{self, EgoState, Evaluation, ObstacleState, RoadEdge, Snapshot};
 use crate::model::types::{BicycleParameters, Side};
+use crate::model::vehicle::Vehicle;
 
 /// Largest interval between two collision checks, s.
 pub const COLLISION_STEP: f64 = 0.005;
@@ -26,7 +29,7 @@ const INTEGRAL_LIMIT: f64 = 20.0;
 
 /// Build the plant a resolved scenario names, at the ego's initial state.
 ///
-/// The one place where a plant is chosen: the 14-DOF vehicle is wired in here at merge.
+/// The one place where a plant is chosen.
 pub fn build_plant(spec: &ResolvedScenario) -> Result<Box<dyn Plant>, ScenarioError> {
     let e = &spec.ego;
     match spec.plant {
@@ -39,9 +42,10 @@ pub fn build_plant(spec: &ResolvedScenario) -> Result<Box<dyn Plant>, ScenarioEr
                 spec.speed(),
             )))
         }
-        PlantKind::FourteenDof => Err(ScenarioError::PlantUnavailable(
-            PlantKind::FourteenDof.name().to_string(),
-        )),
+        PlantKind::FourteenDof => {
+            let p = fourteen_dof_parameters(&spec.vehicle).map_err(ScenarioError::Invalid)?;
+            Ok(Box::new(Vehicle::new(p, e.position, e.yaw, spec.speed())))
+        }
     }
 }
 

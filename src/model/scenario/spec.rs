@@ -15,6 +15,7 @@ use super::builtins::Builtin;
 use super::trajectory::Trajectory;
 use crate::model::single_track::SingleTrackParameters;
 use crate::model::types::{DEFAULT_SAMPLE_TIME, DriverParameters, RoadEdgeMethod, Side, Vec2};
+use crate::model::vehicle::{VehicleError, VehicleParameters};
 
 /// Longest simulated duration, s.
 pub const MAX_DURATION: f64 = 600.0;
@@ -109,9 +110,8 @@ impl PlantKind {
     }
 }
 
-/// The plant used when a spec names none. The single track until the 14-DOF vehicle is
-/// merged; the lead switches this to [`PlantKind::FourteenDof`] then.
-pub const DEFAULT_PLANT: PlantKind = PlantKind::SingleTrack;
+/// The plant used when a spec names none: the 14-DOF vehicle of the paper's simulations (§3).
+pub const DEFAULT_PLANT: PlantKind = PlantKind::FourteenDof;
 
 /// The driver of a spec: parameters (missing ones from the ideal driver), or a stored
 /// profile that the service resolves.
@@ -589,9 +589,11 @@ impl ScenarioSpec {
         }
         let plant = s.plant.unwrap_or(DEFAULT_PLANT);
         let vehicle = s.vehicle.clone().unwrap_or_default();
-        if plant == PlantKind::SingleTrack
-            && let Err(e) = single_track_parameters(&vehicle)
-        {
+        let plant_check = match plant {
+            PlantKind::SingleTrack => single_track_parameters(&vehicle).map(|_| ()),
+            PlantKind::FourteenDof => fourteen_dof_parameters(&vehicle).map(|_| ()),
+        };
+        if let Err(e) = plant_check {
             errors.extend(e);
         }
 
@@ -679,6 +681,20 @@ pub fn overlay_parameters<T: Serialize + DeserializeOwned>(
         .map_err(|e| vec![FieldError::new("/vehicle", e.to_string())])?;
     overlay(&mut base, vehicle);
     from_value_at(base, "/vehicle").map_err(|e| vec![e])
+}
+
+/// The 14-DOF vehicle's parameters: the sedan preset overlaid with `vehicle`, validated.
+pub fn fourteen_dof_parameters(
+    vehicle: &Map<String, Value>,
+) -> Result<VehicleParameters, Vec<FieldError>> {
+    let p = overlay_parameters(&VehicleParameters::sedan(), vehicle)?;
+    match p.validate() {
+        Ok(()) => Ok(p),
+        Err(VehicleError::InvalidParameters(bad)) => Err(bad
+            .into_iter()
+            .map(|b| FieldError::new(format!("/vehicle/{}", b.field), b.reason))
+            .collect()),
+    }
 }
 
 /// The single track's parameters: the sedan preset overlaid with `vehicle`, validated.
