@@ -1,0 +1,56 @@
+//! The OpenAPI 3.1 document, generated from the handlers (utoipa-axum `routes!`).
+
+use utoipa::OpenApi;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+use super::error::{FieldError, Problem};
+use super::routes::{evaluations, health, snapshots};
+use super::state::AppState;
+
+/// Where the document is served.
+pub const OPENAPI_PATH: &str = "/openapi.json";
+/// Where the docs UI is served.
+pub const DOCS_PATH: &str = "/docs";
+
+/// The document's fixed parts; the paths come from [`api_router`].
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "tdsteer",
+        description = "Task-Difficulty Homeostasis steering model (Mozaffari & Nahvi) as an \
+            HTTP service. SI units and radians; world frame x forward, y left, yaw \
+            counter-clockwise; steering angles are road-wheel angles unless named otherwise. \
+            Errors are RFC 9457 problem+json with JSON pointers to the offending fields."
+    ),
+    tags(
+        (name = "snapshots", description = "Evaluate a traffic snapshot"),
+        (name = "evaluations", description = "Stored evaluations"),
+        (name = "health", description = "Probes"),
+    ),
+    components(schemas(Problem, FieldError))
+)]
+pub struct ApiDoc;
+
+/// The API's routes with their documentation, before the state is attached.
+pub fn api_router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::with_openapi(ApiDoc::openapi())
+        .routes(routes!(health::healthz))
+        .routes(routes!(health::readyz))
+        .routes(routes!(snapshots::evaluate))
+        .routes(routes!(evaluations::get_evaluation))
+        .routes(routes!(evaluations::list_session))
+}
+
+/// The generated OpenAPI document.
+pub fn document() -> utoipa::openapi::OpenApi {
+    api_router().into_openapi()
+}
+
+/// The generated document as pretty JSON, as committed in `openapi/openapi.json`.
+pub fn document_json() -> String {
+    // A document built from derives serializes without error.
+    document()
+        .to_pretty_json()
+        .expect("the generated OpenAPI document serializes")
+}

@@ -1,0 +1,19 @@
+//! The HTTP handlers, one module per resource.
+
+pub mod evaluations;
+pub mod health;
+pub mod snapshots;
+
+use axum::http::Uri;
+
+use super::error::ApiError;
+
+/// Fallback for unknown paths: a problem+json 404.
+pub async fn not_found(uri: Uri) -> ApiError {
+    ApiError::NotFound(format!("no resource at {}", uri.path()))
+}
+
+/// Fallback for a known path with the wrong method: a problem+json 405.
+pub async fn method_not_allowed() -> ApiError {
+    ApiError::MethodNotAllowed
+}

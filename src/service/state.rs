@@ -1,0 +1,34 @@
+//! The one application state, shared by every handler through axum's `State`.
+
+use std::sync::Arc;
+
+use super::config::Config;
+use super::store::{self, Store};
+
+/// Everything a handler needs; cheap to clone.
+#[derive(Debug, Clone)]
+pub struct AppState {
+    /// The configuration the service was started with.
+    pub config: Arc<Config>,
+    /// The database.
+    pub store: Store,
+}
+
+impl AppState {
+    /// Open the store (migrations applied, writer started) and start the retention task if
+    /// the configuration asks for one. Needs a Tokio runtime.
+    pub async fn start(config: Config) -> anyhow::Result<Self> {
+        let store = Store::open(&config.database).await?;
+        if let Some(retention) = config.retain_evaluations {
+            tokio::spawn(store::retention_task(
+                store.clone(),
+                retention,
+                config.retention_interval,
+            ));
+        }
+        Ok(Self {
+            config: Arc::new(config),
+            store,
+        })
+    }
+}

@@ -1,0 +1,335 @@
+//! Stored evaluations: the group-commit writer, reads by id and by session, retention.
+//!
+//! Every evaluation is committed before its response is sent. One writer task owns one
+//! connection and drains its queue into one transaction per batch: while a batch commits,
+//! the next one gathers, so under load each commit carries many rows and the per-commit cost
+//! (WAL append, locking) is shared. The bodies are raw-deflate compressed JSON at the fast
+//! level: a third of the size for about 10 µs per kilobyte, spent in the handlers (all cores)
+//! rather than the single writer; JSON keeps them readable by any tool after decompression,
+//! and the bytes are exactly what was received and sent.
+
+use std::io::{Read, Write};
+
+use flate2::Compression;
+use flate2::read::DeflateDecoder;
+use flate2::write::DeflateEncoder;
+use sqlx::sqlite::{SqliteConnection, SqlitePool, SqliteRow};
+use sqlx::{Connection, Row};
+use tokio::sync::{mpsc, oneshot};
+use uuid::Uuid;
+
+use super::{Store, StoreError};
+use crate::service::config::Retention;
+
+/// Most rows in one transaction.
+const MAX_BATCH: usize = 1024;
+/// Most rows deleted in one retention statement, so the writer never waits long.
+const PRUNE_CHUNK: i64 = 5000;
+
+const INSERT: &str = "INSERT INTO evaluations \
+     (id, session, time, created_at, model_version, request, response) \
+     VALUES (?, ?, ?, ?, ?, ?, ?)";
+macro_rules! columns {
+    () => {
+        "seq, id, session, time, created_at, model_version, request, response"
+    };
+}
+
+/// An evaluation to store; the bodies are already compressed ([`compress`]).
+#[derive(Debug, Clone)]
+pub struct NewEvaluation {
+    /// The public id.
+    pub id: Uuid,
+    /// The drive it belongs to.
+    pub session: Option<String>,
+    /// Seconds within the session.
+    pub time: Option<f64>,
+    /// Milliseconds since the Unix epoch, UTC.
+    pub created_at_ms: i64,
+    /// Version of the model.
+    pub model_version: String,
+    /// Compressed request JSON.
+    pub request: Vec<u8>,
+    /// Compressed response JSON.
+    pub response: Vec<u8>,
+}
+
+/// A stored evaluation, bodies decompressed.
+#[derive(Debug, Clone)]
+pub struct EvaluationRow {
+    /// The public id.
+    pub id: Uuid,
+    /// The drive it belongs to.
+    pub session: Option<String>,
+    /// Seconds within the session.
+    pub time: Option<f64>,
+    /// Milliseconds since the Unix epoch, UTC.
+    pub created_at_ms: i64,
+    /// Version of the model.
+    pub model_version: String,
+    /// The request JSON as received.
+    pub request: Vec<u8>,
+    /// The response JSON as sent.
+    pub response: Vec<u8>,
+    /// Position in its session's order.
+    pub cursor: Cursor,
+}
+
+/// A position in a session's order (time, then insertion); the page token is its encoding.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cursor {
+    time: f64,
+    seq: i64,
+}
+
+impl Cursor {
+    /// The opaque page token: 32 hex digits.
+    pub fn encode(self) -> String {
+        format!("{:016x}{:016x}", self.time.to_bits(), self.seq)
+    }
+
+    /// Decode a token made by [`Cursor::encode`]; `None` for anything else.
+    pub fn decode(token: &str) -> Option<Self> {
+        if token.len() != 32 || !token.is_ascii() {
+            return None;
+        }
+        let time = f64::from_bits(u64::from_str_radix(&token[..16], 16).ok()?);
+        let seq = i64::from_str_radix(&token[16..], 16).ok()?;
+        (!time.is_nan() && seq >= 0).then_some(Self { time, seq })
+    }
+}
+
+/// Raw-deflate `bytes` at the fast level.
+pub fn compress(bytes: &[u8]) -> Vec<u8> {
+    let mut encoder = DeflateEncoder::new(Vec::with_capacity(bytes.len() / 2), Compression::fast());
+    // Writing into a Vec cannot fail.
+    encoder
+        .write_all(bytes)
+        .expect("writing to a Vec cannot fail");
+    encoder.finish().expect("writing to a Vec cannot fail")
+}
+
+/// Inverse of [`compress`].
+pub fn decompress(bytes: &[u8]) -> Result<Vec<u8>, StoreError> {
+    let mut out = Vec::with_capacity(bytes.len() * 3);
+    DeflateDecoder::new(bytes)
+        .read_to_end(&mut out)
+        .map_err(|e| StoreError::Corrupt(format!("cannot inflate a body: {e}")))?;
+    Ok(out)
+}
+
+/// A row and the channel on which its commit is reported.
+#[derive(Debug)]
+pub(crate) struct WriteJob {
+    row: NewEvaluation,
+    done: oneshot::Sender<Result<(), String>>,
+}
+
+/// The writer task: one transaction per batch of queued rows; each job is answered after
+/// its batch commits (or fails). Ends when every [`Store`] is dropped.
+pub(crate) async fn writer(mut connection: SqliteConnection, mut jobs: mpsc::Receiver<WriteJob>) {
+    let mut batch = Vec::with_capacity(MAX_BATCH);
+    while jobs.recv_many(&mut batch, MAX_BATCH).await > 0 {
+        let result = write_batch(&mut connection, &batch)
+            .await
+            .map_err(|e| e.to_string());
+        if let Err(error) = &result {
+            tracing::error!(%error, rows = batch.len(), "failed to store a batch of evaluations");
+        }
+        for job in batch.drain(..) {
+            // The handler may have gone (client disconnected); nothing to tell then.
+            let _ = job.done.send(result.clone());
+        }
+    }
+    if let Err(error) = connection.close().await {
+        tracing::warn!(%error, "closing the writer's connection failed");
+    }
+}
+
+async fn write_batch(
+    connection: &mut SqliteConnection,
+    batch: &[WriteJob],
+) -> Result<(), sqlx::Error> {
+    let mut tx = connection.begin().await?;
+    for WriteJob { row, .. } in batch {
+        sqlx::query(INSERT)
+            .bind(row.id.as_bytes().as_slice())
+            .bind(row.session.as_deref())
+            .bind(row.time.unwrap_or(f64::INFINITY))
+            .bind(row.created_at_ms)
+            .bind(row.model_version.as_str())
+            .bind(row.request.as_slice())
+            .bind(row.response.as_slice())
+            .execute(&mut *tx)
+            .await?;
+    }
+    tx.commit().await
+}
+
+fn decode_row(row: &SqliteRow) -> Result<EvaluationRow, StoreError> {
+    let id: Vec<u8> = row.try_get("id")?;
+    let id = Uuid::from_slice(&id).map_err(|e| StoreError::Corrupt(format!("bad id: {e}")))?;
+    let time: f64 = row.try_get("time")?;
+    let seq: i64 = row.try_get("seq")?;
+    let request: Vec<u8> = row.try_get("request")?;
+    let response: Vec<u8> = row.try_get("response")?;
+    Ok(EvaluationRow {
+        id,
+        session: row.try_get("session")?,
+        time: time.is_finite().then_some(time),
+        created_at_ms: row.try_get("created_at")?,
+        model_version: row.try_get("model_version")?,
+        request: decompress(&request)?,
+        response: decompress(&response)?,
+        cursor: Cursor { time, seq },
+    })
+}
+
+impl Store {
+    /// Store `row`; returns once its transaction has committed.
+    pub async fn insert(&self, row: NewEvaluation) -> Result<(), StoreError> {
+        let (done, committed) = oneshot::channel();
+        self.writer
+            .send(WriteJob { row, done })
+            .await
+            .map_err(|_| StoreError::WriterGone)?;
+        committed
+            .await
+            .map_err(|_| StoreError::WriterGone)?
+            .map_err(|e| StoreError::Database(sqlx::Error::Protocol(e)))
+    }
+
+    /// The evaluation `id`, if stored.
+    pub async fn get(&self, id: Uuid) -> Result<Option<EvaluationRow>, StoreError> {
+        let sql = concat!("SELECT ", columns!(), " FROM evaluations WHERE id = ?");
+        let row = sqlx::query(sql)
+            .bind(id.as_bytes().as_slice())
+            .fetch_optional(&self.pool)
+            .await?;
+        row.as_ref().map(decode_row).transpose()
+    }
+
+    /// Up to `limit` evaluations of `session` after `after`, in time order (ties by
+    /// insertion).
+    pub async fn session_page(
+        &self,
+        session: &str,
+        after: Option<Cursor>,
+        limit: u32,
+    ) -> Result<Vec<EvaluationRow>, StoreError> {
+        let after = after.unwrap_or(Cursor {
+            time: f64::NEG_INFINITY,
+            seq: -1,
+        });
+        let sql = concat!(
+            "SELECT ",
+            columns!(),
+            " FROM evaluations WHERE session = ? AND (time, seq) > (?, ?) \
+             ORDER BY time, seq LIMIT ?"
+        );
+        let rows = sqlx::query(sql)
+            .bind(session)
+            .bind(after.time)
+            .bind(after.seq)
+            .bind(i64::from(limit))
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter().map(decode_row).collect()
+    }
+}
+
+/// Delete what `retention` does not keep, in chunks; returns the number deleted.
+pub(crate) async fn prune(pool: &SqlitePool, retention: Retention) -> Result<u64, StoreError> {
+    let mut deleted = 0;
+    match retention {
+        Retention::MaxCount(keep) => {
+            // The oldest evaluation kept; everything inserted before it goes.
+            let offset = i64::try_from(keep.saturating_sub(1)).unwrap_or(i64::MAX);
+            let oldest_kept: Option<i64> = sqlx::query_scalar(
+                "SELECT seq FROM evaluations ORDER BY seq DESC LIMIT 1 OFFSET ?",
+            )
+            .bind(offset)
+            .fetch_optional(pool)
+            .await?;
+            let Some(oldest_kept) = oldest_kept else {
+                return Ok(0);
+            };
+            loop {
+                let n = sqlx::query(
+                    "DELETE FROM evaluations WHERE seq IN \
+                     (SELECT seq FROM evaluations WHERE seq < ? ORDER BY seq LIMIT ?)",
+                )
+                .bind(oldest_kept)
+                .bind(PRUNE_CHUNK)
+                .execute(pool)
+                .await?
+                .rows_affected();
+                deleted += n;
+                if n == 0 {
+                    break;
+                }
+            }
+        }
+        Retention::MaxAge(age) => {
+            let cutoff =
+                now_ms().saturating_sub(i64::try_from(age.as_millis()).unwrap_or(i64::MAX));
+            loop {
+                let n = sqlx::query(
+                    "DELETE FROM evaluations WHERE seq IN \
+                     (SELECT seq FROM evaluations WHERE created_at < ? LIMIT ?)",
+                )
+                .bind(cutoff)
+                .bind(PRUNE_CHUNK)
+                .execute(pool)
+                .await?
+                .rows_affected();
+                deleted += n;
+                if n == 0 {
+                    break;
+                }
+            }
+        }
+    }
+    Ok(deleted)
+}
+
+/// Milliseconds since the Unix epoch, UTC, now.
+pub fn now_ms() -> i64 {
+    let nanos = time::OffsetDateTime::now_utc().unix_timestamp_nanos();
+    i64::try_from(nanos / 1_000_000).unwrap_or(i64::MAX)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cursor_token_round_trips_and_rejects_garbage() {
+        for c in [
+            Cursor { time: 12.5, seq: 7 },
+            Cursor {
+                time: f64::INFINITY,
+                seq: 1 << 40,
+            },
+            Cursor {
+                time: -3.25,
+                seq: 0,
+            },
+        ] {
+            assert_eq!(Cursor::decode(&c.encode()), Some(c));
+        }
+        assert_eq!(Cursor::decode("abc"), None);
+        assert_eq!(Cursor::decode(&"z".repeat(32)), None);
+        let nan = format!("{:016x}{:016x}", f64::NAN.to_bits(), 1);
+        assert_eq!(Cursor::decode(&nan), None);
+    }
+
+    #[test]
+    fn compression_round_trips() {
+        let body = br#"{"ego":{"position":{"x":0,"y":0}},"obstacles":[]}"#.repeat(20);
+        let packed = compress(&body);
+        assert!(packed.len() < body.len() / 3);
+        assert_eq!(decompress(&packed).expect("valid deflate"), body);
+        assert!(decompress(b"\xff\xff\xff").is_err());
+    }
+}
