@@ -1,0 +1,163 @@
+//! `TestApp`: the real router over a real SQLite file in a temporary directory, on an
+//! ephemeral port, with a reqwest client.
+
+#![allow(dead_code)]
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use serde_json::{Value, json};
+use tdsteer::service::config::{Config, Retention};
+use tdsteer::service::{AppState, router};
+
+/// A running service for one test.
+pub struct TestApp {
+    /// Where it listens.
+    pub addr: SocketAddr,
+    /// A client for it.
+    pub client: reqwest::Client,
+    /// Its state (store access for assertions).
+    pub state: AppState,
+    /// Keeps the database directory alive.
+    _dir: tempfile::TempDir,
+}
+
+/// Builder of a [`TestApp`].
+#[derive(Default)]
+pub struct TestAppBuilder {
+    retention: Option<Retention>,
+    max_body_bytes: Option<usize>,
+}
+
+impl TestAppBuilder {
+    /// Prune by this retention, every 50 ms.
+    pub fn retention(mut self, retention: Retention) -> Self {
+        self.retention = Some(retention);
+        self
+    }
+
+    /// Set the body limit.
+    pub fn max_body_bytes(mut self, n: usize) -> Self {
+        self.max_body_bytes = Some(n);
+        self
+    }
+
+    /// Start the service.
+    pub async fn spawn(self) -> TestApp {
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        let url = format!("sqlite://{}", dir.path().join("tdsteer.db").display());
+        let mut config = Config::with_database(url);
+        config.retain_evaluations = self.retention;
+        config.retention_interval = Duration::from_millis(50);
+        if let Some(n) = self.max_body_bytes {
+            config.max_body_bytes = n;
+        }
+        let state = AppState::start(config).await.expect("the service starts");
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+            .await
+            .expect("an ephemeral port");
+        let addr = listener.local_addr().expect("a bound address");
+        let app = router(state.clone());
+        tokio::spawn(async move { axum::serve(listener, app).await });
+        TestApp {
+            addr,
+            client: reqwest::Client::new(),
+            state,
+            _dir: dir,
+        }
+    }
+}
+
+impl TestApp {
+    /// Start with the defaults.
+    pub async fn spawn() -> Self {
+        TestAppBuilder::default().spawn().await
+    }
+
+    /// A builder for non-default configurations.
+    pub fn builder() -> TestAppBuilder {
+        TestAppBuilder::default()
+    }
+
+    /// `http://addr{path}`.
+    pub fn url(&self, path: &str) -> String {
+        format!("http://{}{path}", self.addr)
+    }
+
+    /// POST a JSON value to the evaluate endpoint.
+    pub async fn evaluate(&self, body: &Value) -> reqwest::Response {
+        self.client
+            .post(self.url("/v1/snapshots/evaluate"))
+            .json(body)
+            .send()
+            .await
+            .expect("the request is sent")
+    }
+
+    /// POST raw bytes with a content type to the evaluate endpoint.
+    pub async fn evaluate_raw(
+        &self,
+        body: impl Into<reqwest::Body>,
+        content_type: &str,
+    ) -> reqwest::Response {
+        self.client
+            .post(self.url("/v1/snapshots/evaluate"))
+            .header("content-type", content_type)
+            .body(body)
+            .send()
+            .await
+            .expect("the request is sent")
+    }
+
+    /// GET a path.
+    pub async fn get(&self, path: &str) -> reqwest::Response {
+        self.client
+            .get(self.url(path))
+            .send()
+            .await
+            .expect("the request is sent")
+    }
+}
+
+/// A minimal valid snapshot: the ego at the origin at 20 m/s and nothing else.
+pub fn empty_snapshot() -> Value {
+    json!({
+        "ego": {
+            "position": {"x": 0.0, "y": 0.0},
+            "yaw": 0.0,
+            "velocity": {"x": 20.0, "y": 0.0}
+        }
+    })
+}
+
+/// The benchmark's snapshot: four obstacles and two road edges around a straight drive.
+pub fn four_obstacles_two_edges() -> Value {
+    json!({
+        "session": "drive-42",
+        "time": 12.5,
+        "ego": {
+            "position": {"x": 0.0, "y": 0.0},
+            "yaw": 0.0,
+            "velocity": {"x": 20.0, "y": 0.0},
+            "acceleration": {"x": 0.0, "y": 0.0},
+            "yaw_rate": 0.0,
+            "steering_angle": 0.01
+        },
+        "obstacles": [
+            {"id": "lead", "position": {"x": 30.0, "y": 0.0}, "yaw": 0.0,
+             "velocity": {"x": 10.0, "y": 0.0}, "length": 4.4, "width": 1.7},
+            {"id": "left-lane", "position": {"x": 15.0, "y": 3.5}, "yaw": 0.0,
+             "velocity": {"x": 18.0, "y": 0.0}, "length": 4.4, "width": 1.7},
+            {"id": "right-lane", "position": {"x": 5.0, "y": -3.5}, "yaw": 0.0,
+             "velocity": {"x": 22.0, "y": 0.0}, "length": 4.4, "width": 1.7},
+            {"id": "oncoming", "position": {"x": 120.0, "y": 3.5}, "yaw": std::f64::consts::PI,
+             "velocity": {"x": -20.0, "y": 0.0}, "length": 4.8, "width": 1.9}
+        ],
+        "road_edges": [
+            {"id": "left-edge", "points": [{"x": -50.0, "y": 5.25}, {"x": 200.0, "y": 5.25}],
+             "side": "left"},
+            {"id": "right-edge", "points": [{"x": -50.0, "y": -5.25}, {"x": 200.0, "y": -5.25}],
+             "side": "right"}
+        ]
+    })
+}
