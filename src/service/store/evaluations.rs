@@ -8,11 +8,10 @@
 //! rather than the single writer; JSON keeps them readable by any tool after decompression,
 //! and the bytes are exactly what was received and sent.
 
-use std::io::{Read, Write};
+use std::io::Read;
 
-use flate2::Compression;
 use flate2::read::DeflateDecoder;
-use flate2::write::DeflateEncoder;
+use flate2::{Compress, Compression, FlushCompress, Status};
 use sqlx::sqlite::{SqliteConnection, SqlitePool, SqliteRow};
 use sqlx::{Connection, Row};
 use tokio::sync::{mpsc, oneshot};
@@ -99,14 +98,31 @@ impl Cursor {
     }
 }
 
+thread_local! {
+    /// One compressor per thread, reset between bodies: creating a deflate state allocates
+    /// and clears a few hundred kilobytes, which cost more than compressing a snapshot.
+    static COMPRESSOR: std::cell::RefCell<Compress> =
+        std::cell::RefCell::new(Compress::new(Compression::fast(), false));
+}
+
 /// Raw-deflate `bytes` at the fast level.
 pub fn compress(bytes: &[u8]) -> Vec<u8> {
-    let mut encoder = DeflateEncoder::new(Vec::with_capacity(bytes.len() / 2), Compression::fast());
-    // Writing into a Vec cannot fail.
-    encoder
-        .write_all(bytes)
-        .expect("writing to a Vec cannot fail");
-    encoder.finish().expect("writing to a Vec cannot fail")
+    COMPRESSOR.with(|cell| {
+        let mut compressor = cell.borrow_mut();
+        compressor.reset();
+        // Deflate never grows incompressible input by more than a few bytes per 16 KiB block.
+        let mut out = Vec::with_capacity(bytes.len() + bytes.len() / 1000 + 64);
+        loop {
+            let consumed = usize::try_from(compressor.total_in()).unwrap_or(usize::MAX);
+            let input = bytes.get(consumed..).unwrap_or_default();
+            match compressor.compress_vec(input, &mut out, FlushCompress::Finish) {
+                Ok(Status::StreamEnd) => break,
+                Ok(_) => out.reserve(out.capacity().max(64)),
+                Err(e) => unreachable!("deflating from memory to memory cannot fail: {e}"),
+            }
+        }
+        out
+    })
 }
 
 /// Inverse of [`compress`].
@@ -146,22 +162,39 @@ pub(crate) async fn writer(mut connection: SqliteConnection, mut jobs: mpsc::Rec
     }
 }
 
+/// Rows per `INSERT` statement: seven parameters each, far below SQLite's limit of 32766.
+const ROWS_PER_INSERT: usize = 64;
+
+/// `INSERT ... VALUES (...), (...)` for `rows` rows.
+fn insert_sql(rows: usize) -> String {
+    let mut sql = String::from(INSERT);
+    for _ in 1..rows {
+        sql.push_str(", (?, ?, ?, ?, ?, ?, ?)");
+    }
+    sql
+}
+
 async fn write_batch(
     connection: &mut SqliteConnection,
     batch: &[WriteJob],
 ) -> Result<(), sqlx::Error> {
+    // Several rows per statement: each statement is a round trip to sqlx's SQLite worker
+    // thread, which costs more than SQLite's work for one small row.
     let mut tx = connection.begin().await?;
-    for WriteJob { row, .. } in batch {
-        sqlx::query(INSERT)
-            .bind(row.id.as_bytes().as_slice())
-            .bind(row.session.as_deref())
-            .bind(row.time.unwrap_or(f64::INFINITY))
-            .bind(row.created_at_ms)
-            .bind(row.model_version.as_str())
-            .bind(row.request.as_slice())
-            .bind(row.response.as_slice())
-            .execute(&mut *tx)
-            .await?;
+    for chunk in batch.chunks(ROWS_PER_INSERT) {
+        let sql = insert_sql(chunk.len());
+        let mut query = sqlx::query(sqlx::AssertSqlSafe(sql));
+        for WriteJob { row, .. } in chunk {
+            query = query
+                .bind(row.id.as_bytes().as_slice())
+                .bind(row.session.as_deref())
+                .bind(row.time.unwrap_or(f64::INFINITY))
+                .bind(row.created_at_ms)
+                .bind(row.model_version.as_str())
+                .bind(row.request.as_slice())
+                .bind(row.response.as_slice());
+        }
+        query.execute(&mut *tx).await?;
     }
     tx.commit().await
 }
