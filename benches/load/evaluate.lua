@@ -5,7 +5,7 @@ wrk.method = "POST"
 wrk.headers["Content-Type"] = "application/json"
 
 local template = [[
-{"session":"bench-%d","time":%d,"ego":{"position":{"x":0,"y":0},"yaw":0,"velocity":{"x":20,"y":0},
+{"session":"bench-%d","time":%d,"store":%s,"ego":{"position":{"x":0,"y":0},"yaw":0,"velocity":{"x":20,"y":0},
 "acceleration":{"x":0,"y":0},"yaw_rate":0,"steering_angle":0.01},
 "obstacles":[
 {"id":"lead","position":{"x":30,"y":0},"yaw":0,"velocity":{"x":10,"y":0},"length":4.4,"width":1.7},
@@ -17,6 +17,8 @@ local template = [[
 {"id":"right-edge","points":[{"x":-50,"y":-5.25},{"x":200,"y":-5.25}],"side":"right"}]}
 ]]
 
+-- TDSTEER_BENCH_STORE=false measures the service without the database.
+local store = os.getenv("TDSTEER_BENCH_STORE") == "false" and "false" or "true"
 local counter = 0
 local thread_id = 0
 local threads = {}
@@ -40,7 +42,7 @@ end
 
 function request()
   counter = counter + 1
-  return wrk.format(nil, nil, nil, string.format(template, id, counter))
+  return wrk.format(nil, nil, nil, string.format(template, id, counter, store))
 end
 
 function response(status, headers, body)
