@@ -588,7 +588,6 @@ fn closed_form_body() -> Value {
 }
 
 #[tokio::test]
-#[ignore = "needs the snapshot model"]
 async fn closed_form_stationary_obstacle_ahead() {
     let app = TestApp::spawn().await;
     let r = app.evaluate(&closed_form_body()).await;
@@ -610,17 +609,25 @@ async fn closed_form_stationary_obstacle_ahead() {
 }
 
 #[tokio::test]
-#[ignore = "needs the snapshot model"]
 async fn mirrored_scene_mirrors_the_steering() {
     let app = TestApp::spawn().await;
+    // A car alongside on the left drifting toward the ego: the relative motion is lateral, so
+    // the gain is dominated by the lateral term and the driver steers right, away from it.
+    // (A wall dead ahead is not a mirror case: its per-object request points toward its own
+    // side and eq. 45's per-side rule drops it.)
     let mut body = closed_form_body();
-    body["obstacles"][0]["position"]["y"] = json!(0.8);
+    body["obstacles"][0]["position"] = json!({"x": 0.0, "y": 2.5});
+    body["obstacles"][0]["velocity"] = json!({"x": 20.0, "y": -2.0});
     let mut mirrored = body.clone();
-    mirrored["obstacles"][0]["position"]["y"] = json!(-0.8);
+    mirrored["obstacles"][0]["position"]["y"] = json!(-2.5);
+    mirrored["obstacles"][0]["velocity"]["y"] = json!(2.0);
     let a: Value = app.evaluate(&body).await.json().await.expect("json");
     let b: Value = app.evaluate(&mirrored).await.json().await.expect("json");
     let change = |v: &Value| v["steering_change"].as_f64().unwrap_or(f64::NAN);
-    assert!(change(&a).abs() > 0.0, "{a}");
+    assert!(
+        change(&a) < 0.0,
+        "steers right, away from the left car: {a}"
+    );
     approx::assert_relative_eq!(change(&a), -change(&b), max_relative = 1e-9);
     assert_eq!(a["obstacles"][0]["side"], "left");
     assert_eq!(b["obstacles"][0]["side"], "right");
