@@ -50,7 +50,10 @@ fn padded(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
     if !lo.is_finite() {
         return (-1.0, 1.0);
     }
-    let span = (hi - lo).max(1e-3);
+    if hi - lo < 1e-6 {
+        return (lo - 1.0, hi + 1.0);
+    }
+    let span = hi - lo;
     (lo - pad * span, hi + pad * span)
 }
 
@@ -94,20 +97,24 @@ pub fn trajectory_svg(result: &RunResult) -> String {
         })
         .collect();
     // The range covers the ego's path and the obstacles, and the edges within it.
-    let mut xs: Vec<f64> = x.to_vec();
-    let mut ys: Vec<f64> = y.to_vec();
-    for (_, ox, oy, _) in &obstacle_cols {
-        xs.extend(ox.unwrap_or(&[]).iter());
-        ys.extend(oy.unwrap_or(&[]).iter());
+    // Boxes reach half their diagonal beyond their centres.
+    let ego_r = 0.5 * s.ego_length.hypot(s.ego_width);
+    let mut xs: Vec<f64> = x.iter().flat_map(|v| [v - ego_r, v + ego_r]).collect();
+    let mut ys: Vec<f64> = y.iter().flat_map(|v| [v - ego_r, v + ego_r]).collect();
+    for (o, ox, oy, _) in &obstacle_cols {
+        let r = 0.5 * o.length.hypot(o.width);
+        xs.extend(ox.unwrap_or(&[]).iter().flat_map(|v| [v - r, v + r]));
+        ys.extend(oy.unwrap_or(&[]).iter().flat_map(|v| [v - r, v + r]));
     }
-    let (x_lo, x_hi) = padded(xs.iter().copied(), 0.05);
+    let (x_lo, x_hi) = padded(xs.iter().copied(), 0.02);
+    // Edge segments that overlap the x range.
     for e in &scenario.road_edges {
-        ys.extend(
-            e.points
-                .iter()
-                .filter(|p| p.x >= x_lo && p.x <= x_hi)
-                .map(|p| p.y),
-        );
+        for w in e.points.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            if a.x.max(b.x) >= x_lo && a.x.min(b.x) <= x_hi {
+                ys.extend([a.y, b.y]);
+            }
+        }
     }
     let (mut y_lo, mut y_hi) = padded(ys.iter().copied(), 0.1);
     let (mut x_lo, mut x_hi) = (x_lo, x_hi);
@@ -129,7 +136,11 @@ pub fn trajectory_svg(result: &RunResult) -> String {
     let caption = format!(
         "{}: trajectory{}{}",
         scenario.name,
-        if exaggerated { " (lateral scale exaggerated)" } else { "" },
+        if exaggerated {
+            " (lateral scale exaggerated)"
+        } else {
+            ""
+        },
         match &s.collision {
             Some(c) => format!(", collision with {} at {:.2} s", c.object, c.time),
             None => ", no collision".to_string(),
@@ -139,7 +150,9 @@ pub fn trajectory_svg(result: &RunResult) -> String {
     let snapshot_rows: Vec<usize> = if n == 0 {
         Vec::new()
     } else {
-        let mut v: Vec<usize> = (0..SNAPSHOTS).map(|i| i * (n - 1) / (SNAPSHOTS - 1)).collect();
+        let mut v: Vec<usize> = (0..SNAPSHOTS)
+            .map(|i| i * (n - 1) / (SNAPSHOTS - 1))
+            .collect();
         v.dedup();
         v
     };
@@ -157,15 +170,19 @@ pub fn trajectory_svg(result: &RunResult) -> String {
             .y_desc("y (m)")
             .draw()
             .map_err(err)?;
-        for e in &scenario.road_edges {
+        let edge_colors = [BLACK, RGBColor(120, 120, 120), RGBColor(90, 60, 20)];
+        for (i, e) in scenario.road_edges.iter().enumerate() {
+            let color = edge_colors[i % edge_colors.len()];
             chart
                 .draw_series(LineSeries::new(
                     e.points.iter().map(|p| (p.x, p.y)),
-                    BLACK.stroke_width(2),
+                    color.stroke_width(2),
                 ))
                 .map_err(err)?
                 .label(format!("edge {}", e.id))
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
         }
         chart
             .draw_series(LineSeries::new(
@@ -178,7 +195,10 @@ pub fn trajectory_svg(result: &RunResult) -> String {
         let ego_style = BLUE.mix(0.45).filled();
         chart
             .draw_series(snapshot_rows.iter().map(|&i| {
-                Polygon::new(corners(x[i], y[i], yaw[i], s.ego_length, s.ego_width), ego_style)
+                Polygon::new(
+                    corners(x[i], y[i], yaw[i], s.ego_length, s.ego_width),
+                    ego_style,
+                )
             }))
             .map_err(err)?;
         let palette = [RED, MAGENTA, GREEN, CYAN, RGBColor(200, 120, 0)];
@@ -224,10 +244,7 @@ fn series_svg(result: &RunResult, title: &str, panels: &[Panel<'_>]) -> String {
         let areas = root.split_evenly((panels.len(), 1));
         for (area, (name, ylabel, series)) in areas.iter().zip(panels) {
             let values = series.iter().flat_map(|(c, _, _, scale)| {
-                tr.column(c)
-                    .unwrap_or(&[])
-                    .iter()
-                    .map(move |v| v * scale)
+                tr.column(c).unwrap_or(&[]).iter().map(move |v| v * scale)
             });
             let (y_lo, y_hi) = padded(values.chain([0.0]), 0.08);
             let mut chart = ChartBuilder::on(area)
@@ -244,7 +261,9 @@ fn series_svg(result: &RunResult, title: &str, panels: &[Panel<'_>]) -> String {
                 .draw()
                 .map_err(err)?;
             for (col, legend, color, scale) in series {
-                let Some(values) = tr.column(col) else { continue };
+                let Some(values) = tr.column(col) else {
+                    continue;
+                };
                 let color = *color;
                 chart
                     .draw_series(LineSeries::new(
@@ -291,7 +310,12 @@ pub fn steering_svg(result: &RunResult) -> String {
             (
                 "steering-wheel angle",
                 "angle (deg)",
-                vec![("steering_wheel_angle".into(), "steering-wheel angle".into(), BLUE, deg)],
+                vec![(
+                    "steering_wheel_angle".into(),
+                    "steering-wheel angle".into(),
+                    BLUE,
+                    deg,
+                )],
             ),
             (
                 "steering-wheel angle change per driver step",
@@ -314,7 +338,12 @@ pub fn task_difficulty_svg(result: &RunResult) -> String {
     let side = |s: &str| {
         vec![
             (format!("demand_{s}"), "demand D".to_string(), RED, 1.0),
-            (format!("capability_{s}"), "capability C".to_string(), BLUE, 1.0),
+            (
+                format!("capability_{s}"),
+                "capability C".to_string(),
+                BLUE,
+                1.0,
+            ),
             (
                 format!("task_difficulty_{s}"),
                 "task difficulty TD".to_string(),

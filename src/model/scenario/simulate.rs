@@ -32,7 +32,12 @@ pub fn build_plant(spec: &ResolvedScenario) -> Result<Box<dyn Plant>, ScenarioEr
     match spec.plant {
         PlantKind::SingleTrack => {
             let p = single_track_parameters(&spec.vehicle).map_err(ScenarioError::Invalid)?;
-            Ok(Box::new(SingleTrack::new(p, e.position, e.yaw, spec.speed())))
+            Ok(Box::new(SingleTrack::new(
+                p,
+                e.position,
+                e.yaw,
+                spec.speed(),
+            )))
         }
         PlantKind::FourteenDof => Err(ScenarioError::PlantUnavailable(
             PlantKind::FourteenDof.name().to_string(),
@@ -123,7 +128,12 @@ const BASE_COLUMNS: [&str; 20] = [
 impl Columns {
     fn new(spec: &ResolvedScenario) -> Self {
         let mut names: Vec<String> = BASE_COLUMNS.iter().map(|s| s.to_string()).collect();
-        for q in ["slip_angle", "lateral_force", "longitudinal_force", "normal_load"] {
+        for q in [
+            "slip_angle",
+            "lateral_force",
+            "longitudinal_force",
+            "normal_load",
+        ] {
             for t in TIRE_NAMES {
                 names.push(format!("{q}_{t}"));
             }
@@ -213,10 +223,18 @@ fn fill_row(row: &mut Vec<f64>, n_objects: usize, r: &RowInput<'_>) {
         row.extend_from_slice(&[o.position.x, o.position.y, o.yaw]);
     }
     for i in 0..n_objects {
-        row.push(r.eval.and_then(|e| e.objects.get(i)).map_or(0.0, |o| o.steering_change));
+        row.push(
+            r.eval
+                .and_then(|e| e.objects.get(i))
+                .map_or(0.0, |o| o.steering_change),
+        );
     }
     for i in 0..n_objects {
-        row.push(r.eval.and_then(|e| e.objects.get(i)).map_or(0.0, |o| o.task_difficulty));
+        row.push(
+            r.eval
+                .and_then(|e| e.objects.get(i))
+                .map_or(0.0, |o| o.task_difficulty),
+        );
     }
 }
 
@@ -338,10 +356,7 @@ pub fn run(
     let mut delta = spec.open_loop_steering.map_or(0.0, |p| p.angle(0.0));
     let mut eval: Option<Evaluation> = None;
     let mut collision: Option<Collision> = None;
-    let mut controls = Controls {
-        road_wheel_angle: delta,
-        ..Controls::default()
-    };
+    let mut controls: Controls;
     let mut t = 0.0;
 
     'outer: for k in 0..=n_driver {
@@ -396,20 +411,24 @@ pub fn run(
             p(k as f64 / n_driver as f64);
         }
         let mut applied = delta;
+        // The state before each chunk is the one after the previous (one evaluation each).
+        let mut kin_before = kin;
         for j in 0..chunks {
             let tj = t + j as f64 * h;
-            let kin = plant.kinematics();
+            let kin = kin_before;
             if let Some(p) = &spec.open_loop_steering {
                 let next = p.angle(tj);
                 let rate = (next - applied).abs() * ratio / h;
                 maxima.steering_wheel_rate = maxima.steering_wheel_rate.max(rate);
                 applied = next;
-                maxima.steering_wheel_angle = maxima.steering_wheel_angle.max(applied.abs() * ratio);
+                maxima.steering_wheel_angle =
+                    maxima.steering_wheel_angle.max(applied.abs() * ratio);
             }
             controls = hold.controls(spec, &bicycle, &kin, h, applied);
             plant.step(&controls, h);
             let t_after = t + (j + 1) as f64 * h;
             let kin = plant.kinematics();
+            kin_before = kin;
             let tires = plant.tires();
             maxima.lateral_acceleration = maxima
                 .lateral_acceleration
@@ -453,7 +472,6 @@ pub fn run(
             }
         }
     }
-    let _ = controls;
     if let Some(p) = progress {
         p(1.0);
     }
@@ -461,7 +479,10 @@ pub fn run(
         summary: Summary {
             collided: collision.is_some(),
             collision,
-            min_clearance: ids.into_iter().zip(min_clearance).collect::<BTreeMap<_, _>>(),
+            min_clearance: ids
+                .into_iter()
+                .zip(min_clearance)
+                .collect::<BTreeMap<_, _>>(),
             max_task_difficulty: maxima.task_difficulty,
             max_steering_wheel_angle: maxima.steering_wheel_angle,
             max_steering_wheel_rate: maxima.steering_wheel_rate,
