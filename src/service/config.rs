@@ -39,6 +39,10 @@ pub struct Config {
     /// Worker threads for the jobs engine; default: cores − 1, at least 1.
     #[arg(long, env = "TDSTEER_WORKERS", default_value_t = default_workers())]
     pub workers: usize,
+
+    /// The jobs engine: queue bound, retention.
+    #[command(flatten)]
+    pub jobs: crate::service::jobs::JobsConfig,
 }
 
 impl Config {
@@ -51,6 +55,7 @@ impl Config {
             retention_interval: Duration::from_secs(60),
             max_body_bytes: DEFAULT_MAX_BODY_BYTES,
             workers: default_workers(),
+            jobs: crate::service::jobs::JobsConfig::default(),
         }
     }
 }

@@ -5,6 +5,7 @@ pub mod config;
 pub mod dto;
 pub mod error;
 pub mod extract;
+pub mod jobs;
 pub mod openapi;
 pub mod routes;
 pub mod state;
@@ -38,6 +39,7 @@ pub fn router(state: AppState) -> Router {
 pub async fn serve(config: Config) -> anyhow::Result<()> {
     let addr = config.addr;
     let state = AppState::start(config).await?;
+    state.jobs.start_workers(state.config.workers).await?;
     let listener = tokio::net::TcpListener::bind(addr)
         .await
         .with_context(|| format!("failed to listen on {addr}"))?;

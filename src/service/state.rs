@@ -12,6 +12,8 @@ pub struct AppState {
     pub config: Arc<Config>,
     /// The database.
     pub store: Store,
+    /// The jobs engine (queue, workers, limits).
+    pub jobs: crate::service::jobs::Jobs,
 }
 
 impl AppState {
@@ -26,9 +28,11 @@ impl AppState {
                 config.retention_interval,
             ));
         }
+        let jobs = crate::service::jobs::Jobs::sqlite(&store, config.jobs.clone());
         Ok(Self {
             config: Arc::new(config),
             store,
+            jobs,
         })
     }
 }

@@ -3,6 +3,7 @@
 //! ([`evaluations`]); reads use a small pool.
 
 pub mod evaluations;
+pub mod jobs;
 
 use std::str::FromStr;
 use std::time::Duration;

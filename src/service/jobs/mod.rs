@@ -1,0 +1,134 @@
+//! Scenario batch jobs: the queue ([`queue::JobQueue`]), the plan of a submission
+//! ([`plan`]), the execution of a run ([`runner`]) and the worker pool ([`worker`]).
+//!
+//! The queue and every result live in the database; the workers run simulations on the
+//! blocking pool. On start, runs a crash left `running` are queued again, and a run's
+//! result is committed with its completion, so each run is stored exactly once.
+
+pub mod plan;
+pub mod queue;
+pub mod runner;
+pub mod worker;
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Duration;
+
+use futures::future::BoxFuture;
+use tokio::sync::Notify;
+
+use crate::model::types::DriverParameters;
+use crate::service::config::parse_duration;
+use crate::service::store::Store;
+use crate::service::store::evaluations::now_ms;
+use crate::service::store::jobs::SqliteJobQueue;
+
+pub use plan::{Limits, Plan, RunWork, SubmitJobRequest};
+pub use queue::{JobQueue, JobRecord, QueueError, Status, Submitted};
+
+/// Default bound on queued runs.
+pub const DEFAULT_MAX_QUEUED_RUNS: u64 = 100_000;
+
+/// Configuration of the jobs engine (flattened into the service's configuration).
+#[derive(Debug, Clone, clap::Args)]
+pub struct JobsConfig {
+    /// Most runs waiting in the queue; a submission past it is answered 429.
+    #[arg(long, env = "TDSTEER_MAX_QUEUED_RUNS", default_value_t = DEFAULT_MAX_QUEUED_RUNS)]
+    pub max_queued_runs: u64,
+
+    /// Delete finished jobs (and their results) this long after they finished (`7d`,
+    /// `12h`, ...). Unset: keep them.
+    #[arg(long, env = "TDSTEER_RETAIN_JOBS", value_parser = parse_duration)]
+    pub retain_jobs: Option<Duration>,
+}
+
+impl Default for JobsConfig {
+    fn default() -> Self {
+        Self {
+            max_queued_runs: DEFAULT_MAX_QUEUED_RUNS,
+            retain_jobs: None,
+        }
+    }
+}
+
+/// Where driver profiles named in specs (`"driver": {"profile": id}`) come from. The
+/// parameters are copied into the job at submission.
+pub trait DriverProfiles: Send + Sync + std::fmt::Debug + 'static {
+    /// The parameters of each of `ids` that exists.
+    fn lookup<'a>(
+        &'a self,
+        ids: &'a [String],
+    ) -> BoxFuture<'a, anyhow::Result<HashMap<String, DriverParameters>>>;
+}
+
+/// No stored profiles: every named profile is unknown (422 at `/driver/profile`).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoProfiles;
+
+impl DriverProfiles for NoProfiles {
+    fn lookup<'a>(
+        &'a self,
+        _ids: &'a [String],
+    ) -> BoxFuture<'a, anyhow::Result<HashMap<String, DriverParameters>>> {
+        Box::pin(async { Ok(HashMap::new()) })
+    }
+}
+
+/// The jobs engine's handle in the application state; cheap to clone.
+#[derive(Debug, Clone)]
+pub struct Jobs {
+    /// The queue and result store.
+    pub queue: Arc<dyn JobQueue>,
+    /// Driver profile lookup for submissions.
+    pub profiles: Arc<dyn DriverProfiles>,
+    /// Wakes idle workers when work is queued.
+    pub wake: Arc<Notify>,
+    /// The configuration.
+    pub config: JobsConfig,
+    /// Submission limits.
+    pub limits: Limits,
+}
+
+impl Jobs {
+    /// The engine over the service's SQLite store (no workers yet: [`Jobs::start_workers`]).
+    pub fn sqlite(store: &Store, config: JobsConfig) -> Self {
+        Self {
+            queue: Arc::new(SqliteJobQueue::new(store.pool().clone())),
+            profiles: Arc::new(NoProfiles),
+            wake: Arc::new(Notify::new()),
+            config,
+            limits: Limits::default(),
+        }
+    }
+
+    /// Requeue what a previous process left running, then start `workers` workers and,
+    /// when configured, the retention task. Call once per process.
+    pub async fn start_workers(&self, workers: usize) -> anyhow::Result<()> {
+        let requeued = self.queue.requeue_running().await?;
+        if requeued > 0 {
+            tracing::warn!(requeued, "runs left running by a previous process were requeued");
+        }
+        worker::spawn_workers(self.queue.clone(), self.wake.clone(), workers);
+        tracing::info!(workers, "job workers started");
+        if let Some(age) = self.config.retain_jobs {
+            tokio::spawn(retention(self.queue.clone(), age));
+        }
+        Ok(())
+    }
+}
+
+/// Delete jobs finished longer than `age` ago, every minute (or every `age` if shorter).
+async fn retention(queue: Arc<dyn JobQueue>, age: Duration) {
+    let period = age.min(Duration::from_secs(60)).max(Duration::from_millis(50));
+    let mut ticker = tokio::time::interval(period);
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        ticker.tick().await;
+        let cutoff = now_ms().saturating_sub(i64::try_from(age.as_millis()).unwrap_or(i64::MAX));
+        match queue.prune_finished(cutoff).await {
+            Ok(0) => {}
+            Ok(n) => tracing::info!(deleted = n, "retention deleted finished jobs"),
+            Err(error) => tracing::warn!(%error, "job retention failed; retrying"),
+        }
+    }
+}
