@@ -5,7 +5,7 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::error::{FieldError, Problem};
-use super::routes::{evaluations, health, snapshots};
+use super::routes::{evaluations, health, jobs, scenarios, snapshots};
 use super::state::AppState;
 
 /// Where the document is served.
@@ -27,6 +27,8 @@ pub const DOCS_PATH: &str = "/docs";
         (name = "snapshots", description = "Evaluate a traffic snapshot"),
         (name = "evaluations", description = "Stored evaluations"),
         (name = "health", description = "Probes"),
+        (name = "jobs", description = "Scenario batch jobs: queued, persisted, resumable"),
+        (name = "scenarios", description = "Built-in scenarios and interactive runs"),
     ),
     components(schemas(Problem, FieldError))
 )]
@@ -40,6 +42,15 @@ pub fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(snapshots::evaluate))
         .routes(routes!(evaluations::get_evaluation))
         .routes(routes!(evaluations::list_session))
+        .routes(routes!(jobs::submit, jobs::list_jobs))
+        .routes(routes!(jobs::get_job, jobs::delete_job))
+        .routes(routes!(jobs::list_runs))
+        .routes(routes!(jobs::get_trace))
+        .routes(routes!(jobs::get_plot))
+        .routes(routes!(jobs::cancel_job))
+        .routes(routes!(jobs::job_events))
+        .routes(routes!(scenarios::builtins))
+        .routes(routes!(scenarios::run))
 }
 
 /// The generated OpenAPI document.

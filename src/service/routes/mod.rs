@@ -2,6 +2,8 @@
 
 pub mod evaluations;
 pub mod health;
+pub mod jobs;
+pub mod scenarios;
 pub mod snapshots;
 
 use axum::http::Uri;
