@@ -75,11 +75,7 @@ impl App {
     }
 
     async fn get(&self, path: &str) -> reqwest::Response {
-        self.client
-            .get(self.url(path))
-            .send()
-            .await
-            .expect("sent")
+        self.client.get(self.url(path)).send().await.expect("sent")
     }
 
     async fn post(&self, path: &str, body: &Value) -> reqwest::Response {
@@ -157,7 +153,10 @@ fn content_type(r: &reqwest::Response) -> String {
 async fn a_job_runs_and_its_results_read_back() {
     let app = spawn().await;
     let r = app
-        .post("/v1/jobs", &json!({"scenarios": [short(40.0), short(60.0)]}))
+        .post(
+            "/v1/jobs",
+            &json!({"scenarios": [short(40.0), short(60.0)]}),
+        )
         .await;
     assert_eq!(r.status(), StatusCode::ACCEPTED);
     let location = r
@@ -242,7 +241,8 @@ async fn a_bad_spec_at_index_3_is_422_with_its_pointer_and_queues_nothing() {
             "trajectory": {"type": "constant_velocity", "position": [40.0, 0.0]}}]
     });
     let p = problem(
-        app.post("/v1/jobs", &json!({ "scenarios": scenarios })).await,
+        app.post("/v1/jobs", &json!({ "scenarios": scenarios }))
+            .await,
         StatusCode::UNPROCESSABLE_ENTITY,
     )
     .await;
@@ -337,9 +337,10 @@ async fn idempotency_key_same_body_same_job_different_body_422() {
     assert_eq!(first.status(), StatusCode::ACCEPTED);
     let first: Value = first.json().await.expect("a job");
     // The same body, keys in another order: the same job.
-    let reordered: Value =
-        serde_json::from_str(r#"{"scenarios":[{"duration":2.0,"speed_kmh":40.0,"builtin":"step_steer"}]}"#)
-            .expect("json");
+    let reordered: Value = serde_json::from_str(
+        r#"{"scenarios":[{"duration":2.0,"speed_kmh":40.0,"builtin":"step_steer"}]}"#,
+    )
+    .expect("json");
     let again = send(reordered, "k-1").await;
     assert_eq!(again.status(), StatusCode::ACCEPTED);
     let again: Value = again.json().await.expect("a job");
@@ -347,7 +348,11 @@ async fn idempotency_key_same_body_same_job_different_body_422() {
 
     let other = send(json!({"scenarios": [short(41.0)]}), "k-1").await;
     let p = problem(other, StatusCode::UNPROCESSABLE_ENTITY).await;
-    assert!(p["type"].as_str().is_some_and(|t| t.ends_with("idempotency-key-reused")));
+    assert!(
+        p["type"]
+            .as_str()
+            .is_some_and(|t| t.ends_with("idempotency-key-reused"))
+    );
 
     // Another key is another job.
     let third: Value = send(body, "k-2").await.json().await.expect("a job");
@@ -431,7 +436,11 @@ async fn jobs_and_runs_are_paged() {
         let page: Value = app.get(&path).await.json().await.expect("a page");
         let items = page["items"].as_array().expect("items");
         assert!(items.len() <= 2);
-        seen.extend(items.iter().map(|j| j["id"].as_str().expect("id").to_owned()));
+        seen.extend(
+            items
+                .iter()
+                .map(|j| j["id"].as_str().expect("id").to_owned()),
+        );
         match page["next_page_token"].as_str() {
             Some(t) => path = format!("/v1/jobs?page_size=2&page_token={t}"),
             None => break,
@@ -463,7 +472,12 @@ async fn jobs_and_runs_are_paged() {
         .await
         .expect("a page");
     assert_eq!(page["items"].as_array().map(Vec::len), Some(4));
-    for bad in ["status=done", "page_size=0", "page_size=x", "page_token=zzz"] {
+    for bad in [
+        "status=done",
+        "page_size=0",
+        "page_size=x",
+        "page_token=zzz",
+    ] {
         problem(
             app.get(&format!("/v1/jobs?{bad}")).await,
             StatusCode::UNPROCESSABLE_ENTITY,
@@ -473,7 +487,9 @@ async fn jobs_and_runs_are_paged() {
 
     // Runs of one job, paged by index.
     let job = app
-        .submit(&json!({"sweep": {"base": short(30.0), "vary": {"speed_kmh": [30, 40, 50, 60, 70]}}}))
+        .submit(
+            &json!({"sweep": {"base": short(30.0), "vary": {"speed_kmh": [30, 40, 50, 60, 70]}}}),
+        )
         .await;
     let id = job["id"].as_str().expect("an id");
     let mut indexes = Vec::new();
@@ -503,7 +519,8 @@ async fn jobs_and_runs_are_paged() {
         .expect("a page");
     let token = jobs_page["next_page_token"].as_str().expect("a token");
     problem(
-        app.get(&format!("/v1/jobs/{id}/runs?page_token={token}")).await,
+        app.get(&format!("/v1/jobs/{id}/runs?page_token={token}"))
+            .await,
         StatusCode::UNPROCESSABLE_ENTITY,
     )
     .await;
@@ -535,19 +552,29 @@ async fn a_max_speed_job_is_one_run_per_cell_and_a_csv_table() {
         assert_eq!(run["kind"], "max_speed");
         let expected = max_speed_scan(
             |v| {
-                ScenarioSpec::from_value(json!({"builtin": "tight_gap", "gap": gap, "speed_kmh": v}))?
-                    .resolve()
+                ScenarioSpec::from_value(
+                    json!({"builtin": "tight_gap", "gap": gap, "speed_kmh": v}),
+                )?
+                .resolve()
             },
             30.0,
             90.0,
             20.0,
         )
         .expect("scans");
-        assert_eq!(run["summary"]["max_speed_kmh"], json!(expected.max_speed_kmh));
+        assert_eq!(
+            run["summary"]["max_speed_kmh"],
+            json!(expected.max_speed_kmh)
+        );
         assert_eq!(run["summary"]["windows_kmh"], json!(expected.windows_kmh));
         assert_eq!(run["summary"]["speeds_scanned"], json!(4));
-        let traced = run["summary"]["traced_speed_kmh"].as_f64().expect("a speed");
-        assert_eq!(run["summary"]["scenario"]["ego"]["speed_kmh"].as_f64(), Some(traced));
+        let traced = run["summary"]["traced_speed_kmh"]
+            .as_f64()
+            .expect("a speed");
+        assert_eq!(
+            run["summary"]["scenario"]["ego"]["speed_kmh"].as_f64(),
+            Some(traced)
+        );
     }
 
     let r = app.get(&format!("/v1/jobs/{id}/runs?format=csv")).await;
@@ -557,7 +584,10 @@ async fn a_max_speed_job_is_one_run_per_cell_and_a_csv_table() {
     let mut rows = csv::Reader::from_reader(text.as_bytes());
     let header = rows.headers().expect("a header").clone();
     assert_eq!(&header[0], "index");
-    let gap = header.iter().position(|h| h == "gap").expect("a gap column");
+    let gap = header
+        .iter()
+        .position(|h| h == "gap")
+        .expect("a gap column");
     let max = header
         .iter()
         .position(|h| h == "max_speed_kmh")
@@ -648,11 +678,18 @@ async fn past_the_queue_bound_is_429_with_retry_after() {
     app.submit(&json!({"scenarios": [short(30.0), short(40.0)]}))
         .await;
     let r = app
-        .post("/v1/jobs", &json!({"scenarios": [short(30.0), short(40.0)]}))
+        .post(
+            "/v1/jobs",
+            &json!({"scenarios": [short(30.0), short(40.0)]}),
+        )
         .await;
     assert!(r.headers().get("retry-after").is_some());
     let p = problem(r, StatusCode::TOO_MANY_REQUESTS).await;
-    assert!(p["type"].as_str().is_some_and(|t| t.ends_with("queue-full")));
+    assert!(
+        p["type"]
+            .as_str()
+            .is_some_and(|t| t.ends_with("queue-full"))
+    );
     // One more run still fits.
     app.submit(&json!({"scenarios": [short(30.0)]})).await;
 }
@@ -683,7 +720,8 @@ async fn unknown_jobs_runs_and_plots_are_404() {
     )
     .await;
     problem(
-        app.get(&format!("/v1/jobs/{id}/runs/0/plots/speed.svg")).await,
+        app.get(&format!("/v1/jobs/{id}/runs/0/plots/speed.svg"))
+            .await,
         StatusCode::NOT_FOUND,
     )
     .await;
@@ -709,7 +747,11 @@ async fn unknown_jobs_runs_and_plots_are_404() {
         .await
         .expect("sent");
     assert_eq!(r.status(), StatusCode::NO_CONTENT);
-    problem(app.get(&format!("/v1/jobs/{id}")).await, StatusCode::NOT_FOUND).await;
+    problem(
+        app.get(&format!("/v1/jobs/{id}")).await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
     let r = app
         .client
         .delete(app.url(&format!("/v1/jobs/{id}")))
@@ -783,8 +825,11 @@ async fn a_short_scenario_runs_at_once() {
         Some(direct.trace.len())
     );
     let p = problem(
-        app.post("/v1/scenarios/run", &json!({"builtin": "step_steer", "duration": 60.0}))
-            .await,
+        app.post(
+            "/v1/scenarios/run",
+            &json!({"builtin": "step_steer", "duration": 60.0}),
+        )
+        .await,
         StatusCode::UNPROCESSABLE_ENTITY,
     )
     .await;

@@ -106,7 +106,10 @@ impl Jobs {
     pub async fn start_workers(&self, workers: usize) -> anyhow::Result<()> {
         let requeued = self.queue.requeue_running().await?;
         if requeued > 0 {
-            tracing::warn!(requeued, "runs left running by a previous process were requeued");
+            tracing::warn!(
+                requeued,
+                "runs left running by a previous process were requeued"
+            );
         }
         worker::spawn_workers(self.queue.clone(), self.wake.clone(), workers);
         tracing::info!(workers, "job workers started");
@@ -119,7 +122,9 @@ impl Jobs {
 
 /// Delete jobs finished longer than `age` ago, every minute (or every `age` if shorter).
 async fn retention(queue: Arc<dyn JobQueue>, age: Duration) {
-    let period = age.min(Duration::from_secs(60)).max(Duration::from_millis(50));
+    let period = age
+        .min(Duration::from_secs(60))
+        .max(Duration::from_millis(50));
     let mut ticker = tokio::time::interval(period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {

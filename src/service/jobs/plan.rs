@@ -641,10 +641,15 @@ mod tests {
             &Limits::default(),
         ));
         assert!(
-            found.iter().any(|p| p.starts_with("/scenarios/3/obstacles/0")),
+            found
+                .iter()
+                .any(|p| p.starts_with("/scenarios/3/obstacles/0")),
             "{found:?}"
         );
-        assert!(found.iter().all(|p| p.starts_with("/scenarios/3")), "{found:?}");
+        assert!(
+            found.iter().all(|p| p.starts_with("/scenarios/3")),
+            "{found:?}"
+        );
     }
 
     #[test]
@@ -671,7 +676,10 @@ mod tests {
         };
         let spec = json!({"builtin": "step_steer", "duration": 1.0});
         let body = request(json!({"scenarios": [spec, spec, spec, spec]}));
-        assert_eq!(pointers(plan(&body, &no_profiles, &limits)), vec![String::new()]);
+        assert_eq!(
+            pointers(plan(&body, &no_profiles, &limits)),
+            vec![String::new()]
+        );
 
         let body = request(json!({"scenarios": [{"builtin": "step_steer", "duration": 500.0}]}));
         assert_eq!(
@@ -697,7 +705,11 @@ mod tests {
             vec!["/max_speed/vary/speed_kmh".to_owned()]
         );
         assert_eq!(
-            pointers(plan(&SubmitJobRequest::default(), &no_profiles, &Limits::default())),
+            pointers(plan(
+                &SubmitJobRequest::default(),
+                &no_profiles,
+                &Limits::default()
+            )),
             vec![String::new()]
         );
     }
@@ -741,6 +753,9 @@ mod tests {
             resolution_kmh: 5.0,
         };
         let text = serde_json::to_string(&work).expect("serializes");
-        assert_eq!(serde_json::from_str::<RunWork>(&text).expect("parses"), work);
+        assert_eq!(
+            serde_json::from_str::<RunWork>(&text).expect("parses"),
+            work
+        );
     }
 }

@@ -163,9 +163,15 @@ mod tests {
         .expect("scans");
         assert_eq!(summary["max_speed_kmh"], json!(expected.max_speed_kmh));
         assert_eq!(summary["windows_kmh"], json!(expected.windows_kmh));
-        assert_eq!(summary["speeds_scanned"], json!(speed_grid(20.0, 80.0, 10.0).len()));
+        assert_eq!(
+            summary["speeds_scanned"],
+            json!(speed_grid(20.0, 80.0, 10.0).len())
+        );
         let traced = summary["traced_speed_kmh"].as_f64().expect("a speed");
-        assert_eq!(summary["scenario"]["ego"]["speed_kmh"].as_f64(), Some(traced));
+        assert_eq!(
+            summary["scenario"]["ego"]["speed_kmh"].as_f64(),
+            Some(traced)
+        );
         if expected.max_speed_kmh.is_some() {
             assert_eq!(summary["collided"], json!(false));
         }

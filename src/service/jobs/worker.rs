@@ -17,11 +17,7 @@ const IDLE_POLL: Duration = Duration::from_millis(250);
 const ERROR_BACKOFF: Duration = Duration::from_secs(1);
 
 /// Start `n` workers on the current runtime.
-pub fn spawn_workers(
-    queue: Arc<dyn JobQueue>,
-    wake: Arc<Notify>,
-    n: usize,
-) -> Vec<JoinHandle<()>> {
+pub fn spawn_workers(queue: Arc<dyn JobQueue>, wake: Arc<Notify>, n: usize) -> Vec<JoinHandle<()>> {
     (0..n.max(1))
         .map(|i| tokio::spawn(worker(i, queue.clone(), wake.clone())))
         .collect()

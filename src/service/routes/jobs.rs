@@ -169,7 +169,10 @@ pub struct JobDto {
 fn rfc3339(ms: i64) -> String {
     time::OffsetDateTime::from_unix_timestamp_nanos(i128::from(ms) * 1_000_000)
         .ok()
-        .and_then(|t| t.format(&time::format_description::well_known::Rfc3339).ok())
+        .and_then(|t| {
+            t.format(&time::format_description::well_known::Rfc3339)
+                .ok()
+        })
         .unwrap_or_default()
 }
 
@@ -283,7 +286,10 @@ fn untoken(prefix: char, value: Option<&str>, errors: &mut Vec<FieldError>) -> O
         .and_then(|h| i64::from_str_radix(h, 16).ok())
         .filter(|n| *n >= 0);
     if parsed.is_none() {
-        errors.push(FieldError::new("/page_token", "not a token of this listing"));
+        errors.push(FieldError::new(
+            "/page_token",
+            "not a token of this listing",
+        ));
     }
     parsed
 }
@@ -821,7 +827,10 @@ fn inflate_stream(gz: Vec<u8>) -> impl Stream<Item = Result<Bytes, std::io::Erro
             match decoder.read(&mut buf) {
                 Ok(0) => break,
                 Ok(n) => {
-                    if tx.blocking_send(Ok(Bytes::copy_from_slice(&buf[..n]))).is_err() {
+                    if tx
+                        .blocking_send(Ok(Bytes::copy_from_slice(&buf[..n])))
+                        .is_err()
+                    {
                         break; // The client went away.
                     }
                 }
@@ -866,8 +875,8 @@ pub async fn get_plot(
     };
     let stored = stored_trace(&state, &id, &index).await?;
     let svg = tokio::task::spawn_blocking(move || -> Result<String, String> {
-        let summary: Summary = serde_json::from_str(&stored.summary)
-            .map_err(|e| format!("a stored summary: {e}"))?;
+        let summary: Summary =
+            serde_json::from_str(&stored.summary).map_err(|e| format!("a stored summary: {e}"))?;
         let trace = runner::parse_trace_csv(&runner::decode_trace_csv(&stored.trace_gz)?)?;
         Ok(render(&RunResult { summary, trace }))
     })

@@ -12,8 +12,8 @@ use uuid::Uuid;
 
 use crate::service::jobs::plan::RunWork;
 use crate::service::jobs::queue::{
-    ClaimedRun, JobQueue, JobRecord, NewJob, QueueError, QueueFuture, RunOutput, RunRecord,
-    Status, StoredTrace, Submitted,
+    ClaimedRun, JobQueue, JobRecord, NewJob, QueueError, QueueFuture, RunOutput, RunRecord, Status,
+    StoredTrace, Submitted,
 };
 
 use super::evaluations::now_ms;
@@ -307,11 +307,10 @@ impl JobQueue for SqliteJobQueue {
                 }
                 None => {
                     // Already final (or absent): cancelling is a no-op.
-                    let seq: Option<i64> =
-                        sqlx::query_scalar("SELECT seq FROM jobs WHERE id = ?")
-                            .bind(id.to_string())
-                            .fetch_optional(&mut *tx)
-                            .await?;
+                    let seq: Option<i64> = sqlx::query_scalar("SELECT seq FROM jobs WHERE id = ?")
+                        .bind(id.to_string())
+                        .fetch_optional(&mut *tx)
+                        .await?;
                     match seq {
                         Some(seq) => seq,
                         None => {
