@@ -1,7 +1,14 @@
-//! The worker pool: `n` tasks, each claiming one run at a time and simulating it on Tokio's
-//! blocking pool, so the async workers (HTTP) never run a simulation.
+//! The worker pool: `n` tasks, each claiming one run at a time and simulating it off the
+//! async runtime, so the async workers (HTTP) never run a simulation.
+//!
+//! Simulations run on one rayon pool of a thread per core at nice
+//! [`SIMULATION_NICE`]: a scan's speeds use every core when the service is otherwise
+//! idle (as `tdsteer table1` does), yet the runtime's threads, at the normal priority,
+//! get a core as soon as a request arrives: the scheduler gives a nice-0 thread about 10×
+//! the share of a nice-10 one, so requests are served promptly while a batch saturates
+//! the machine.
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use tokio::sync::Notify;
@@ -15,6 +22,39 @@ use super::runner;
 const IDLE_POLL: Duration = Duration::from_millis(250);
 /// Back-off after a database failure.
 const ERROR_BACKOFF: Duration = Duration::from_secs(1);
+
+/// Nice value of the simulation threads (0 is normal, 19 the lowest priority).
+pub const SIMULATION_NICE: i32 = 10;
+
+/// Lower the calling thread's scheduling priority to [`SIMULATION_NICE`]. On Linux the
+/// nice value is per thread, and `setpriority(PRIO_PROCESS, 0, ..)` applies to the
+/// calling thread only. Elsewhere, or on failure, the thread keeps its priority.
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: setpriority takes plain integers and only changes the calling thread's
+        // scheduling attribute; it touches no memory of ours.
+        let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, SIMULATION_NICE) };
+        if rc != 0 {
+            tracing::debug!("cannot lower the priority of a simulation thread");
+        }
+    }
+}
+
+/// The simulation pool (built on first use): one thread per core, low priority.
+pub fn simulation_pool() -> &'static rayon::ThreadPool {
+    static POOL: OnceLock<rayon::ThreadPool> = OnceLock::new();
+    POOL.get_or_init(|| {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("tdsteer-sim-{i}"))
+            .start_handler(|_| lower_priority())
+            .build()
+            // Building fails only if the OS refuses to spawn threads at start.
+            .expect("the simulation thread pool starts")
+    })
+}
 
 /// Start `n` workers on the current runtime.
 pub fn spawn_workers(queue: Arc<dyn JobQueue>, wake: Arc<Notify>, n: usize) -> Vec<JoinHandle<()>> {
@@ -43,7 +83,11 @@ async fn worker(id: usize, queue: Arc<dyn JobQueue>, wake: Arc<Notify>) {
 
 async fn execute(id: usize, queue: &dyn JobQueue, claim: ClaimedRun) {
     let work = claim.work.clone();
-    let outcome = tokio::task::spawn_blocking(move || runner::execute(&work)).await;
+    // The blocking thread only waits; the run (and a scan's parallel speeds) executes on
+    // the low-priority simulation pool.
+    let outcome =
+        tokio::task::spawn_blocking(move || simulation_pool().install(|| runner::execute(&work)))
+            .await;
     let stored = match outcome {
         Ok(Ok(output)) => queue.complete_run(&claim, output).await,
         Ok(Err(message)) => queue.fail_run(&claim, &message).await,
