@@ -95,8 +95,15 @@ fn max_speed_job_vs_cli(c: &mut Criterion) {
     g.measurement_time(Duration::from_secs(30));
     g.bench_function(format!("cli_table1_step_{step}"), |b| {
         b.iter(|| {
-            table1::table1(&TightGap::default(), &Settings::default(), 20.0, 250.0, step, None)
-                .expect("Table 1 runs")
+            table1::table1(
+                &TightGap::default(),
+                &Settings::default(),
+                20.0,
+                250.0,
+                step,
+                None,
+            )
+            .expect("Table 1 runs")
         })
     });
     g.bench_function(format!("http_job_20_cells_step_{step}"), |b| {
