@@ -22,6 +22,8 @@ use super::runner;
 const IDLE_POLL: Duration = Duration::from_millis(250);
 /// Back-off after a database failure.
 const ERROR_BACKOFF: Duration = Duration::from_secs(1);
+/// Tries to store a run's outcome before leaving it to the requeue at the next start.
+const STORE_ATTEMPTS: u32 = 5;
 
 /// Nice value of the simulation threads (0 is normal, 19 the lowest priority).
 pub const SIMULATION_NICE: i32 = 10;
@@ -88,17 +90,28 @@ async fn execute(id: usize, queue: &dyn JobQueue, claim: ClaimedRun) {
     let outcome =
         tokio::task::spawn_blocking(move || simulation_pool().install(|| runner::execute(&work)))
             .await;
-    let stored = match outcome {
-        Ok(Ok(output)) => queue.complete_run(&claim, output).await,
-        Ok(Err(message)) => queue.fail_run(&claim, &message).await,
+    // A failed store (database busy or briefly gone) is retried: the transaction either
+    // committed or did not, and a replay of a committed one is refused by the claim check.
+    let result = match outcome {
+        Ok(Ok(output)) => Ok(output),
+        Ok(Err(message)) => Err(message),
         // A panic in the model: the run fails, the worker goes on.
-        Err(join) => {
-            let message = if join.is_panic() {
-                "the simulation panicked".to_owned()
-            } else {
-                format!("the simulation task failed: {join}")
-            };
-            queue.fail_run(&claim, &message).await
+        Err(join) if join.is_panic() => Err("the simulation panicked".to_owned()),
+        Err(join) => Err(format!("the simulation task failed: {join}")),
+    };
+    let mut attempt = 0;
+    let stored = loop {
+        let stored = match &result {
+            Ok(output) => queue.complete_run(&claim, output.clone()).await,
+            Err(message) => queue.fail_run(&claim, message).await,
+        };
+        attempt += 1;
+        match stored {
+            Err(error) if attempt < STORE_ATTEMPTS => {
+                tracing::warn!(worker = id, %error, attempt, "storing a run failed; retrying");
+                tokio::time::sleep(ERROR_BACKOFF).await;
+            }
+            other => break other,
         }
     };
     match stored {
