@@ -281,6 +281,7 @@ impl TightGap {
                         midpoint,
                         yaw: None,
                     },
+                    follows_ego: false,
                 }],
                 steering: None,
             },
@@ -376,6 +377,7 @@ impl MultiObstacle {
                         yaw: None,
                     }
                 },
+                follows_ego: false,
             })
             .collect();
         Expanded {

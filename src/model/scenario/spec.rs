@@ -278,6 +278,13 @@ pub struct ObstacleSpec {
     /// Motion of the centre.
     #[serde(with = "crate::model::scenario::trajectory::tagged")]
     pub trajectory: Trajectory,
+    /// The trajectory's x is written against the ego's nominal progress x₀ + v₀·t (its
+    /// initial x and held speed); the simulated ego's departure from that along world x is
+    /// added to the obstacle's position, velocity and acceleration, so the obstacle keeps
+    /// its place relative to the simulated ego (Table 2's x_V(t), "the horizontal location
+    /// of the vehicle"). Default false: the trajectory is absolute.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub follows_ego: bool,
 }
 
 /// An open-loop steering input replacing the driver.
@@ -619,6 +626,7 @@ impl ScenarioSpec {
                 length: o.length,
                 width: o.width,
                 trajectory: o.trajectory.clone(),
+                follows_ego: o.follows_ego,
             })
             .collect();
         Ok(ResolvedScenario {
@@ -837,6 +845,13 @@ pub struct ResolvedObstacle {
     /// Motion of the centre.
     #[serde(with = "crate::model::scenario::trajectory::tagged")]
     pub trajectory: Trajectory,
+    /// The trajectory's x is written against the ego's nominal progress x₀ + v₀·t (its
+    /// initial x and held speed); the simulated ego's departure from that along world x is
+    /// added to the obstacle's position, velocity and acceleration, so the obstacle keeps
+    /// its place relative to the simulated ego (Table 2's x_V(t), "the horizontal location
+    /// of the vehicle"). Default false: the trajectory is absolute.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub follows_ego: bool,
 }
 
 /// A scenario with every default filled: what is simulated, and the provenance of a run.
