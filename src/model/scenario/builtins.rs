@@ -301,10 +301,22 @@ pub enum XvReading {
     Centre,
 }
 
+/// How x_V(t) of Table 2 moves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum XvMotion {
+    /// x_V(t) is the simulated ego's x ("the horizontal location of the vehicle"): the
+    /// obstacles keep Table 2's places relative to the ego however it slows along x while
+    /// it steers. The default.
+    Simulated,
+    /// x_V(t) = x_V(0) + v·t, the ego's nominal position at its held speed: the obstacles'
+    /// paths are fixed in advance, and the ego falls behind them by the x it loses to its
+    /// heading while it steers (0.16 m by 6.25 s at 80 km/h).
+    Nominal,
+}
+
 /// §3.2, Table 2: four obstacles around the ego at about 80 km/h. Obstacle positions are
-/// their centres; x_V(t) = x_V(0) + v·t is the ego's nominal position at its initial speed
-/// (the held speed), not its simulated one, so that the obstacles' paths are known in
-/// advance. y is taken literally from Table 2 with y to the left: the bus starts on the
+/// their centres; x_V(t) follows `x_v_motion` (default: the simulated ego). y is taken literally from Table 2 with y to the left: the bus starts on the
 /// left (y = 5), the van on the left (y = 6, ending at 3.4), the sedan on the right (y = −6,
 /// ending at 1, behind the ego) and the motorcycle on the right (y = −5, ending at 1.6 beside
 /// the ego's front). The text's sides (van and sedan right, bus and motorcycle left)
@@ -318,6 +330,8 @@ pub struct MultiObstacle {
     pub x_v: XvReading,
     /// Ego length used for the rear-bumper reading, m. Default 4.4.
     pub ego_length: f64,
+    /// How x_V moves. Default `simulated`.
+    pub x_v_motion: XvMotion,
 }
 
 /// Default duration of `multi_obstacle`, s (the sigmoids are centred at 6.1 s).
@@ -329,6 +343,7 @@ impl Default for MultiObstacle {
             speed_kmh: 80.0,
             x_v: XvReading::RearBumper,
             ego_length: SEDAN_LENGTH,
+            x_v_motion: XvMotion::Simulated,
         }
     }
 }
@@ -377,7 +392,7 @@ impl MultiObstacle {
                         yaw: None,
                     }
                 },
-                follows_ego: false,
+                follows_ego: self.x_v_motion == XvMotion::Simulated,
             })
             .collect();
         Expanded {
@@ -632,6 +647,11 @@ const PARAM_DOCS: &[(&str, &str, &str)] = &[
         "multi_obstacle",
         "ego_length",
         "ego length for the rear-bumper reading, m",
+    ),
+    (
+        "multi_obstacle",
+        "x_v_motion",
+        "how x_V(t) moves: simulated (the ego's own x) or nominal (x_V(0) + v*t)",
     ),
     ("ninety_degree_turn", "speed_kmh", "ego speed, km/h"),
     (

@@ -366,7 +366,7 @@ pub fn run(
     'outer: for k in 0..=n_driver {
         t = k as f64 * ts;
         let kin = plant.kinematics();
-        update_obstacles(spec, &mut snap.obstacles, t);
+        update_obstacles(spec, &mut snap.obstacles, t, &kin);
         // The driver acts (closed loop) or the profile is read (open loop).
         let previous = delta;
         match &spec.open_loop_steering {
@@ -440,7 +440,7 @@ pub fn run(
             for tire in &tires {
                 maxima.slip_angle = maxima.slip_angle.max(tire.slip_angle.abs());
             }
-            update_obstacles(spec, &mut snap.obstacles, t_after);
+            update_obstacles(spec, &mut snap.obstacles, t_after, &kin);
             let ego_pose = Pose::new(vector(kin.position), kin.yaw);
             world.distances(&ego_pose, &snap.obstacles, &mut distances);
             for (m, d) in min_clearance.iter_mut().zip(&distances) {
@@ -543,10 +543,25 @@ fn obstacle_state(
     }
 }
 
-/// Move the snapshot's obstacles to time `t` in place (no allocation).
-fn update_obstacles(spec: &ResolvedScenario, obstacles: &mut [ObstacleState], t: f64) {
+/// Move the snapshot's obstacles to time `t` in place (no allocation); `ego` is the
+/// simulated ego at `t`, for the obstacles that follow it.
+fn update_obstacles(
+    spec: &ResolvedScenario,
+    obstacles: &mut [ObstacleState],
+    t: f64,
+    ego: &Kinematics,
+) {
     for (o, s) in obstacles.iter_mut().zip(&spec.obstacles) {
-        let m = s.trajectory.state(t);
+        let mut m = s.trajectory.state(t);
+        if s.follows_ego {
+            // x(t) = x_traj(t) + (x_ego(t) − (x_ego(0) + v₀·t)): the trajectory is written
+            // against the nominal x_V = x_ego(0) + v₀·t; differentiating, the velocity gains
+            // ẋ_ego − v₀ and the acceleration ẍ_ego (v₀ constant).
+            let v0 = spec.speed();
+            m.position.x += ego.position.x - (spec.ego.position.x + v0 * t);
+            m.velocity.x += ego.velocity.x - v0;
+            m.acceleration.x += ego.acceleration.x;
+        }
         o.position = m.position;
         o.yaw = m.yaw;
         o.velocity = m.velocity;
