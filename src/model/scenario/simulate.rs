@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use parry2d_f64::math::{Pose, Vector};
 use parry2d_f64::query;
-use parry2d_f64::shape::{Cuboid, Polyline, Shape};
+use parry2d_f64::shape::{Cuboid, Polyline};
 
 use super::results::{Collision, RunResult, Summary, Trace};
 use super::spec::{
@@ -15,7 +15,7 @@ use crate::model::MODEL_VERSION;
 use crate::model::plant::{Controls, Kinematics, Plant, TIRE_NAMES, TireState};
 use crate::model::single_track::SingleTrack;
 use crate::model::snapshot::{self, EgoState, Evaluation, ObstacleState, RoadEdge, Snapshot};
-use crate::model::types::{BicycleParameters, Side};
+use crate::model::types::{BicycleParameters, Side, Vec2};
 use crate::model::vehicle::Vehicle;
 
 /// Largest interval between two collision checks, s.
@@ -55,22 +55,151 @@ pub fn simulate(spec: &ResolvedScenario) -> Result<RunResult, ScenarioError> {
     Ok(run(spec, plant.as_mut(), None))
 }
 
+/// Polylines with at most this many segments are measured in closed form, longer ones
+/// through parry's bounding-volume tree.
+const CLOSED_FORM_SEGMENTS: usize = 16;
+
+/// A road edge for the collision checks.
+enum EdgeShape {
+    /// Few segments: the points, measured segment by segment in closed form.
+    Short(Vec<Vec2>),
+    /// Many segments: parry's polyline (with its BVH).
+    Long(Polyline),
+}
+
 /// Collision geometry: the ego box and each object's shape.
 struct CollisionWorld {
-    ego: Cuboid,
-    obstacles: Vec<Cuboid>,
-    edges: Vec<Polyline>,
+    ego: (f64, f64),
+    obstacles: Vec<(f64, f64)>,
+    edges: Vec<EdgeShape>,
+    ego_cuboid: Cuboid,
 }
 
 fn vector(v: crate::model::types::Vec2) -> Vector {
     Vector::new(v.x, v.y)
 }
 
+/// A rectangle as centre, unit axes and half sizes, for closed-form distances.
+#[derive(Debug, Clone, Copy)]
+struct Box2 {
+    centre: Vec2,
+    ux: Vec2,
+    uy: Vec2,
+    half: (f64, f64),
+}
+
+impl Box2 {
+    fn new(centre: Vec2, yaw: f64, half: (f64, f64)) -> Self {
+        let (s, c) = yaw.sin_cos();
+        Self {
+            centre,
+            ux: Vec2::new(c, s),
+            uy: Vec2::new(-s, c),
+            half,
+        }
+    }
+
+    fn local(&self, p: Vec2) -> (f64, f64) {
+        let d = p - self.centre;
+        (d.dot(&self.ux), d.dot(&self.uy))
+    }
+
+    fn vertices(&self) -> [Vec2; 4] {
+        let (a, b) = (self.ux * self.half.0, self.uy * self.half.1);
+        let c = self.centre;
+        [c + a - b, c + a + b, c - a + b, c - a - b]
+    }
+
+    /// Distance from a point to the rectangle (0 inside).
+    fn point_distance(&self, p: Vec2) -> f64 {
+        let (x, y) = self.local(p);
+        let dx = (x.abs() - self.half.0).max(0.0);
+        let dy = (y.abs() - self.half.1).max(0.0);
+        dx.hypot(dy)
+    }
+
+    /// Projection radius on the unit direction `n`.
+    fn radius_along(&self, n: Vec2) -> f64 {
+        self.half.0 * self.ux.dot(&n).abs() + self.half.1 * self.uy.dot(&n).abs()
+    }
+
+    /// Whether the segment a–b meets the rectangle (Liang–Barsky clipping in its frame).
+    fn meets_segment(&self, a: Vec2, b: Vec2) -> bool {
+        let (ax, ay) = self.local(a);
+        let (bx, by) = self.local(b);
+        let (dx, dy) = (bx - ax, by - ay);
+        let (mut t0, mut t1) = (0.0_f64, 1.0_f64);
+        for (p, q) in [
+            (-dx, ax + self.half.0),
+            (dx, self.half.0 - ax),
+            (-dy, ay + self.half.1),
+            (dy, self.half.1 - ay),
+        ] {
+            if p == 0.0 {
+                if q < 0.0 {
+                    return false;
+                }
+            } else {
+                let r = q / p;
+                if p < 0.0 {
+                    t0 = t0.max(r);
+                } else {
+                    t1 = t1.min(r);
+                }
+                if t0 > t1 {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    /// Distance to the segment a–b: 0 when they meet, else the nearest vertex–edge pair of
+    /// the two convex shapes (the segment being a two-vertex polygon).
+    fn segment_distance(&self, a: Vec2, b: Vec2) -> f64 {
+        if self.meets_segment(a, b) {
+            return 0.0;
+        }
+        self.vertices()
+            .iter()
+            .map(|v| point_segment_distance(*v, a, b))
+            .fold(self.point_distance(a).min(self.point_distance(b)), f64::min)
+    }
+
+    /// Distance to another rectangle: 0 when no separating axis exists (separating-axis
+    /// test on the four edge normals), else the nearest vertex of either to the other.
+    fn box_distance(&self, other: &Box2) -> f64 {
+        let d = other.centre - self.centre;
+        let separated = [self.ux, self.uy, other.ux, other.uy]
+            .iter()
+            .any(|n| d.dot(n).abs() > self.radius_along(*n) + other.radius_along(*n));
+        if !separated {
+            return 0.0;
+        }
+        let a = self.vertices().map(|v| other.point_distance(v));
+        let b = other.vertices().map(|v| self.point_distance(v));
+        a.iter().chain(&b).copied().fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// Distance from p to the segment a–b.
+fn point_segment_distance(p: Vec2, a: Vec2, b: Vec2) -> f64 {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let t = if len2 > 0.0 {
+        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (a + ab * t - p).norm()
+}
+
 impl CollisionWorld {
     fn new(spec: &ResolvedScenario, footprint: (f64, f64)) -> Self {
-        let half = |l: f64, w: f64| Cuboid::new(Vector::new(0.5 * l, 0.5 * w));
+        let half = |l: f64, w: f64| (0.5 * l, 0.5 * w);
+        let ego = half(footprint.0, footprint.1);
         Self {
-            ego: half(footprint.0, footprint.1),
+            ego,
             obstacles: spec
                 .obstacles
                 .iter()
@@ -79,22 +208,40 @@ impl CollisionWorld {
             edges: spec
                 .road_edges
                 .iter()
-                .map(|e| Polyline::new(e.points.iter().map(|p| vector(*p)).collect(), None))
+                .map(|e| {
+                    if e.points.len() <= CLOSED_FORM_SEGMENTS + 1 {
+                        EdgeShape::Short(e.points.clone())
+                    } else {
+                        EdgeShape::Long(Polyline::new(
+                            e.points.iter().map(|p| vector(*p)).collect(),
+                            None,
+                        ))
+                    }
+                })
                 .collect(),
+            ego_cuboid: Cuboid::new(Vector::new(ego.0, ego.1)),
         }
     }
 
     /// Distances from the ego to each obstacle, then each edge, into `out`.
-    fn distances(&self, ego: &Pose, obstacles: &[ObstacleState], out: &mut Vec<f64>) {
+    fn distances(&self, kin: &Kinematics, obstacles: &[ObstacleState], out: &mut Vec<f64>) {
         out.clear();
-        let dist = |pose: &Pose, shape: &dyn Shape| {
-            query::distance(ego, &self.ego, pose, shape).map_or(f64::INFINITY, |d| d.distance)
-        };
-        for (shape, o) in self.obstacles.iter().zip(obstacles) {
-            out.push(dist(&Pose::new(vector(o.position), o.yaw), shape));
+        let ego = Box2::new(kin.position, kin.yaw, self.ego);
+        for (half, o) in self.obstacles.iter().zip(obstacles) {
+            out.push(ego.box_distance(&Box2::new(o.position, o.yaw, *half)));
         }
         for e in &self.edges {
-            out.push(dist(&Pose::IDENTITY, e));
+            out.push(match e {
+                EdgeShape::Short(points) => points
+                    .windows(2)
+                    .map(|w| ego.segment_distance(w[0], w[1]))
+                    .fold(f64::INFINITY, f64::min),
+                EdgeShape::Long(polyline) => {
+                    let pose = Pose::new(vector(kin.position), kin.yaw);
+                    query::distance(&pose, &self.ego_cuboid, &Pose::IDENTITY, polyline)
+                        .map_or(f64::INFINITY, |d| d.distance)
+                }
+            });
         }
     }
 }
@@ -441,8 +588,7 @@ pub fn run(
                 maxima.slip_angle = maxima.slip_angle.max(tire.slip_angle.abs());
             }
             update_obstacles(spec, &mut snap.obstacles, t_after, &kin);
-            let ego_pose = Pose::new(vector(kin.position), kin.yaw);
-            world.distances(&ego_pose, &snap.obstacles, &mut distances);
+            world.distances(&kin, &snap.obstacles, &mut distances);
             for (m, d) in min_clearance.iter_mut().zip(&distances) {
                 *m = m.min(*d);
             }
@@ -568,5 +714,75 @@ fn update_obstacles(
         o.acceleration = m.acceleration;
         o.yaw_rate = m.yaw_rate;
         o.yaw_acceleration = m.yaw_acceleration;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use parry2d_f64::shape::Segment;
+    use proptest::prelude::*;
+
+    fn parry_box(b: &Box2, yaw: f64) -> (Pose, Cuboid) {
+        (
+            Pose::new(vector(b.centre), yaw),
+            Cuboid::new(Vector::new(b.half.0, b.half.1)),
+        )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+
+        #[test]
+        fn closed_form_distances_agree_with_parry(
+            (x, y, yaw) in (-6.0..6.0f64, -6.0..6.0f64, -3.2..3.2f64),
+            (yaw0, l, w) in (-3.2..3.2f64, 0.3..9.0f64, 0.3..3.0f64),
+            (ax, ay, bx, by) in (-8.0..8.0f64, -8.0..8.0f64, -8.0..8.0f64, -8.0..8.0f64),
+        ) {
+            let ego = Box2::new(Vec2::zeros(), yaw0, (2.2, 0.85));
+            let other = Box2::new(Vec2::new(x, y), yaw, (0.5 * l, 0.5 * w));
+            let (p1, s1) = parry_box(&ego, yaw0);
+            let (p2, s2) = parry_box(&other, yaw);
+            let reference = query::distance(&p1, &s1, &p2, &s2).expect("cuboids").distance;
+            prop_assert!((ego.box_distance(&other) - reference).abs() < 1e-9);
+            prop_assert!((other.box_distance(&ego) - reference).abs() < 1e-9);
+
+            let (a, b) = (Vec2::new(ax, ay), Vec2::new(bx, by));
+            let seg = Segment::new(vector(a), vector(b));
+            let reference = query::distance(&p1, &s1, &Pose::IDENTITY, &seg)
+                .expect("segment")
+                .distance;
+            prop_assert!((ego.segment_distance(a, b) - reference).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn closed_form_distances_in_simple_cases() {
+        let unit = Box2::new(Vec2::zeros(), 0.0, (1.0, 0.5));
+        // A square 1 m to the right of the front, rotated 45°: its nearest vertex.
+        let d = 0.5 * std::f64::consts::SQRT_2;
+        let r = Box2::new(
+            Vec2::new(2.0 + d, 0.0),
+            std::f64::consts::FRAC_PI_4,
+            (0.5, 0.5),
+        );
+        assert!((unit.box_distance(&r) - 1.0).abs() < 1e-12);
+        // Overlapping and touching boxes: 0.
+        assert_eq!(
+            unit.box_distance(&Box2::new(Vec2::new(1.5, 0.2), 0.3, (1.0, 1.0))),
+            0.0
+        );
+        assert_eq!(
+            unit.box_distance(&Box2::new(Vec2::new(2.0, 0.0), 0.0, (1.0, 0.5))),
+            0.0
+        );
+        // A segment crossing the box with both ends outside: 0; a parallel one 1 m above.
+        assert_eq!(
+            unit.segment_distance(Vec2::new(-3.0, 0.1), Vec2::new(3.0, -0.1)),
+            0.0
+        );
+        assert!(
+            (unit.segment_distance(Vec2::new(-3.0, 1.5), Vec2::new(3.0, 1.5)) - 1.0).abs() < 1e-12
+        );
     }
 }
