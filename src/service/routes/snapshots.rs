@@ -46,7 +46,9 @@ pub async fn evaluate(
     let valid = body.value.validate().map_err(ApiError::Validation)?;
     let evaluation = run_model(valid.snapshot).await?;
 
-    let id = valid.store.then(Uuid::new_v4);
+    // Time-ordered (v7) ids: the unique index on `id` grows at its end instead of taking a
+    // random page per insert, which keeps the single writer's per-row cost flat.
+    let id = valid.store.then(Uuid::now_v7);
     let response = EvaluateResponse::from_evaluation(id.map(|id| id.to_string()), &evaluation);
     let bytes = serde_json::to_vec(&response).context("failed to serialize a response")?;
 
