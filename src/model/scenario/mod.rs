@@ -3,6 +3,7 @@
 
 pub mod builtins;
 pub mod grid;
+pub mod replay;
 pub mod results;
 pub mod simulate;
 pub mod spec;
@@ -10,6 +11,7 @@ pub mod table1;
 pub mod trajectory;
 
 pub use builtins::{Builtin, BuiltinInfo, list_builtins};
+pub use replay::ScenarioEnvironment;
 pub use results::{Collision, RunResult, Summary, Trace};
 pub use simulate::{build_plant, run, simulate};
 pub use spec::{FieldError, PlantKind, ResolvedScenario, ScenarioError, ScenarioSpec};

@@ -1,0 +1,271 @@
+//! A resolved scenario as the fitting's [`Environment`] (what the driver of a log faced) and
+//! [`ClosedLoopReplay`] (the fitted driver driving the scenario's plant from the log's
+//! initial state), so that a trace exported by a run is a log that fits as it is.
+//!
+//! # The replay's clock
+//! The log's clock is the scenario's: obstacles are where their trajectories put them at the
+//! log's time `t`. A replay from a log whose first sample is at t₀ ≠ 0 runs the scenario with
+//! every trajectory shifted by t₀ (evaluated at τ + t₀ for simulated time τ), the ego placed
+//! at the first sample's position and heading with its speed along the heading; its lateral
+//! velocity and yaw rate start at zero (the plants start in straight running) and its
+//! steering at zero, like every scenario run. A trace exported by a run starts in exactly
+//! that state, so simulate → fit → replay round-trips.
+
+use super::simulate::{build_plant, run};
+use super::spec::{ResolvedScenario, ScenarioError};
+use super::trajectory::Trajectory;
+use crate::model::fitting::{ClosedLoopReplay, Environment, FitError, LogSample};
+use crate::model::snapshot::{ObstacleState, RoadEdge};
+use crate::model::types::{BicycleParameters, DriverParameters, RoadEdgeMethod, Vec2};
+
+/// A resolved scenario seen by the fitting: road edges, obstacles over time, the plant's
+/// footprint and bicycle parameters, and closed-loop replays on the scenario's plant.
+#[derive(Debug, Clone)]
+pub struct ScenarioEnvironment {
+    scenario: ResolvedScenario,
+    edges: Vec<RoadEdge>,
+    footprint: (f64, f64),
+    bicycle: BicycleParameters,
+}
+
+impl ScenarioEnvironment {
+    /// The environment of `scenario` (its plant is built once for the footprint and the
+    /// bicycle parameters).
+    pub fn new(scenario: ResolvedScenario) -> Result<Self, ScenarioError> {
+        let plant = build_plant(&scenario)?;
+        let edges = scenario
+            .road_edges
+            .iter()
+            .map(|e| RoadEdge {
+                id: e.id.clone(),
+                points: e.points.clone(),
+                side: e.side,
+            })
+            .collect();
+        Ok(Self {
+            footprint: plant.footprint(),
+            bicycle: plant.bicycle_parameters(),
+            scenario,
+            edges,
+        })
+    }
+
+    /// The scenario.
+    pub fn scenario(&self) -> &ResolvedScenario {
+        &self.scenario
+    }
+
+    /// The scenario a replay of `driver` from `initial` for `duration` seconds runs (see the
+    /// module documentation for the clock and the initial state).
+    pub fn replay_scenario(
+        &self,
+        driver: &DriverParameters,
+        initial: &LogSample,
+        duration: f64,
+    ) -> ResolvedScenario {
+        let mut s = self.scenario.clone();
+        let (sin, cos) = initial.yaw.sin_cos();
+        let forward = cos * initial.vx + sin * initial.vy;
+        s.ego.position = Vec2::new(initial.x, initial.y);
+        s.ego.yaw = initial.yaw;
+        s.ego.speed_kmh = forward * 3.6;
+        s.driver = *driver;
+        s.open_loop_steering = None;
+        s.trace_step = None;
+        s.duration = duration;
+        for o in &mut s.obstacles {
+            o.trajectory = shifted(&o.trajectory, initial.t);
+        }
+        s
+    }
+}
+
+/// `trajectory` with its clock advanced by `t0`: the result at τ is the original at τ + t0.
+pub fn shifted(trajectory: &Trajectory, t0: f64) -> Trajectory {
+    match trajectory.clone() {
+        Trajectory::ConstantVelocity {
+            position,
+            velocity,
+            yaw,
+        } => Trajectory::ConstantVelocity {
+            position: position + velocity * t0,
+            velocity,
+            yaw,
+        },
+        Trajectory::Sigmoid {
+            start,
+            velocity,
+            amplitude,
+            rate,
+            midpoint,
+            yaw,
+        } => Trajectory::Sigmoid {
+            // start + v·(τ + t0) + A·sig(τ + t0; a, b) = (start + v·t0) + v·τ + A·sig(τ; a, b − t0).
+            start: start + velocity * t0,
+            velocity,
+            amplitude,
+            rate,
+            midpoint: midpoint - t0,
+            yaw,
+        },
+        Trajectory::Waypoints { mut points, yaw } => {
+            for p in &mut points {
+                p.t -= t0;
+            }
+            Trajectory::Waypoints { points, yaw }
+        }
+    }
+}
+
+impl Environment for ScenarioEnvironment {
+    fn sample_time(&self) -> f64 {
+        self.scenario.sample_time
+    }
+
+    fn road_edges(&self) -> &[RoadEdge] {
+        &self.edges
+    }
+
+    fn obstacles_at(&self, t: f64, out: &mut Vec<ObstacleState>) {
+        out.clear();
+        out.extend(self.scenario.obstacles.iter().map(|o| {
+            let m = o.trajectory.state(t);
+            ObstacleState {
+                id: o.id.clone(),
+                position: m.position,
+                yaw: m.yaw,
+                velocity: m.velocity,
+                acceleration: m.acceleration,
+                yaw_rate: m.yaw_rate,
+                yaw_acceleration: m.yaw_acceleration,
+                length: o.length,
+                width: o.width,
+            }
+        }));
+    }
+
+    fn ego_footprint(&self) -> (f64, f64) {
+        self.footprint
+    }
+
+    fn bicycle_parameters(&self) -> BicycleParameters {
+        self.bicycle
+    }
+
+    fn road_edge_method(&self) -> RoadEdgeMethod {
+        self.scenario.road_edge_method
+    }
+}
+
+impl ClosedLoopReplay for ScenarioEnvironment {
+    fn replay(
+        &self,
+        driver: &DriverParameters,
+        initial: &LogSample,
+        times: &[f64],
+    ) -> Result<Vec<f64>, FitError> {
+        let Some(&last) = times.last() else {
+            return Ok(Vec::new());
+        };
+        let duration = (last - initial.t).max(self.scenario.sample_time);
+        let scenario = self.replay_scenario(driver, initial, duration);
+        let mut plant = build_plant(&scenario).map_err(|e| FitError::Replay(e.to_string()))?;
+        let result = run(&scenario, plant.as_mut(), None);
+        let (Some(t), Some(swa)) = (
+            result.trace.column("t"),
+            result.trace.column("steering_wheel_angle"),
+        ) else {
+            return Err(FitError::Replay("the trace has no steering column".into()));
+        };
+        Ok(times
+            .iter()
+            .map(|&ti| interpolate(t, swa, ti - initial.t))
+            .collect())
+    }
+}
+
+/// Linear interpolation of (`t`, `v`) at `x`, held constant outside (a run stopped by a
+/// collision holds its last steering).
+fn interpolate(t: &[f64], v: &[f64], x: f64) -> f64 {
+    let n = t.len().min(v.len());
+    if n == 0 {
+        return 0.0;
+    }
+    if x <= t[0] {
+        return v[0];
+    }
+    if x >= t[n - 1] {
+        return v[n - 1];
+    }
+    let j = t[..n].partition_point(|&ti| ti <= x).clamp(1, n - 1);
+    let (a, b) = (j - 1, j);
+    let w = if t[b] > t[a] {
+        (x - t[a]) / (t[b] - t[a])
+    } else {
+        0.0
+    };
+    v[a] + w * (v[b] - v[a])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::scenario::trajectory::Waypoint;
+
+    #[test]
+    fn shifted_trajectories_agree_with_the_original_later() {
+        let cases = [
+            Trajectory::ConstantVelocity {
+                position: Vec2::new(1.0, 2.0),
+                velocity: Vec2::new(3.0, -0.5),
+                yaw: None,
+            },
+            Trajectory::Sigmoid {
+                start: Vec2::new(10.0, 1.0),
+                velocity: Vec2::new(12.0, 0.0),
+                amplitude: Vec2::new(0.0, -3.0),
+                rate: 1.7,
+                midpoint: 2.5,
+                yaw: None,
+            },
+            Trajectory::Waypoints {
+                points: vec![
+                    Waypoint {
+                        t: 0.0,
+                        position: Vec2::new(0.0, 0.0),
+                    },
+                    Waypoint {
+                        t: 2.0,
+                        position: Vec2::new(20.0, 1.0),
+                    },
+                    Waypoint {
+                        t: 4.0,
+                        position: Vec2::new(40.0, 4.0),
+                    },
+                ],
+                yaw: None,
+            },
+        ];
+        for traj in &cases {
+            let s = shifted(traj, 1.3);
+            for tau in [0.0, 0.4, 1.9, 3.5] {
+                let a = traj.state(tau + 1.3);
+                let b = s.state(tau);
+                assert!((a.position - b.position).norm() < 1e-9, "{traj:?} at {tau}");
+                assert!((a.velocity - b.velocity).norm() < 1e-9, "{traj:?} at {tau}");
+                assert!((a.yaw - b.yaw).abs() < 1e-9, "{traj:?} at {tau}");
+            }
+        }
+    }
+
+    #[test]
+    fn interpolation_is_linear_inside_and_held_outside() {
+        let t = [0.0, 1.0, 3.0];
+        let v = [0.0, 2.0, -2.0];
+        assert_eq!(interpolate(&t, &v, -1.0), 0.0);
+        assert!((interpolate(&t, &v, 0.5) - 1.0).abs() < 1e-12);
+        assert!((interpolate(&t, &v, 2.0) - 0.0).abs() < 1e-12);
+        assert_eq!(interpolate(&t, &v, 1.0), 2.0);
+        assert_eq!(interpolate(&t, &v, 5.0), -2.0);
+    }
+}
