@@ -11,10 +11,16 @@
 //! steering at zero, like every scenario run. A trace exported by a run starts in exactly
 //! that state, so simulate → fit → replay round-trips.
 
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
 use super::simulate::{build_plant, run};
 use super::spec::{ResolvedScenario, ScenarioError};
 use super::trajectory::Trajectory;
-use crate::model::fitting::{ClosedLoopReplay, Environment, FitError, LogSample};
+use crate::model::fitting::{
+    self, ClosedLoopReplay, Environment, FitError, FitOptions, FitResult, Log, LogSample,
+    PaperModel,
+};
 use crate::model::snapshot::{ObstacleState, RoadEdge};
 use crate::model::types::{BicycleParameters, DriverParameters, RoadEdgeMethod, Vec2};
 
@@ -182,6 +188,97 @@ impl ClosedLoopReplay for ScenarioEnvironment {
             .map(|&ti| interpolate(t, swa, ti - initial.t))
             .collect())
     }
+}
+
+/// One log's steering-wheel angles, rad, on the driver's grid: the driver's (the log
+/// resampled to T_s) against the fitted model's (Figs. 24–26).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SteeringSeries {
+    /// Times, s (the log's clock).
+    pub times: Vec<f64>,
+    /// The logged steering-wheel angle.
+    pub driver: Vec<f64>,
+    /// The fitted driver along the logged trajectory (open loop).
+    pub open_loop: Vec<f64>,
+    /// The fitted driver driving the scenario's plant from the log's initial state.
+    pub closed_loop: Vec<f64>,
+}
+
+/// A fit of scenario logs with its closed-loop statistics and the series behind them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioFit {
+    /// The fit; `closed_loop` is filled (Table 3 on the scenario's plant, logs pooled).
+    pub result: FitResult,
+    /// One series per log, in order.
+    pub series: Vec<SteeringSeries>,
+    /// The logs fitted, in order (handed back to the caller).
+    pub logs: Vec<Log>,
+}
+
+/// Fit the human parameters (§4.2) to logs of one driver in their scenarios, then replay the
+/// fitted driver open loop along each log and closed loop on each scenario's plant from the
+/// log's initial state (Table 3 for both). The closed-loop replays run in parallel.
+pub fn fit_scenario_logs(
+    logs: Vec<(Log, &ScenarioEnvironment)>,
+    options: &FitOptions,
+) -> Result<ScenarioFit, FitError> {
+    let envs: Vec<&ScenarioEnvironment> = logs.iter().map(|(_, e)| *e).collect();
+    let aligned: Vec<(Log, &dyn Environment)> = logs
+        .iter()
+        .map(|(l, e)| (command_aligned(l), *e as &dyn Environment))
+        .collect();
+    let mut result = fitting::fit(&aligned, options)?;
+    drop(aligned);
+    let pairs: Vec<(Log, &dyn Environment)> = logs
+        .into_iter()
+        .map(|(l, e)| (l, e as &dyn Environment))
+        .collect();
+    let driver = result.parameters;
+    let series = pairs
+        .par_iter()
+        .zip(envs.par_iter())
+        .map(|((log, _), env)| {
+            let r = log.resample(env.sample_time());
+            let open_loop = fitting::open_loop_replay(&r, *env, &PaperModel, &driver);
+            let closed_loop = env.replay(&driver, &r.sample(0), r.times())?;
+            Ok(SteeringSeries {
+                times: r.times().to_vec(),
+                driver: r.steering_wheel_angles().to_vec(),
+                open_loop,
+                closed_loop,
+            })
+        })
+        .collect::<Result<Vec<_>, FitError>>()?;
+    let model: Vec<f64> = series.iter().flat_map(|s| s.closed_loop.iter().copied()).collect();
+    let logged: Vec<f64> = series.iter().flat_map(|s| s.driver.iter().copied()).collect();
+    result.closed_loop = Some(fitting::statistics(&model, &logged)?);
+    Ok(ScenarioFit {
+        result,
+        series,
+        logs: pairs.into_iter().map(|(l, _)| l).collect(),
+    })
+}
+
+/// The log with each row's steering-wheel angle replaced by the previous row's (the first
+/// row keeps its own).
+///
+/// // Why: a log row k, like a trace row, holds the state at t_k and the steering the driver
+/// // commanded at t_k from that state and the wheel angle in effect before it, δ_{k−1}:
+/// //   swa_k = swa_{k−1} + Δδ(state_k, swa_{k−1})            (eqs. 46, 48, 49).
+/// // The fitting reads a row as (state_k, δ_k) and regresses swa_{k+1} − swa_k on the
+/// // snapshot at (state_k, δ_k), i.e. it assumes swa_{k+1} = swa_k + Δδ(state_k, swa_k):
+/// // the state one step early. With swa'_k = swa_{k−1},
+/// //   swa'_{k+1} − swa'_k = swa_k − swa_{k−1} = Δδ(state_k, swa'_k),
+/// // exactly the fitting's form, so a trace fits back to its driver.
+pub fn command_aligned(log: &Log) -> Log {
+    let swa = log.steering_wheel_angles();
+    let rows = (0..log.len()).map(|i| {
+        let mut s = log.sample(i);
+        s.steering_wheel_angle = swa[i.saturating_sub(1)];
+        s
+    });
+    // The times and values are the validated log's: still valid.
+    Log::from_samples(rows).expect("a validated log with its own values moved stays valid")
 }
 
 /// Linear interpolation of (`t`, `v`) at `x`, held constant outside (a run stopped by a
