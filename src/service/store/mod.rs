@@ -2,6 +2,7 @@
 //! is needed to build). Writes go through one writer task that commits them in batches
 //! ([`evaluations`]); reads use a small pool.
 
+pub mod drivers;
 pub mod evaluations;
 
 use std::str::FromStr;

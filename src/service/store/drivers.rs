@@ -1,0 +1,317 @@
+//! Stored driver profiles, their fits and the logs behind the fits (migration 0003).
+//!
+//! Writes here are rare (a profile, a fit) and go straight through the pool, each in its own
+//! transaction; SQLite's busy timeout orders them with the evaluations' writer. Deleting a
+//! profile deletes its fits and logs by the foreign keys' cascades (personal data); jobs
+//! that copied a profile's parameters at submission keep their copy.
+
+use std::collections::HashMap;
+
+use sqlx::Row;
+use sqlx::sqlite::{SqlitePool, SqliteRow};
+
+use super::StoreError;
+use super::evaluations::{compress, decompress};
+use crate::model::fitting::{Column, Log};
+use crate::model::types::DriverParameters;
+
+/// A stored driver profile.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriverRow {
+    /// Insertion order (the listing's page token).
+    pub seq: i64,
+    /// The public id.
+    pub id: String,
+    /// Display name.
+    pub name: String,
+    /// Free text.
+    pub notes: Option<String>,
+    /// Milliseconds since the Unix epoch, UTC.
+    pub created_at_ms: i64,
+    /// The latest plausible fit's parameters; `None` before any.
+    pub parameters: Option<DriverParameters>,
+    /// The fit those parameters come from.
+    pub current_fit: Option<String>,
+}
+
+/// A stored fit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitRow {
+    /// The public id.
+    pub id: String,
+    /// The profile it belongs to.
+    pub driver_id: String,
+    /// Milliseconds since the Unix epoch, UTC.
+    pub created_at_ms: i64,
+    /// Whether the fit passed §4.1's bounding conditions.
+    pub plausible: bool,
+    /// The fit's response JSON.
+    pub result: Vec<u8>,
+}
+
+/// A log to store with its fit.
+#[derive(Debug, Clone)]
+pub struct NewLog {
+    /// The environment spec as posted (JSON text).
+    pub environment: String,
+    /// The validated samples.
+    pub samples: Log,
+}
+
+/// A fit to store.
+#[derive(Debug, Clone)]
+pub struct NewFit {
+    /// The public id.
+    pub id: String,
+    /// The profile.
+    pub driver_id: String,
+    /// Milliseconds since the Unix epoch, UTC.
+    pub created_at_ms: i64,
+    /// The fitted parameters; they become the profile's when `plausible`.
+    pub parameters: DriverParameters,
+    /// Whether the fit passed the bounding conditions.
+    pub plausible: bool,
+    /// The fit's response JSON.
+    pub result: Vec<u8>,
+    /// The plot's series JSON.
+    pub series: Vec<u8>,
+    /// The logs, in the order posted.
+    pub logs: Vec<NewLog>,
+}
+
+fn parameters_of(row: &SqliteRow) -> Result<Option<DriverParameters>, StoreError> {
+    let k: Option<f64> = row.try_get("sensitivity_gain")?;
+    let td: Option<f64> = row.try_get("min_difficulty")?;
+    let rate: Option<f64> = row.try_get("max_steering_wheel_rate")?;
+    Ok(match (k, td) {
+        (Some(sensitivity_gain), Some(min_difficulty)) => Some(DriverParameters {
+            sensitivity_gain,
+            min_difficulty,
+            max_steering_wheel_rate: rate,
+        }),
+        _ => None,
+    })
+}
+
+fn driver_of(row: &SqliteRow) -> Result<DriverRow, StoreError> {
+    Ok(DriverRow {
+        seq: row.try_get("seq")?,
+        id: row.try_get("id")?,
+        name: row.try_get("name")?,
+        notes: row.try_get("notes")?,
+        created_at_ms: row.try_get("created_at")?,
+        parameters: parameters_of(row)?,
+        current_fit: row.try_get("current_fit")?,
+    })
+}
+
+fn fit_of(row: &SqliteRow) -> Result<FitRow, StoreError> {
+    let plausible: i64 = row.try_get("plausible")?;
+    let result: Vec<u8> = row.try_get("result")?;
+    Ok(FitRow {
+        id: row.try_get("id")?,
+        driver_id: row.try_get("driver_id")?,
+        created_at_ms: row.try_get("created_at")?,
+        plausible: plausible != 0,
+        result: decompress(&result)?,
+    })
+}
+
+macro_rules! driver_columns {
+    () => {
+        "seq, id, name, notes, created_at, sensitivity_gain, min_difficulty, \
+         max_steering_wheel_rate, current_fit"
+    };
+}
+
+/// Insert a new profile.
+pub async fn create_driver(
+    pool: &SqlitePool,
+    id: &str,
+    name: &str,
+    notes: Option<&str>,
+    created_at_ms: i64,
+) -> Result<DriverRow, StoreError> {
+    let row = sqlx::query(concat!(
+        "INSERT INTO drivers (id, name, notes, created_at) VALUES (?, ?, ?, ?) RETURNING ",
+        driver_columns!()
+    ))
+    .bind(id)
+    .bind(name)
+    .bind(notes)
+    .bind(created_at_ms)
+    .fetch_one(pool)
+    .await?;
+    driver_of(&row)
+}
+
+/// One profile by id.
+pub async fn get_driver(pool: &SqlitePool, id: &str) -> Result<Option<DriverRow>, StoreError> {
+    let row = sqlx::query(concat!(
+        "SELECT ",
+        driver_columns!(),
+        " FROM drivers WHERE id = ?"
+    ))
+        .bind(id)
+        .fetch_optional(pool)
+        .await?;
+    row.as_ref().map(driver_of).transpose()
+}
+
+/// Up to `limit` profiles after `after_seq` in insertion order, those whose name contains
+/// `name` (case-insensitive for ASCII) when given.
+pub async fn list_drivers(
+    pool: &SqlitePool,
+    name: Option<&str>,
+    after_seq: i64,
+    limit: u32,
+) -> Result<Vec<DriverRow>, StoreError> {
+    let rows = sqlx::query(concat!(
+        "SELECT ",
+        driver_columns!(),
+        " FROM drivers WHERE seq > ? AND (? IS NULL OR instr(lower(name), lower(?)) > 0) \
+         ORDER BY seq LIMIT ?"
+    ))
+    .bind(after_seq)
+    .bind(name)
+    .bind(name)
+    .bind(i64::from(limit))
+    .fetch_all(pool)
+    .await?;
+    rows.iter().map(driver_of).collect()
+}
+
+/// Delete a profile with its fits and logs; whether it existed.
+pub async fn delete_driver(pool: &SqlitePool, id: &str) -> Result<bool, StoreError> {
+    let done = sqlx::query("DELETE FROM drivers WHERE id = ?")
+        .bind(id)
+        .execute(pool)
+        .await?;
+    Ok(done.rows_affected() > 0)
+}
+
+/// The samples as eight little-endian f64 per row, deflated.
+fn encode_log(log: &Log) -> Vec<u8> {
+    let mut bytes = Vec::with_capacity(log.len() * 64);
+    let columns: Vec<&[f64]> = Column::ALL.iter().map(|c| log.column(*c)).collect();
+    for i in 0..log.len() {
+        for c in &columns {
+            bytes.extend_from_slice(&c[i].to_le_bytes());
+        }
+    }
+    compress(&bytes)
+}
+
+/// Store a fit with its logs; when plausible, its parameters become the profile's. `false`
+/// when the profile no longer exists (deleted meanwhile): nothing is stored then.
+pub async fn insert_fit(pool: &SqlitePool, fit: &NewFit) -> Result<bool, StoreError> {
+    let mut tx = pool.begin().await?;
+    let exists = sqlx::query("SELECT 1 FROM drivers WHERE id = ?")
+        .bind(&fit.driver_id)
+        .fetch_optional(&mut *tx)
+        .await?
+        .is_some();
+    if !exists {
+        return Ok(false);
+    }
+    sqlx::query(
+        "INSERT INTO driver_fits (id, driver_id, created_at, plausible, result, series) \
+         VALUES (?, ?, ?, ?, ?, ?)",
+    )
+    .bind(&fit.id)
+    .bind(&fit.driver_id)
+    .bind(fit.created_at_ms)
+    .bind(i64::from(fit.plausible))
+    .bind(compress(&fit.result))
+    .bind(compress(&fit.series))
+    .execute(&mut *tx)
+    .await?;
+    for (position, log) in fit.logs.iter().enumerate() {
+        sqlx::query(
+            "INSERT INTO driver_logs (fit_id, position, rows, environment, samples) \
+             VALUES (?, ?, ?, ?, ?)",
+        )
+        .bind(&fit.id)
+        .bind(i64::try_from(position).unwrap_or(i64::MAX))
+        .bind(i64::try_from(log.samples.len()).unwrap_or(i64::MAX))
+        .bind(&log.environment)
+        .bind(encode_log(&log.samples))
+        .execute(&mut *tx)
+        .await?;
+    }
+    if fit.plausible {
+        let p = fit.parameters;
+        sqlx::query(
+            "UPDATE drivers SET sensitivity_gain = ?, min_difficulty = ?, \
+             max_steering_wheel_rate = ?, current_fit = ? WHERE id = ?",
+        )
+        .bind(p.sensitivity_gain)
+        .bind(p.min_difficulty)
+        .bind(p.max_steering_wheel_rate)
+        .bind(&fit.id)
+        .bind(&fit.driver_id)
+        .execute(&mut *tx)
+        .await?;
+    }
+    tx.commit().await?;
+    Ok(true)
+}
+
+/// A profile's fits, newest first.
+pub async fn list_fits(pool: &SqlitePool, driver_id: &str) -> Result<Vec<FitRow>, StoreError> {
+    let rows = sqlx::query(
+        "SELECT id, driver_id, created_at, plausible, result FROM driver_fits \
+         WHERE driver_id = ? ORDER BY seq DESC",
+    )
+    .bind(driver_id)
+    .fetch_all(pool)
+    .await?;
+    rows.iter().map(fit_of).collect()
+}
+
+/// One fit by id.
+pub async fn get_fit(pool: &SqlitePool, id: &str) -> Result<Option<FitRow>, StoreError> {
+    let row = sqlx::query(
+        "SELECT id, driver_id, created_at, plausible, result FROM driver_fits WHERE id = ?",
+    )
+    .bind(id)
+    .fetch_optional(pool)
+    .await?;
+    row.as_ref().map(fit_of).transpose()
+}
+
+/// One fit's plot series JSON.
+pub async fn get_fit_series(pool: &SqlitePool, id: &str) -> Result<Option<Vec<u8>>, StoreError> {
+    let row = sqlx::query("SELECT series FROM driver_fits WHERE id = ?")
+        .bind(id)
+        .fetch_optional(pool)
+        .await?;
+    match row {
+        None => Ok(None),
+        Some(row) => {
+            let series: Vec<u8> = row.try_get("series")?;
+            Ok(Some(decompress(&series)?))
+        }
+    }
+}
+
+/// The current parameters of each of `ids` that exists; a profile without a plausible fit
+/// yet has the ideal driver's.
+pub async fn lookup_parameters(
+    pool: &SqlitePool,
+    ids: &[String],
+) -> Result<HashMap<String, DriverParameters>, StoreError> {
+    let mut out = HashMap::with_capacity(ids.len());
+    for id in ids {
+        if out.contains_key(id) {
+            continue;
+        }
+        if let Some(d) = get_driver(pool, id).await? {
+            out.insert(
+                d.id.clone(),
+                d.parameters.unwrap_or_else(DriverParameters::ideal),
+            );
+        }
+    }
+    Ok(out)
+}
