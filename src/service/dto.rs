@@ -256,6 +256,9 @@ pub struct EvaluateRequest {
     /// The driver (default: ideal).
     #[serde(default)]
     pub driver: Option<DriverDto>,
+    /// A stored driver profile whose current parameters drive (instead of `driver`).
+    #[serde(default)]
+    pub driver_id: Option<String>,
 }
 
 /// Collects the validation errors of one request with their JSON pointers.

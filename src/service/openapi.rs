@@ -5,7 +5,7 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::error::{FieldError, Problem};
-use super::routes::{evaluations, health, snapshots};
+use super::routes::{drivers, evaluations, health, snapshots};
 use super::state::AppState;
 
 /// Where the document is served.
@@ -26,6 +26,7 @@ pub const DOCS_PATH: &str = "/docs";
     tags(
         (name = "snapshots", description = "Evaluate a traffic snapshot"),
         (name = "evaluations", description = "Stored evaluations"),
+        (name = "drivers", description = "Driver profiles and fits of their parameters"),
         (name = "health", description = "Probes"),
     ),
     components(schemas(Problem, FieldError))
@@ -40,6 +41,15 @@ pub fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(snapshots::evaluate))
         .routes(routes!(evaluations::get_evaluation))
         .routes(routes!(evaluations::list_session))
+        .routes(routes!(drivers::create_driver, drivers::list_drivers))
+        .routes(routes!(drivers::get_driver, drivers::delete_driver))
+        .merge(
+            OpenApiRouter::new()
+                .routes(routes!(drivers::create_fit, drivers::list_fits))
+                .layer(axum::extract::DefaultBodyLimit::max(drivers::FIT_BODY_LIMIT)),
+        )
+        .routes(routes!(drivers::get_fit))
+        .routes(routes!(drivers::steering_plot))
 }
 
 /// The generated OpenAPI document.

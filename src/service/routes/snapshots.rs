@@ -43,7 +43,17 @@ pub async fn evaluate(
     State(state): State<AppState>,
     body: JsonBody<EvaluateRequest>,
 ) -> Result<Response, ApiError> {
-    let valid = body.value.validate().map_err(ApiError::Validation)?;
+    let mut valid = body.value.validate().map_err(ApiError::Validation)?;
+    if let Some(driver_id) = &body.value.driver_id {
+        if body.value.driver.is_some() {
+            return Err(ApiError::field(
+                "/driver_id",
+                "give either `driver` or `driver_id`, not both",
+            ));
+        }
+        valid.snapshot.driver =
+            super::drivers::snapshot_driver(state.store.pool(), driver_id).await?;
+    }
     let evaluation = run_model(valid.snapshot).await?;
 
     let id = valid.store.then(Uuid::new_v4);
