@@ -1,5 +1,7 @@
 //! Command-line subcommands other than `serve` (scenario runs, Table 1, sweeps, fits).
 
+pub mod fit;
+
 use std::io::{IsTerminal, Read};
 use std::path::{Path, PathBuf};
 
@@ -42,6 +44,8 @@ pub enum CliCommand {
         #[arg(long, default_value_t = 1.0)]
         step: f64,
     },
+    /// Fit a driver's K_sen, TD_min and δ̇_max from a log; print the result JSON.
+    Fit(fit::FitArgs),
     /// Run a spec over a grid of field values, one summary row per point.
     Sweep {
         /// The spec file (`-` for stdin).
@@ -93,7 +97,7 @@ pub struct BadSpec(pub ScenarioError);
 
 /// The process exit code for an error of [`run`]: 2 for a bad spec, 1 otherwise.
 pub fn exit_code(error: &anyhow::Error) -> i32 {
-    if error.downcast_ref::<BadSpec>().is_some() {
+    if error.downcast_ref::<BadSpec>().is_some() || error.downcast_ref::<fit::BadLog>().is_some() {
         2
     } else {
         1
@@ -103,6 +107,7 @@ pub fn exit_code(error: &anyhow::Error) -> i32 {
 /// Run one of the [`CliCommand`]s.
 pub fn run(command: CliCommand) -> anyhow::Result<()> {
     match command {
+        CliCommand::Fit(args) => fit::run(&args),
         CliCommand::ModelVersion => {
             println!("{}", crate::model::MODEL_VERSION);
             Ok(())

@@ -1,0 +1,89 @@
+//! `tdsteer fit`: fit a driver's parameters from a log file and print the result JSON that
+//! `POST /v1/drivers/{id}/fits` returns (without the ids).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use serde_json::Value;
+
+use crate::model::fitting::{FitOptions, Log};
+use crate::service::error::ApiError;
+use crate::service::routes::drivers::{
+    MAX_LOG_ROWS, ParsedLog, fit_logs, parse_environment, parse_json_logs,
+};
+
+/// Arguments of `tdsteer fit`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct FitArgs {
+    /// A JSON log `{"environment": spec, "samples": [...]}` or `{"logs": [...]}`.
+    #[arg(required_unless_present = "samples", conflicts_with_all = ["environment", "samples"])]
+    pub log: Option<PathBuf>,
+    /// The environment spec (JSON), with `--samples`.
+    #[arg(long, requires = "samples")]
+    pub environment: Option<PathBuf>,
+    /// The samples (CSV with the columns t, x, y, yaw, vx, vy, yaw_rate,
+    /// steering_wheel_angle), with `--environment`.
+    #[arg(long, requires = "environment")]
+    pub samples: Option<PathBuf>,
+}
+
+/// A log that cannot be fitted: the CLI prints the problem and exits with code 2.
+#[derive(Debug, thiserror::Error)]
+#[error("{}", problem_text(.0))]
+pub struct BadLog(pub ApiError);
+
+fn problem_text(e: &ApiError) -> String {
+    let p = e.problem();
+    let mut out = p.detail;
+    for f in p.errors {
+        out.push_str(&format!("\n  {}: {}", f.pointer, f.detail));
+    }
+    out
+}
+
+/// The fit's result JSON for the files named by `args`.
+pub fn fit_files(args: &FitArgs) -> anyhow::Result<Value> {
+    let (logs, options) = match (&args.log, &args.environment, &args.samples) {
+        (Some(path), _, _) => {
+            let raw =
+                std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+            parse_json_logs(&raw).map_err(BadLog)?
+        }
+        (None, Some(env), Some(samples)) => {
+            let text = std::fs::read_to_string(env)
+                .with_context(|| format!("cannot read {}", env.display()))?;
+            let value: Value = serde_json::from_str(&text).map_err(|e| {
+                BadLog(ApiError::field(
+                    "/environment",
+                    format!("not valid JSON: {e}"),
+                ))
+            })?;
+            let (environment_json, environment) =
+                parse_environment(value, "").map_err(|e| BadLog(ApiError::Validation(e)))?;
+            let file = std::fs::File::open(samples)
+                .with_context(|| format!("cannot read {}", samples.display()))?;
+            let log = Log::from_csv(std::io::BufReader::new(file), MAX_LOG_ROWS).map_err(|e| {
+                BadLog(ApiError::field("/samples", e.to_string()))
+            })?;
+            (
+                vec![ParsedLog {
+                    environment_json,
+                    environment,
+                    log,
+                    prefix: String::new(),
+                }],
+                FitOptions::default(),
+            )
+        }
+        _ => anyhow::bail!("give LOG.json, or --environment ENV.json --samples LOG.csv"),
+    };
+    let (report, _, _) = fit_logs(logs, &options).map_err(BadLog)?;
+    Ok(serde_json::to_value(&report)?)
+}
+
+/// Run `tdsteer fit`: print the result JSON.
+pub fn run(args: &FitArgs) -> anyhow::Result<()> {
+    let value = fit_files(args)?;
+    println!("{}", serde_json::to_string_pretty(&value)?);
+    Ok(())
+}
