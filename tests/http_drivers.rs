@@ -1,0 +1,467 @@
+//! Driver profiles and fits over HTTP, on a real SQLite file: the profile lifecycle, fits
+//! from JSON and multipart CSV logs (simulated traces of the 90° turn), every bad-log case
+//! with its row and column, `driver_id` in a snapshot and an implausible fit.
+
+mod common;
+
+use std::sync::OnceLock;
+
+use common::TestApp;
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+use sqlx::Row;
+use tdsteer::model::scenario::{RunResult, ScenarioSpec, simulate};
+
+/// The logged driver (driver 2 of Table 4).
+const K_SEN: f64 = 1.23;
+const TD_MIN: f64 = 0.71;
+const RATE_DEG_S: f64 = 121.0;
+
+/// The environment: a shortened 90° turn at 40 km/h (all Table 4 drivers stay on the road).
+fn environment() -> Value {
+    json!({"builtin": "ninety_degree_turn", "speed_kmh": 40.0, "straight_length": 30.0,
+           "exit_run": 20.0})
+}
+
+fn trace() -> &'static RunResult {
+    static TRACE: OnceLock<RunResult> = OnceLock::new();
+    TRACE.get_or_init(|| {
+        let mut spec = environment();
+        spec["driver"] = json!({"sensitivity_gain": K_SEN, "min_difficulty": TD_MIN,
+                                "max_steering_wheel_rate": RATE_DEG_S.to_radians()});
+        let resolved = ScenarioSpec::from_value(spec)
+            .and_then(|s| s.resolve())
+            .expect("a valid spec");
+        let r = simulate(&resolved).expect("runs");
+        assert!(!r.summary.collided, "the logged driver stays on the road");
+        r
+    })
+}
+
+const COLUMNS: [&str; 8] = [
+    "t",
+    "x",
+    "y",
+    "yaw",
+    "vx",
+    "vy",
+    "yaw_rate",
+    "steering_wheel_angle",
+];
+
+/// The trace's samples as JSON objects, the steering scaled by `steer_sign`.
+fn samples(steer_sign: f64) -> Vec<Value> {
+    let t = &trace().trace;
+    let cols: Vec<&[f64]> = COLUMNS
+        .iter()
+        .map(|c| t.column(c).expect("a trace column"))
+        .collect();
+    (0..t.len())
+        .map(|i| {
+            let mut m = serde_json::Map::new();
+            for (name, col) in COLUMNS.iter().zip(&cols) {
+                let v = if *name == "steering_wheel_angle" {
+                    steer_sign * col[i]
+                } else {
+                    col[i]
+                };
+                m.insert((*name).to_owned(), json!(v));
+            }
+            Value::Object(m)
+        })
+        .collect()
+}
+
+fn json_log() -> Value {
+    json!({"environment": environment(), "samples": samples(1.0)})
+}
+
+async fn create(app: &TestApp, name: &str) -> String {
+    let r = app
+        .client
+        .post(app.url("/v1/drivers"))
+        .json(&json!({"name": name, "notes": "test"}))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let location = r
+        .headers()
+        .get("location")
+        .and_then(|v| v.to_str().ok())
+        .map(str::to_owned);
+    let body: Value = r.json().await.expect("json");
+    let id = body["id"].as_str().expect("an id").to_owned();
+    assert_eq!(location.as_deref(), Some(format!("/v1/drivers/{id}").as_str()));
+    id
+}
+
+async fn post_fit(app: &TestApp, id: &str, body: &Value) -> (StatusCode, Value) {
+    let r = app
+        .client
+        .post(app.url(&format!("/v1/drivers/{id}/fits")))
+        .json(body)
+        .send()
+        .await
+        .expect("sent");
+    let status = r.status();
+    let content_type = r
+        .headers()
+        .get("content-type")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or_default()
+        .to_owned();
+    let v: Value = r.json().await.expect("json");
+    if status.is_client_error() {
+        assert_eq!(content_type, "application/problem+json");
+    }
+    (status, v)
+}
+
+async fn post_multipart(app: &TestApp, id: &str, env: String, csv: String) -> (StatusCode, Value) {
+    let form = reqwest::multipart::Form::new()
+        .part(
+            "environment",
+            reqwest::multipart::Part::text(env).mime_str("application/json").expect("mime"),
+        )
+        .part(
+            "samples",
+            reqwest::multipart::Part::text(csv)
+                .file_name("log.csv")
+                .mime_str("text/csv")
+                .expect("mime"),
+        );
+    let r = app
+        .client
+        .post(app.url(&format!("/v1/drivers/{id}/fits")))
+        .multipart(form)
+        .send()
+        .await
+        .expect("sent");
+    let status = r.status();
+    (status, r.json().await.expect("json"))
+}
+
+fn first_error(problem: &Value) -> (String, String) {
+    let e = &problem["errors"][0];
+    (
+        e["pointer"].as_str().unwrap_or_default().to_owned(),
+        e["detail"].as_str().unwrap_or_default().to_owned(),
+    )
+}
+
+async fn count(app: &TestApp, table: &str) -> i64 {
+    let sql = match table {
+        "drivers" => "SELECT COUNT(*) AS n FROM drivers",
+        "driver_fits" => "SELECT COUNT(*) AS n FROM driver_fits",
+        "driver_logs" => "SELECT COUNT(*) AS n FROM driver_logs",
+        other => panic!("no table {other}"),
+    };
+    sqlx::query(sql)
+        .fetch_one(app.state.store.pool())
+        .await
+        .expect("counted")
+        .get("n")
+}
+
+fn assert_near_truth(parameters: &Value) {
+    let k = parameters["sensitivity_gain"].as_f64().expect("K_sen");
+    let td = parameters["min_difficulty"].as_f64().expect("TD_min");
+    assert!((k / K_SEN - 1.0).abs() < 0.10, "K_sen {k}");
+    assert!((td - TD_MIN).abs() < 0.10, "TD_min {td}");
+}
+
+#[tokio::test]
+async fn profiles_are_created_listed_read_and_deleted_with_their_fits_and_logs() {
+    let app = TestApp::spawn().await;
+    let alice = create(&app, "Alice").await;
+    let _bob = create(&app, "Bob").await;
+    let _alina = create(&app, "alina").await;
+
+    let page: Value = app.get("/v1/drivers?page_size=2").await.json().await.expect("json");
+    assert_eq!(page["drivers"].as_array().map(Vec::len), Some(2));
+    let token = page["next_page_token"].as_str().expect("a next page").to_owned();
+    let page2: Value = app
+        .get(&format!("/v1/drivers?page_size=2&page_token={token}"))
+        .await
+        .json()
+        .await
+        .expect("json");
+    assert_eq!(page2["drivers"].as_array().map(Vec::len), Some(1));
+    assert!(page2["next_page_token"].is_null());
+    let named: Value = app.get("/v1/drivers?name=ALI").await.json().await.expect("json");
+    let names: Vec<&str> = named["drivers"]
+        .as_array()
+        .expect("drivers")
+        .iter()
+        .filter_map(|d| d["name"].as_str())
+        .collect();
+    assert_eq!(names, ["Alice", "alina"]);
+    let bad = app.get("/v1/drivers?page_size=0").await;
+    assert_eq!(bad.status(), StatusCode::UNPROCESSABLE_ENTITY);
+
+    let fresh: Value = app.get(&format!("/v1/drivers/{alice}")).await.json().await.expect("json");
+    assert_eq!(fresh["parameters"]["sensitivity_gain"], json!(1.0));
+    assert_eq!(fresh["parameters"]["min_difficulty"], json!(0.0));
+    assert!(fresh["current_fit"].is_null());
+    assert_eq!(fresh["fits"], json!([]));
+
+    let (status, fit) = post_fit(&app, &alice, &json_log()).await;
+    assert_eq!(status, StatusCode::CREATED, "{fit}");
+    assert_eq!(count(&app, "driver_fits").await, 1);
+    assert_eq!(count(&app, "driver_logs").await, 1);
+
+    let r = app
+        .client
+        .delete(app.url(&format!("/v1/drivers/{alice}")))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(r.status(), StatusCode::NO_CONTENT);
+    assert_eq!(app.get(&format!("/v1/drivers/{alice}")).await.status(), StatusCode::NOT_FOUND);
+    let fit_id = fit["id"].as_str().expect("fit id");
+    assert_eq!(app.get(&format!("/v1/fits/{fit_id}")).await.status(), StatusCode::NOT_FOUND);
+    assert_eq!(count(&app, "driver_fits").await, 0);
+    assert_eq!(count(&app, "driver_logs").await, 0);
+    assert_eq!(count(&app, "drivers").await, 2);
+    let again = app
+        .client
+        .delete(app.url(&format!("/v1/drivers/{alice}")))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(again.status(), StatusCode::NOT_FOUND);
+
+    let empty = app
+        .client
+        .post(app.url("/v1/drivers"))
+        .json(&json!({"name": "  "}))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(empty.status(), StatusCode::UNPROCESSABLE_ENTITY);
+}
+
+#[tokio::test]
+async fn a_json_fit_recovers_the_driver_and_becomes_the_profile() {
+    let app = TestApp::spawn().await;
+    let id = create(&app, "Driver 2").await;
+    let (status, fit) = post_fit(&app, &id, &json_log()).await;
+    assert_eq!(status, StatusCode::CREATED, "{fit}");
+    assert_eq!(fit["status"], json!("plausible"));
+    assert_eq!(fit["explanations"], json!([]));
+    assert_near_truth(&fit["parameters"]);
+    let c = fit["statistics"]["correlation"].as_f64().expect("closed loop r");
+    assert!(c > 0.95, "closed-loop correlation {c}");
+    assert!(fit["statistics"]["open_loop"]["correlation"].as_f64().expect("r") > 0.95);
+    for key in [
+        "mean_abs_error_deg",
+        "std_error_deg",
+        "normalized_mean_abs_error",
+        "normalized_std_error",
+    ] {
+        assert!(fit["statistics"][key].as_f64().is_some(), "{key}");
+    }
+    assert_eq!(fit["estimator"]["selected"], json!("dead_zone"));
+    assert_eq!(fit["logs"][0]["rows"], json!(trace().trace.len()));
+
+    let profile: Value = app.get(&format!("/v1/drivers/{id}")).await.json().await.expect("json");
+    assert_eq!(profile["parameters"], fit["parameters"]);
+    assert_eq!(profile["current_fit"], fit["id"]);
+    assert_eq!(profile["fits"][0]["id"], fit["id"]);
+
+    let fit_id = fit["id"].as_str().expect("id");
+    let stored: Value = app.get(&format!("/v1/fits/{fit_id}")).await.json().await.expect("json");
+    assert_eq!(stored, fit);
+    let list: Value = app
+        .get(&format!("/v1/drivers/{id}/fits"))
+        .await
+        .json()
+        .await
+        .expect("json");
+    assert_eq!(list["fits"][0], fit);
+
+    let svg = app.get(&format!("/v1/fits/{fit_id}/plots/steering.svg")).await;
+    assert_eq!(svg.status(), StatusCode::OK);
+    assert_eq!(
+        svg.headers().get("content-type").and_then(|v| v.to_str().ok()),
+        Some("image/svg+xml")
+    );
+    let text = svg.text().await.expect("text");
+    assert!(text.starts_with("<svg") && text.contains("model, closed loop"), "{}", &text[..200.min(text.len())]);
+    assert!(!text.contains("plot error"));
+
+    // Two logs pooled give a fit over both.
+    let (status, pooled) = post_fit(&app, &id, &json!({"logs": [json_log(), json_log()]})).await;
+    assert_eq!(status, StatusCode::CREATED, "{pooled}");
+    assert_eq!(pooled["logs"].as_array().map(Vec::len), Some(2));
+    assert_near_truth(&pooled["parameters"]);
+
+    let unknown = post_fit(&app, "no-such-driver", &json_log()).await;
+    assert_eq!(unknown.0, StatusCode::NOT_FOUND);
+}
+
+#[tokio::test]
+async fn a_multipart_csv_fit_matches_the_json_one() {
+    let app = TestApp::spawn().await;
+    let id = create(&app, "CSV").await;
+    let csv = trace().trace.to_csv();
+    let (status, fit) = post_multipart(&app, &id, environment().to_string(), csv).await;
+    assert_eq!(status, StatusCode::CREATED, "{fit}");
+    assert_near_truth(&fit["parameters"]);
+    let (_, json_fit) = post_fit(&app, &id, &json_log()).await;
+    // Both are the same samples (the CSV round-trips every f64), so the same fit.
+    assert_eq!(fit["parameters"], json_fit["parameters"]);
+}
+
+#[tokio::test]
+async fn bad_logs_are_422_naming_the_row_and_column() {
+    let app = TestApp::spawn().await;
+    let id = create(&app, "Bad").await;
+
+    // Time not increasing at index 3.
+    let mut log = json_log();
+    log["samples"][3]["t"] = json!(0.0);
+    let (status, p) = post_fit(&app, &id, &log).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(first_error(&p).0, "/samples/3/t");
+
+    // A missing column in a sample.
+    let mut log = json_log();
+    log["samples"][5]
+        .as_object_mut()
+        .expect("object")
+        .remove("yaw");
+    let (status, p) = post_fit(&app, &id, &log).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(first_error(&p).0, "/samples/5/yaw");
+
+    // A value that is not a number.
+    let mut log = json_log();
+    log["samples"][7]["vx"] = json!("NaN");
+    let (status, p) = post_fit(&app, &id, &log).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(first_error(&p).0, "/samples/7/vx");
+
+    // Too few samples for the fit.
+    let log = json!({"environment": environment(), "samples": samples(1.0)[..5].to_vec()});
+    let (status, p) = post_fit(&app, &id, &log).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    let (pointer, detail) = first_error(&p);
+    assert_eq!(pointer, "/samples");
+    assert!(detail.contains("at least"), "{detail}");
+
+    // An environment that fails validation.
+    let mut log = json_log();
+    log["environment"]["speed_kmh"] = json!(-5.0);
+    let (status, p) = post_fit(&app, &id, &log).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert!(first_error(&p).0.starts_with("/environment"), "{p}");
+    let log = json!({"samples": samples(1.0)});
+    let (status, p) = post_fit(&app, &id, &log).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(first_error(&p).0, "/environment");
+
+    // In a pooled body the pointer names the log.
+    let mut bad = json_log();
+    bad["samples"][2]["t"] = json!(-1.0);
+    let (status, p) = post_fit(&app, &id, &json!({"logs": [json_log(), bad]})).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(first_error(&p).0, "/logs/1/samples/2/t");
+
+    // Not JSON at all.
+    let r = app
+        .client
+        .post(app.url(&format!("/v1/drivers/{id}/fits")))
+        .header("content-type", "application/json")
+        .body("{\"samples\": [")
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(r.status(), StatusCode::BAD_REQUEST);
+
+    // CSV: a NaN on data row 4, a time going back on row 6, a missing column.
+    let csv = trace().trace.to_csv();
+    let mut lines: Vec<String> = csv.lines().map(str::to_owned).collect();
+    let header: Vec<&str> = lines[0].split(',').collect();
+    let vy = header.iter().position(|c| *c == "vy").expect("vy column");
+    let mut cells: Vec<String> = lines[4].split(',').map(str::to_owned).collect();
+    cells[vy] = "NaN".into();
+    let mut nan_lines = lines.clone();
+    nan_lines[4] = cells.join(",");
+    let (status, p) =
+        post_multipart(&app, &id, environment().to_string(), nan_lines.join("\n")).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{p}");
+    let (pointer, detail) = first_error(&p);
+    assert_eq!(pointer, "/samples");
+    assert!(detail.contains("row 4") && detail.contains("`vy`"), "{detail}");
+
+    let mut back = lines.clone();
+    back.swap(6, 7);
+    let (status, p) = post_multipart(&app, &id, environment().to_string(), back.join("\n")).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    let detail = first_error(&p).1;
+    assert!(detail.contains("row 7") && detail.contains("`t`"), "{detail}");
+
+    lines[0] = lines[0].replace("yaw_rate", "yaw_rte");
+    let (status, p) = post_multipart(&app, &id, environment().to_string(), lines.join("\n")).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert!(first_error(&p).1.contains("yaw_rate"), "{p}");
+
+    let (status, p) = post_multipart(&app, &id, "{".into(), csv.clone()).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(first_error(&p).0, "/environment");
+
+    // Nothing was stored by any of these.
+    assert_eq!(count(&app, "driver_fits").await, 0);
+}
+
+#[tokio::test]
+async fn an_implausible_fit_is_reported_and_leaves_the_profile_alone() {
+    let app = TestApp::spawn().await;
+    let id = create(&app, "Mirror").await;
+    let (_, good) = post_fit(&app, &id, &json_log()).await;
+    // The same trajectory with the steering mirrored: the driver turned toward the edges.
+    let mirrored = json!({"environment": environment(), "samples": samples(-1.0)});
+    let (status, fit) = post_fit(&app, &id, &mirrored).await;
+    assert_eq!(status, StatusCode::CREATED, "{fit}");
+    assert_eq!(fit["status"], json!("implausible"));
+    assert!(fit["parameters"]["sensitivity_gain"].as_f64().expect("K") <= 0.0);
+    let why = fit["explanations"][0].as_str().expect("an explanation");
+    assert!(why.contains("K_sen"), "{why}");
+    let profile: Value = app.get(&format!("/v1/drivers/{id}")).await.json().await.expect("json");
+    assert_eq!(profile["parameters"], good["parameters"]);
+    assert_eq!(profile["current_fit"], good["id"]);
+    assert_eq!(profile["fits"].as_array().map(Vec::len), Some(2));
+    assert_eq!(profile["fits"][0]["status"], json!("implausible"));
+}
+
+#[tokio::test]
+async fn a_snapshot_with_driver_id_uses_the_profile() {
+    let app = TestApp::spawn().await;
+    let id = create(&app, "Snap").await;
+    let (_, fit) = post_fit(&app, &id, &json_log()).await;
+    let mut snapshot = common::four_obstacles_two_edges();
+    snapshot["store"] = json!(false);
+
+    let mut by_id = snapshot.clone();
+    by_id["driver_id"] = json!(id);
+    let a: Value = app.evaluate(&by_id).await.json().await.expect("json");
+    let mut explicit = snapshot.clone();
+    explicit["driver"] = fit["parameters"].clone();
+    let b: Value = app.evaluate(&explicit).await.json().await.expect("json");
+    let ideal: Value = app.evaluate(&snapshot).await.json().await.expect("json");
+    assert_eq!(a["steering_change"], b["steering_change"]);
+    assert_ne!(a["steering_change"], ideal["steering_change"], "the profile changes the answer");
+
+    let mut unknown = snapshot.clone();
+    unknown["driver_id"] = json!("nobody");
+    let r = app.evaluate(&unknown).await;
+    assert_eq!(r.status(), StatusCode::UNPROCESSABLE_ENTITY);
+    let p: Value = r.json().await.expect("json");
+    assert_eq!(first_error(&p).0, "/driver_id");
+
+    let mut both = by_id.clone();
+    both["driver"] = json!({"sensitivity_gain": 1.0});
+    assert_eq!(app.evaluate(&both).await.status(), StatusCode::UNPROCESSABLE_ENTITY);
+}
