@@ -16,8 +16,8 @@
 use std::fmt::Write as _;
 
 use tdsteer::model::fitting::{self, Environment, FitOptions, FitResult, Log};
-use tdsteer::model::scenario::replay::{command_aligned, fit_scenario_logs};
 use tdsteer::model::fitting::{LogSample, synthetic::Gaussian};
+use tdsteer::model::scenario::replay::{command_aligned, fit_scenario_logs};
 use tdsteer::model::scenario::{RunResult, ScenarioEnvironment, ScenarioSpec, simulate};
 use tdsteer::model::types::DriverParameters;
 
@@ -80,8 +80,11 @@ fn fit(env: &ScenarioEnvironment, log: Log, replay: bool) -> FitResult {
             .result;
     }
     let aligned = command_aligned(&log);
-    fitting::fit(&[(aligned, env as &dyn Environment)], &FitOptions::default())
-        .expect("the trace fits")
+    fitting::fit(
+        &[(aligned, env as &dyn Environment)],
+        &FitOptions::default(),
+    )
+    .expect("the trace fits")
 }
 
 fn report(i: usize, label: &str, r: &FitResult, out: &mut String) {
@@ -127,8 +130,7 @@ fn noise_free_traces_recover_the_table_4_drivers() {
     let env = environment();
     let mut out = String::new();
     let mut failures = Vec::new();
-    for i in 0..3 {
-        let (k, td, rate) = TABLE_4[i];
+    for (i, &(k, td, rate)) in TABLE_4.iter().enumerate() {
         let result = run(&env, &driver(i));
         let saturates = result.summary.max_steering_wheel_rate.to_degrees() > 0.999 * rate;
         let r = fit(&env, log_of(&result, 0.0, 0), true);
@@ -164,8 +166,7 @@ fn noisy_traces_recover_k_sen_and_td_min_within_15_percent() {
     let env = environment();
     let mut out = String::new();
     let mut failures = Vec::new();
-    for i in 0..3 {
-        let (k, td, _) = TABLE_4[i];
+    for (i, &(k, td, _)) in TABLE_4.iter().enumerate() {
         let result = run(&env, &driver(i));
         let r = fit(&env, log_of(&result, 0.3, 17 + i as u64), false);
         report(i, "0.3 deg noise", &r, &mut out);

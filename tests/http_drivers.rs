@@ -12,14 +12,15 @@ use serde_json::{Value, json};
 use sqlx::Row;
 use tdsteer::model::scenario::{RunResult, ScenarioSpec, simulate};
 
-/// The logged driver (driver 2 of Table 4).
-const K_SEN: f64 = 1.23;
-const TD_MIN: f64 = 0.71;
-const RATE_DEG_S: f64 = 121.0;
+/// The logged driver (driver 3 of Table 4: the one that stays on the road of the turn at
+/// 30 km/h on the 14-DOF plant; see tests/fitting_recovery.rs).
+const K_SEN: f64 = 0.92;
+const TD_MIN: f64 = 0.05;
+const RATE_DEG_S: f64 = 141.0;
 
-/// The environment: a shortened 90° turn at 40 km/h (all Table 4 drivers stay on the road).
+/// The environment: a shortened 90° turn at 30 km/h.
 fn environment() -> Value {
-    json!({"builtin": "ninety_degree_turn", "speed_kmh": 40.0, "straight_length": 30.0,
+    json!({"builtin": "ninety_degree_turn", "speed_kmh": 30.0, "straight_length": 30.0,
            "exit_run": 20.0})
 }
 
@@ -92,7 +93,10 @@ async fn create(app: &TestApp, name: &str) -> String {
         .map(str::to_owned);
     let body: Value = r.json().await.expect("json");
     let id = body["id"].as_str().expect("an id").to_owned();
-    assert_eq!(location.as_deref(), Some(format!("/v1/drivers/{id}").as_str()));
+    assert_eq!(
+        location.as_deref(),
+        Some(format!("/v1/drivers/{id}").as_str())
+    );
     id
 }
 
@@ -122,7 +126,9 @@ async fn post_multipart(app: &TestApp, id: &str, env: String, csv: String) -> (S
     let form = reqwest::multipart::Form::new()
         .part(
             "environment",
-            reqwest::multipart::Part::text(env).mime_str("application/json").expect("mime"),
+            reqwest::multipart::Part::text(env)
+                .mime_str("application/json")
+                .expect("mime"),
         )
         .part(
             "samples",
@@ -178,9 +184,17 @@ async fn profiles_are_created_listed_read_and_deleted_with_their_fits_and_logs()
     let _bob = create(&app, "Bob").await;
     let _alina = create(&app, "alina").await;
 
-    let page: Value = app.get("/v1/drivers?page_size=2").await.json().await.expect("json");
+    let page: Value = app
+        .get("/v1/drivers?page_size=2")
+        .await
+        .json()
+        .await
+        .expect("json");
     assert_eq!(page["drivers"].as_array().map(Vec::len), Some(2));
-    let token = page["next_page_token"].as_str().expect("a next page").to_owned();
+    let token = page["next_page_token"]
+        .as_str()
+        .expect("a next page")
+        .to_owned();
     let page2: Value = app
         .get(&format!("/v1/drivers?page_size=2&page_token={token}"))
         .await
@@ -189,7 +203,12 @@ async fn profiles_are_created_listed_read_and_deleted_with_their_fits_and_logs()
         .expect("json");
     assert_eq!(page2["drivers"].as_array().map(Vec::len), Some(1));
     assert!(page2["next_page_token"].is_null());
-    let named: Value = app.get("/v1/drivers?name=ALI").await.json().await.expect("json");
+    let named: Value = app
+        .get("/v1/drivers?name=ALI")
+        .await
+        .json()
+        .await
+        .expect("json");
     let names: Vec<&str> = named["drivers"]
         .as_array()
         .expect("drivers")
@@ -200,7 +219,12 @@ async fn profiles_are_created_listed_read_and_deleted_with_their_fits_and_logs()
     let bad = app.get("/v1/drivers?page_size=0").await;
     assert_eq!(bad.status(), StatusCode::UNPROCESSABLE_ENTITY);
 
-    let fresh: Value = app.get(&format!("/v1/drivers/{alice}")).await.json().await.expect("json");
+    let fresh: Value = app
+        .get(&format!("/v1/drivers/{alice}"))
+        .await
+        .json()
+        .await
+        .expect("json");
     assert_eq!(fresh["parameters"]["sensitivity_gain"], json!(1.0));
     assert_eq!(fresh["parameters"]["min_difficulty"], json!(0.0));
     assert!(fresh["current_fit"].is_null());
@@ -218,9 +242,15 @@ async fn profiles_are_created_listed_read_and_deleted_with_their_fits_and_logs()
         .await
         .expect("sent");
     assert_eq!(r.status(), StatusCode::NO_CONTENT);
-    assert_eq!(app.get(&format!("/v1/drivers/{alice}")).await.status(), StatusCode::NOT_FOUND);
+    assert_eq!(
+        app.get(&format!("/v1/drivers/{alice}")).await.status(),
+        StatusCode::NOT_FOUND
+    );
     let fit_id = fit["id"].as_str().expect("fit id");
-    assert_eq!(app.get(&format!("/v1/fits/{fit_id}")).await.status(), StatusCode::NOT_FOUND);
+    assert_eq!(
+        app.get(&format!("/v1/fits/{fit_id}")).await.status(),
+        StatusCode::NOT_FOUND
+    );
     assert_eq!(count(&app, "driver_fits").await, 0);
     assert_eq!(count(&app, "driver_logs").await, 0);
     assert_eq!(count(&app, "drivers").await, 2);
@@ -251,9 +281,16 @@ async fn a_json_fit_recovers_the_driver_and_becomes_the_profile() {
     assert_eq!(fit["status"], json!("plausible"));
     assert_eq!(fit["explanations"], json!([]));
     assert_near_truth(&fit["parameters"]);
-    let c = fit["statistics"]["correlation"].as_f64().expect("closed loop r");
+    let c = fit["statistics"]["correlation"]
+        .as_f64()
+        .expect("closed loop r");
     assert!(c > 0.95, "closed-loop correlation {c}");
-    assert!(fit["statistics"]["open_loop"]["correlation"].as_f64().expect("r") > 0.95);
+    assert!(
+        fit["statistics"]["open_loop"]["correlation"]
+            .as_f64()
+            .expect("r")
+            > 0.95
+    );
     for key in [
         "mean_abs_error_deg",
         "std_error_deg",
@@ -265,13 +302,23 @@ async fn a_json_fit_recovers_the_driver_and_becomes_the_profile() {
     assert_eq!(fit["estimator"]["selected"], json!("dead_zone"));
     assert_eq!(fit["logs"][0]["rows"], json!(trace().trace.len()));
 
-    let profile: Value = app.get(&format!("/v1/drivers/{id}")).await.json().await.expect("json");
+    let profile: Value = app
+        .get(&format!("/v1/drivers/{id}"))
+        .await
+        .json()
+        .await
+        .expect("json");
     assert_eq!(profile["parameters"], fit["parameters"]);
     assert_eq!(profile["current_fit"], fit["id"]);
     assert_eq!(profile["fits"][0]["id"], fit["id"]);
 
     let fit_id = fit["id"].as_str().expect("id");
-    let stored: Value = app.get(&format!("/v1/fits/{fit_id}")).await.json().await.expect("json");
+    let stored: Value = app
+        .get(&format!("/v1/fits/{fit_id}"))
+        .await
+        .json()
+        .await
+        .expect("json");
     assert_eq!(stored, fit);
     let list: Value = app
         .get(&format!("/v1/drivers/{id}/fits"))
@@ -281,14 +328,22 @@ async fn a_json_fit_recovers_the_driver_and_becomes_the_profile() {
         .expect("json");
     assert_eq!(list["fits"][0], fit);
 
-    let svg = app.get(&format!("/v1/fits/{fit_id}/plots/steering.svg")).await;
+    let svg = app
+        .get(&format!("/v1/fits/{fit_id}/plots/steering.svg"))
+        .await;
     assert_eq!(svg.status(), StatusCode::OK);
     assert_eq!(
-        svg.headers().get("content-type").and_then(|v| v.to_str().ok()),
+        svg.headers()
+            .get("content-type")
+            .and_then(|v| v.to_str().ok()),
         Some("image/svg+xml")
     );
     let text = svg.text().await.expect("text");
-    assert!(text.starts_with("<svg") && text.contains("model, closed loop"), "{}", &text[..200.min(text.len())]);
+    assert!(
+        text.starts_with("<svg") && text.contains("model, closed loop"),
+        "{}",
+        &text[..200.min(text.len())]
+    );
     assert!(!text.contains("plot error"));
 
     // Two logs pooled give a fit over both.
@@ -310,8 +365,20 @@ async fn a_multipart_csv_fit_matches_the_json_one() {
     assert_eq!(status, StatusCode::CREATED, "{fit}");
     assert_near_truth(&fit["parameters"]);
     let (_, json_fit) = post_fit(&app, &id, &json_log()).await;
-    // Both are the same samples (the CSV round-trips every f64), so the same fit.
-    assert_eq!(fit["parameters"], json_fit["parameters"]);
+    // The same samples up to the last digit of serde_json's float parsing (its default
+    // parser is not correctly rounded), so the same fit to a few parts in 10⁸.
+    for key in [
+        "sensitivity_gain",
+        "min_difficulty",
+        "max_steering_wheel_rate",
+    ] {
+        let a = fit["parameters"][key].as_f64().expect("a number");
+        let b = json_fit["parameters"][key].as_f64().expect("a number");
+        assert!(
+            (a - b).abs() <= 1e-6 * a.abs().max(1.0),
+            "{key}: {a} vs {b}"
+        );
+    }
 }
 
 #[tokio::test]
@@ -394,14 +461,20 @@ async fn bad_logs_are_422_naming_the_row_and_column() {
     assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{p}");
     let (pointer, detail) = first_error(&p);
     assert_eq!(pointer, "/samples");
-    assert!(detail.contains("row 4") && detail.contains("`vy`"), "{detail}");
+    assert!(
+        detail.contains("row 4") && detail.contains("`vy`"),
+        "{detail}"
+    );
 
     let mut back = lines.clone();
     back.swap(6, 7);
     let (status, p) = post_multipart(&app, &id, environment().to_string(), back.join("\n")).await;
     assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
     let detail = first_error(&p).1;
-    assert!(detail.contains("row 7") && detail.contains("`t`"), "{detail}");
+    assert!(
+        detail.contains("row 7") && detail.contains("`t`"),
+        "{detail}"
+    );
 
     lines[0] = lines[0].replace("yaw_rate", "yaw_rte");
     let (status, p) = post_multipart(&app, &id, environment().to_string(), lines.join("\n")).await;
@@ -429,7 +502,12 @@ async fn an_implausible_fit_is_reported_and_leaves_the_profile_alone() {
     assert!(fit["parameters"]["sensitivity_gain"].as_f64().expect("K") <= 0.0);
     let why = fit["explanations"][0].as_str().expect("an explanation");
     assert!(why.contains("K_sen"), "{why}");
-    let profile: Value = app.get(&format!("/v1/drivers/{id}")).await.json().await.expect("json");
+    let profile: Value = app
+        .get(&format!("/v1/drivers/{id}"))
+        .await
+        .json()
+        .await
+        .expect("json");
     assert_eq!(profile["parameters"], good["parameters"]);
     assert_eq!(profile["current_fit"], good["id"]);
     assert_eq!(profile["fits"].as_array().map(Vec::len), Some(2));
@@ -441,8 +519,15 @@ async fn a_snapshot_with_driver_id_uses_the_profile() {
     let app = TestApp::spawn().await;
     let id = create(&app, "Snap").await;
     let (_, fit) = post_fit(&app, &id, &json_log()).await;
-    let mut snapshot = common::four_obstacles_two_edges();
-    snapshot["store"] = json!(false);
+    // A car alongside on the left drifting toward the ego: the driver steers away.
+    let snapshot = json!({
+        "store": false,
+        "ego": {"position": {"x": 0.0, "y": 0.0}, "yaw": 0.0,
+                "velocity": {"x": 20.0, "y": 0.0}, "acceleration": {"x": 0.0, "y": 0.0},
+                "length": 4.4, "width": 1.7},
+        "obstacles": [{"id": "car", "position": {"x": 0.0, "y": 2.5}, "yaw": 0.0,
+                       "velocity": {"x": 20.0, "y": -2.0}, "length": 4.4, "width": 1.7}]
+    });
 
     let mut by_id = snapshot.clone();
     by_id["driver_id"] = json!(id);
@@ -452,7 +537,10 @@ async fn a_snapshot_with_driver_id_uses_the_profile() {
     let b: Value = app.evaluate(&explicit).await.json().await.expect("json");
     let ideal: Value = app.evaluate(&snapshot).await.json().await.expect("json");
     assert_eq!(a["steering_change"], b["steering_change"]);
-    assert_ne!(a["steering_change"], ideal["steering_change"], "the profile changes the answer");
+    assert_ne!(
+        a["steering_change"], ideal["steering_change"],
+        "the profile changes the answer"
+    );
 
     let mut unknown = snapshot.clone();
     unknown["driver_id"] = json!("nobody");
@@ -463,5 +551,8 @@ async fn a_snapshot_with_driver_id_uses_the_profile() {
 
     let mut both = by_id.clone();
     both["driver"] = json!({"sensitivity_gain": 1.0});
-    assert_eq!(app.evaluate(&both).await.status(), StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(
+        app.evaluate(&both).await.status(),
+        StatusCode::UNPROCESSABLE_ENTITY
+    );
 }

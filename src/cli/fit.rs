@@ -62,9 +62,8 @@ pub fn fit_files(args: &FitArgs) -> anyhow::Result<Value> {
                 parse_environment(value, "").map_err(|e| BadLog(ApiError::Validation(e)))?;
             let file = std::fs::File::open(samples)
                 .with_context(|| format!("cannot read {}", samples.display()))?;
-            let log = Log::from_csv(std::io::BufReader::new(file), MAX_LOG_ROWS).map_err(|e| {
-                BadLog(ApiError::field("/samples", e.to_string()))
-            })?;
+            let log = Log::from_csv(std::io::BufReader::new(file), MAX_LOG_ROWS)
+                .map_err(|e| BadLog(ApiError::field("/samples", e.to_string())))?;
             (
                 vec![ParsedLog {
                     environment_json,
@@ -77,8 +76,8 @@ pub fn fit_files(args: &FitArgs) -> anyhow::Result<Value> {
         }
         _ => anyhow::bail!("give LOG.json, or --environment ENV.json --samples LOG.csv"),
     };
-    let (report, _, _) = fit_logs(logs, &options).map_err(BadLog)?;
-    Ok(serde_json::to_value(&report)?)
+    let fitted = fit_logs(logs, &options).map_err(BadLog)?;
+    Ok(serde_json::to_value(&fitted.report)?)
 }
 
 /// Run `tdsteer fit`: print the result JSON.

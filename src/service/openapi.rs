@@ -46,7 +46,9 @@ pub fn api_router() -> OpenApiRouter<AppState> {
         .merge(
             OpenApiRouter::new()
                 .routes(routes!(drivers::create_fit, drivers::list_fits))
-                .layer(axum::extract::DefaultBodyLimit::max(drivers::FIT_BODY_LIMIT)),
+                .layer(axum::extract::DefaultBodyLimit::max(
+                    drivers::FIT_BODY_LIMIT,
+                )),
         )
         .routes(routes!(drivers::get_fit))
         .routes(routes!(drivers::steering_plot))

@@ -249,8 +249,14 @@ pub fn fit_scenario_logs(
             })
         })
         .collect::<Result<Vec<_>, FitError>>()?;
-    let model: Vec<f64> = series.iter().flat_map(|s| s.closed_loop.iter().copied()).collect();
-    let logged: Vec<f64> = series.iter().flat_map(|s| s.driver.iter().copied()).collect();
+    let model: Vec<f64> = series
+        .iter()
+        .flat_map(|s| s.closed_loop.iter().copied())
+        .collect();
+    let logged: Vec<f64> = series
+        .iter()
+        .flat_map(|s| s.driver.iter().copied())
+        .collect();
     result.closed_loop = Some(fitting::statistics(&model, &logged)?);
     Ok(ScenarioFit {
         result,

@@ -365,7 +365,10 @@ pub async fn list_drivers(
         Some(t) => match t.parse::<i64>() {
             Ok(n) if n >= 0 => n,
             _ => {
-                errors.push(FieldError::new("/page_token", "not a token of this listing"));
+                errors.push(FieldError::new(
+                    "/page_token",
+                    "not a token of this listing",
+                ));
                 0
             }
         },
@@ -557,7 +560,10 @@ pub fn parse_json_logs(raw: &[u8]) -> Result<(Vec<ParsedLog>, FitOptions), ApiEr
                 continue;
             }
         };
-        let environment = match one.environment.map(|r| serde_json::from_str::<Value>(r.get())) {
+        let environment = match one
+            .environment
+            .map(|r| serde_json::from_str::<Value>(r.get()))
+        {
             None => Err(vec![FieldError::new(
                 format!("{prefix}/environment"),
                 "missing: the scenario spec whose road edges and obstacles the driver faced",
@@ -593,11 +599,19 @@ pub fn parse_json_logs(raw: &[u8]) -> Result<(Vec<ParsedLog>, FitOptions), ApiEr
     }
 }
 
+/// What [`fit_logs`] returns.
+#[derive(Debug)]
+pub struct FittedLogs {
+    /// The result body, without ids.
+    pub report: FitReport,
+    /// The plot's series, one per log.
+    pub series: Vec<SteeringSeries>,
+    /// The logs back, each with its environment JSON, for storage.
+    pub logs: Vec<(String, Log)>,
+}
+
 /// Fit parsed logs: the result body (without ids), the plot series and the logs back.
-pub fn fit_logs(
-    logs: Vec<ParsedLog>,
-    options: &FitOptions,
-) -> Result<(FitReport, Vec<SteeringSeries>, Vec<(String, Log)>), ApiError> {
+pub fn fit_logs(logs: Vec<ParsedLog>, options: &FitOptions) -> Result<FittedLogs, ApiError> {
     let summaries: Vec<LogSummary> = logs
         .iter()
         .map(|l| LogSummary {
@@ -668,7 +682,11 @@ pub fn fit_logs(
         .zip(fitted.logs)
         .map(|((_, env, _), log)| (env, log))
         .collect();
-    Ok((report, fitted.series, logs))
+    Ok(FittedLogs {
+        report,
+        series: fitted.series,
+        logs,
+    })
 }
 
 /// A log's pointer prefix, for errors raised after the logs were moved into the fit.
@@ -789,7 +807,10 @@ async fn parse_multipart(mut multipart: Multipart) -> Result<Vec<ParsedLog>, Api
     let mut errors = Vec::new();
     let environment = match environment {
         None => {
-            errors.push(FieldError::new("/environment", "missing part `environment`"));
+            errors.push(FieldError::new(
+                "/environment",
+                "missing part `environment`",
+            ));
             None
         }
         Some(Err(e)) => {
@@ -883,7 +904,11 @@ pub async fn create_fit(
             .context("the log parser failed")
             .map_err(ApiError::Internal)??
     };
-    let (mut report, series, logs) = tokio::task::spawn_blocking(move || fit_logs(logs, &options))
+    let FittedLogs {
+        mut report,
+        series,
+        logs,
+    } = tokio::task::spawn_blocking(move || fit_logs(logs, &options))
         .await
         .context("the fit failed")
         .map_err(ApiError::Internal)??;
@@ -1010,8 +1035,8 @@ pub fn steering_svg(title: &str, series: &[SteeringSeries]) -> String {
     let panels = series.len().clamp(1, MAX_PANELS);
     let mut out = String::new();
     let result: Result<(), String> = (|| {
-        let root = SVGBackend::with_string(&mut out, (1000, 300 * panels as u32 + 40))
-            .into_drawing_area();
+        let root =
+            SVGBackend::with_string(&mut out, (1000, 300 * panels as u32 + 40)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| e.to_string())?;
         let root = root
             .titled(title, ("sans-serif", 20))

@@ -152,9 +152,9 @@ pub async fn get_driver(pool: &SqlitePool, id: &str) -> Result<Option<DriverRow>
         driver_columns!(),
         " FROM drivers WHERE id = ?"
     ))
-        .bind(id)
-        .fetch_optional(pool)
-        .await?;
+    .bind(id)
+    .fetch_optional(pool)
+    .await?;
     row.as_ref().map(driver_of).transpose()
 }
 
