@@ -4,7 +4,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use serde_json::json;
-use tdsteer::model::fitting::{FitOptions, Log};
+use tdsteer::model::fitting::{ClosedLoopReplay, Environment, FitOptions, Log};
 use tdsteer::model::scenario::replay::{ScenarioEnvironment, fit_scenario_logs};
 use tdsteer::model::scenario::{ScenarioSpec, simulate};
 
@@ -29,11 +29,24 @@ fn bench(c: &mut Criterion) {
     let rows = Log::from_csv(csv.as_bytes(), 1_000_000)
         .expect("a valid log")
         .len();
-    eprintln!("log: {rows} rows over 60 s");
+    eprintln!("log: {rows} rows at 100 Hz");
     c.bench_function("fit 60 s at 100 Hz, CSV parse + closed-loop replay", |b| {
         b.iter(|| {
             let log = Log::from_csv(csv.as_bytes(), 1_000_000).expect("a valid log");
             fit_scenario_logs(vec![(log, &env)], &FitOptions::default()).expect("fits")
+        })
+    });
+    // The closed-loop replay alone, for the split of the time above.
+    let log = Log::from_csv(csv.as_bytes(), 1_000_000).expect("a valid log");
+    let r = log.resample(env.sample_time());
+    let driver = fit_scenario_logs(vec![(log, &env)], &FitOptions::default())
+        .expect("fits")
+        .result
+        .parameters;
+    c.bench_function("closed-loop replay alone (14-DOF, same log)", |b| {
+        b.iter(|| {
+            env.replay(&driver, &r.sample(0), r.times())
+                .expect("replays")
         })
     });
 }
