@@ -556,3 +556,35 @@ async fn a_snapshot_with_driver_id_uses_the_profile() {
         StatusCode::UNPROCESSABLE_ENTITY
     );
 }
+
+#[tokio::test]
+async fn the_fit_route_takes_bodies_over_the_general_limit() {
+    let app = TestApp::spawn().await;
+    let id = create(&app, "Big").await;
+    let logs: Vec<Value> = (0..48).map(|_| json_log()).collect();
+    let body = json!({ "logs": logs });
+    let size = serde_json::to_vec(&body).expect("serializes").len();
+    let general = tdsteer::service::config::DEFAULT_MAX_BODY_BYTES;
+    assert!(size > general, "{size} bytes is over the general limit");
+    let (status, fit) = post_fit(&app, &id, &body).await;
+    assert_eq!(status, StatusCode::CREATED, "{fit}");
+    assert_eq!(fit["logs"].as_array().map(Vec::len), Some(48));
+    // The general limit still holds elsewhere.
+    let mut snapshot = common::empty_snapshot();
+    snapshot["session"] = json!("x".repeat(size));
+    assert_eq!(
+        app.evaluate(&snapshot).await.status(),
+        StatusCode::PAYLOAD_TOO_LARGE
+    );
+    // And the fit route's own limit is enforced.
+    let over = vec![b' '; tdsteer::service::routes::drivers::FIT_BODY_LIMIT + 1];
+    let r = app
+        .client
+        .post(app.url(&format!("/v1/drivers/{id}/fits")))
+        .header("content-type", "application/json")
+        .body(over)
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(r.status(), StatusCode::PAYLOAD_TOO_LARGE);
+}
