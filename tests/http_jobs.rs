@@ -842,3 +842,42 @@ async fn a_short_scenario_runs_at_once() {
     .await;
     assert!(!pointers(&p).is_empty());
 }
+
+#[tokio::test]
+async fn a_job_copies_a_stored_driver_profile_and_rejects_an_unknown_one() {
+    let app = spawn_idle().await;
+    let r = app
+        .post(
+            "/v1/drivers",
+            &json!({"name": "subject 3", "notes": "simulator"}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::CREATED);
+    let id = r.json::<Value>().await.expect("json")["id"]
+        .as_str()
+        .expect("an id")
+        .to_string();
+    // A profile with no fit yet stands for the ideal driver (K_sen 1, TD_min 0).
+    let body = json!({"scenarios": [{"builtin": "step_steer", "duration": 3.0,
+                                     "driver": {"profile": id}}]});
+    let r = app.post("/v1/jobs?validate_only=true", &body).await;
+    assert_eq!(r.status(), StatusCode::OK);
+    let v: Value = r.json().await.expect("json");
+    assert_eq!(
+        v["specs"][0]["driver"]["sensitivity_gain"].as_f64(),
+        Some(1.0)
+    );
+    assert_eq!(
+        v["specs"][0]["driver"]["min_difficulty"].as_f64(),
+        Some(0.0)
+    );
+
+    let unknown = json!({"scenarios": [{"builtin": "step_steer", "duration": 3.0,
+                                        "driver": {"profile": "no-such-driver"}}]});
+    let p = problem(
+        app.post("/v1/jobs", &unknown).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert_eq!(pointers(&p), vec!["/scenarios/0/driver/profile"]);
+}

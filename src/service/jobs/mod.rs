@@ -74,6 +74,22 @@ impl DriverProfiles for NoProfiles {
     }
 }
 
+/// The driver profiles of the service's store (`/v1/drivers`): a job copies their current
+/// parameters at submission, so deleting a profile later leaves the job's copy intact.
+#[derive(Debug, Clone)]
+pub struct StoredProfiles(pub sqlx::SqlitePool);
+
+impl DriverProfiles for StoredProfiles {
+    fn lookup<'a>(
+        &'a self,
+        ids: &'a [String],
+    ) -> BoxFuture<'a, anyhow::Result<HashMap<String, DriverParameters>>> {
+        Box::pin(async move {
+            Ok(crate::service::store::drivers::lookup_parameters(&self.0, ids).await?)
+        })
+    }
+}
+
 /// The jobs engine's handle in the application state; cheap to clone.
 #[derive(Debug, Clone)]
 pub struct Jobs {
@@ -90,11 +106,12 @@ pub struct Jobs {
 }
 
 impl Jobs {
-    /// The engine over the service's SQLite store (no workers yet: [`Jobs::start_workers`]).
+    /// The engine over the service's SQLite store (no workers yet: [`Jobs::start_workers`]);
+    /// driver profiles named in specs are looked up in the same store.
     pub fn sqlite(store: &Store, config: JobsConfig) -> Self {
         Self {
             queue: Arc::new(SqliteJobQueue::new(store.pool().clone())),
-            profiles: Arc::new(NoProfiles),
+            profiles: Arc::new(StoredProfiles(store.pool().clone())),
             wake: Arc::new(Notify::new()),
             config,
             limits: Limits::default(),
