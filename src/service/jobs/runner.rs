@@ -3,8 +3,8 @@
 //!
 //! Traces are stored as gzip'd CSV. CSV because it is what the trace endpoint and the CLI's
 //! trace.csv give, so a CSV download is a plain streaming inflate with no re-formatting;
-//! gzip because the columns of floats shrink to about a fifth at the fast level (cheap next
-//! to the simulation), and, unlike raw deflate, it carries a CRC-32 that catches a corrupt
+//! gzip because the columns of floats shrink several-fold at the default level (cheap next
+//! to the simulation; flate2's zlib-rs backend compresses poorly at level 1), and, unlike raw deflate, it carries a CRC-32 that catches a corrupt
 //! blob, and a blob copied out of the database is a `.csv.gz` any tool reads.
 
 use std::io::{Read, Write};
@@ -23,7 +23,7 @@ use crate::model::scenario::{RunResult, ScenarioSpec, Trace, simulate};
 /// Gzip the trace's CSV.
 pub fn encode_trace(trace: &Trace) -> Vec<u8> {
     let csv = trace.to_csv();
-    let mut encoder = GzEncoder::new(Vec::with_capacity(csv.len() / 4), Compression::fast());
+    let mut encoder = GzEncoder::new(Vec::with_capacity(csv.len() / 4), Compression::default());
     // Writing into a Vec cannot fail.
     encoder
         .write_all(csv.as_bytes())
