@@ -8,6 +8,7 @@
 //! `{"logs": [log, ...]}` pools several logs of one driver. A profile's current parameters
 //! follow its latest plausible fit.
 
+use super::rfc3339;
 use std::collections::HashMap;
 use std::io::Read;
 
@@ -240,16 +241,6 @@ pub struct ListQuery {
     pub page_size: Option<String>,
     /// `next_page_token` of the previous page.
     pub page_token: Option<String>,
-}
-
-fn rfc3339(ms: i64) -> String {
-    time::OffsetDateTime::from_unix_timestamp_nanos(i128::from(ms) * 1_000_000)
-        .ok()
-        .and_then(|t| {
-            t.format(&time::format_description::well_known::Rfc3339)
-                .ok()
-        })
-        .unwrap_or_default()
 }
 
 fn store_error(e: StoreError) -> ApiError {

@@ -1,5 +1,6 @@
 //! Stored evaluations: one by id, and a session's in time order (JSON or CSV pages).
 
+use super::rfc3339;
 use anyhow::Context;
 use axum::Json;
 use axum::extract::{Path, Query, State};
@@ -35,16 +36,6 @@ fn raw(bytes: Vec<u8>) -> Result<Box<RawValue>, ApiError> {
     RawValue::from_string(text)
         .context("a stored body is not JSON")
         .map_err(ApiError::Internal)
-}
-
-fn rfc3339(ms: i64) -> String {
-    time::OffsetDateTime::from_unix_timestamp_nanos(i128::from(ms) * 1_000_000)
-        .ok()
-        .and_then(|t| {
-            t.format(&time::format_description::well_known::Rfc3339)
-                .ok()
-        })
-        .unwrap_or_default()
 }
 
 fn stored(row: EvaluationRow) -> Result<StoredEvaluation, ApiError> {

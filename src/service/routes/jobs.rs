@@ -1,5 +1,6 @@
 //! `/v1/jobs`: scenario batch jobs, submitted, watched, read back, cancelled, deleted.
 
+use super::rfc3339;
 use std::collections::{BTreeSet, HashMap};
 use std::convert::Infallible;
 use std::io::Read;
@@ -164,16 +165,6 @@ pub struct JobDto {
     pub finished_at: Option<String>,
     /// The first run error of a failed job.
     pub error: Option<String>,
-}
-
-fn rfc3339(ms: i64) -> String {
-    time::OffsetDateTime::from_unix_timestamp_nanos(i128::from(ms) * 1_000_000)
-        .ok()
-        .and_then(|t| {
-            t.format(&time::format_description::well_known::Rfc3339)
-                .ok()
-        })
-        .unwrap_or_default()
 }
 
 impl From<&JobRecord> for JobDto {
