@@ -250,6 +250,24 @@ pub struct SelectionOptions {
     /// cap T_s·δ̇_max (eq. 49 says those were saturated, whatever the noisy log shows); refit
     /// until the set is stable (at most a few passes).
     pub exclude_model_saturated: bool,
+    /// The dead-zone estimator keeps every informative step and puts the rate cap of eq. 49
+    /// into its model (censored least squares), instead of dropping the steps eq. 51 calls
+    /// saturated. Default true; `false` gives the eq. 51 selection for both estimators.
+    ///
+    /// Why: eq. 51 selects on the logged change, the dependent variable. With noise on the
+    /// angle, a step whose true change sits just under the cap is dropped when its noise
+    /// pushes it over the threshold and kept when the noise pulls it down, so the kept steps
+    /// near the cap carry negative noise on average and K_sen comes out low (a truncation
+    /// bias; −53% for driver 2 of Table 4 with 0.3° of noise). Modelling the cap instead,
+    /// Δδ = clamp(K_sen·Σ K_s·(TD − TD_min)⁺, ±T_s·δ̇_max/N) + noise, has no selection on the
+    /// noise at all: a step is "saturated" by the model's prediction, a function of the
+    /// regressors and the parameters, and the least squares stays consistent.
+    #[serde(default = "default_true")]
+    pub censored: bool,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 impl Default for SelectionOptions {
@@ -257,6 +275,7 @@ impl Default for SelectionOptions {
         Self {
             saturation_fraction: 0.95,
             exclude_model_saturated: true,
+            censored: true,
         }
     }
 }
@@ -459,6 +478,183 @@ fn dead_zone_raw(
     })
 }
 
+/// One step of the censored model: regressor g = Σ K_s·(TD − τ)⁺, cap c = T_s·δ̇_max/N,
+/// logged change y.
+#[derive(Clone, Copy)]
+struct CensoredTerm {
+    g: f64,
+    c: f64,
+    y: f64,
+}
+
+fn censored_terms(
+    samples: &[RegressionSample],
+    mask: &[bool],
+    tau: f64,
+    max_rate: f64,
+    out: &mut Vec<CensoredTerm>,
+) {
+    out.clear();
+    out.extend(
+        samples
+            .iter()
+            .zip(mask)
+            .filter(|(_, m)| **m)
+            .map(|(s, _)| CensoredTerm {
+                g: s.dead_zone_regressor(tau).0,
+                c: s.cap_step(max_rate),
+                y: s.change,
+            }),
+    );
+}
+
+/// The exact minimum over K of f(K) = Σ (y − clamp(K·g, −c, c))² for fixed terms: (RSS, K).
+///
+/// For K ≥ 0 a term is unclamped while K < b = c/|g| and clamped at sign(g)·c beyond, so f is
+/// a continuous piecewise quadratic with breakpoints at the sorted b. On each piece the
+/// unclamped terms U give f(K) = Σ_U (y − K·g)² + Σ_{clamped} (y − sign(g)·c)², minimised
+/// at Σ_U y·g / Σ_U g² clipped to the piece. Sweeping the breakpoints upward moves one term
+/// at a time from U to the clamped set: O(n log n). K ≤ 0 is the same with g → −g (the
+/// clamp is odd), so a negative gain is found and reported, never excluded.
+fn censored_gain(terms: &[CensoredTerm], order: &mut Vec<(f64, usize)>) -> (f64, f64) {
+    let mut best = (f64::INFINITY, 0.0);
+    for sign in [1.0, -1.0] {
+        order.clear();
+        order.extend(
+            terms
+                .iter()
+                .enumerate()
+                .filter(|(_, t)| t.g != 0.0)
+                .map(|(i, t)| (t.c / t.g.abs(), i)),
+        );
+        order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        let (mut sgy, mut sgg, mut syy_u, mut r_clamped) = (0.0, 0.0, 0.0, 0.0);
+        for t in terms {
+            let g = sign * t.g;
+            sgy += t.y * g;
+            sgg += g * g;
+            syy_u += t.y * t.y;
+        }
+        let mut lo = 0.0;
+        for j in 0..=order.len() {
+            let hi = order.get(j).map_or(f64::INFINITY, |o| o.0);
+            let k = if sgg > 0.0 { sgy / sgg } else { lo }.clamp(lo, hi.max(lo));
+            let f = (syy_u - 2.0 * k * sgy + k * k * sgg).max(0.0) + r_clamped;
+            if f < best.0 {
+                best = (f, sign * k);
+            }
+            if let Some(&(b, i)) = order.get(j) {
+                let t = terms[i];
+                let g = sign * t.g;
+                sgy -= t.y * g;
+                sgg -= g * g;
+                syy_u -= t.y * t.y;
+                r_clamped += (t.y - g.signum() * t.c).powi(2);
+                lo = b;
+            }
+        }
+    }
+    best
+}
+
+/// Censored dead-zone least squares: minimise Σ (Δδ_d − clamp(K_sen·Σ K_s·(TD − τ)⁺,
+/// ±T_s·δ̇_max/N))² over (K_sen, τ = TD_min), the dead zone of eq. 48 and the rate cap of
+/// eq. 49 both in the model (see [`SelectionOptions::censored`]). K_sen is profiled out
+/// exactly ([`censored_gain`]); RSS(τ) is scanned on a grid over [min(0, τ_linear), max TD]
+/// and refined by golden section in the best cell, as in [`dead_zone_raw`].
+fn censored_raw(
+    samples: &[RegressionSample],
+    mask: &[bool],
+    tau_linear: Option<f64>,
+    max_rate: f64,
+) -> Result<RawFit, EstimationError> {
+    const GRID: usize = 200;
+    let n = mask.iter().filter(|m| **m).count();
+    if n < 3 {
+        return Err(EstimationError::TooFewSamples(n));
+    }
+    let td_max = samples
+        .iter()
+        .zip(mask)
+        .filter(|(_, m)| **m)
+        .flat_map(|(s, _)| s.sides().map(|d| d.difficulty))
+        .fold(0.0f64, f64::max);
+    if td_max <= 0.0 {
+        return Err(EstimationError::Degenerate("no used sample has TD > 0"));
+    }
+    let lo = tau_linear
+        .filter(|t| t.is_finite())
+        .map_or(0.0, |t| t.min(0.0))
+        .max(-10.0 * td_max);
+    let hi = td_max;
+    let (mut terms, mut order) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    let mut profile = |tau: f64| {
+        censored_terms(samples, mask, tau, max_rate, &mut terms);
+        censored_gain(&terms, &mut order)
+    };
+    let h = (hi - lo) / GRID as f64;
+    let mut best = (f64::INFINITY, lo);
+    for i in 0..=GRID {
+        let tau = lo + h * i as f64;
+        let (rss, _) = profile(tau);
+        if rss < best.0 {
+            best = (rss, tau);
+        }
+    }
+    let (mut a, mut b) = ((best.1 - h).max(lo), (best.1 + h).min(hi));
+    let r = 0.5 * (5f64.sqrt() - 1.0);
+    let mut x1 = b - r * (b - a);
+    let mut x2 = a + r * (b - a);
+    let mut f1 = profile(x1).0;
+    let mut f2 = profile(x2).0;
+    for _ in 0..60 {
+        if f1 <= f2 {
+            b = x2;
+            x2 = x1;
+            f2 = f1;
+            x1 = b - r * (b - a);
+            f1 = profile(x1).0;
+        } else {
+            a = x1;
+            x1 = x2;
+            f1 = f2;
+            x2 = a + r * (b - a);
+            f2 = profile(x2).0;
+        }
+    }
+    let tau_refined = 0.5 * (a + b);
+    let tau = if profile(tau_refined).0 <= best.0 {
+        tau_refined
+    } else {
+        best.1
+    };
+    let (rss, k_sen) = profile(tau);
+    if k_sen == 0.0 || k_sen.is_nan() {
+        return Err(EstimationError::Degenerate(
+            "the best dead-zone fit has K_sen = 0: no reaction to any difficulty",
+        ));
+    }
+    // Jacobian over the unclamped steps (a clamped prediction does not move with the
+    // parameters): ∂/∂K_sen = g(τ), ∂/∂τ = −K_sen·b(τ).
+    let (mut a11, mut a12, mut a22) = (0.0, 0.0, 0.0);
+    for (s, _) in samples.iter().zip(mask).filter(|(_, m)| **m) {
+        let (g, bb) = s.dead_zone_regressor(tau);
+        if (k_sen * g).abs() >= s.cap_step(max_rate) {
+            continue;
+        }
+        let j2 = -k_sen * bb;
+        a11 += g * g;
+        a12 += g * j2;
+        a22 += j2 * j2;
+    }
+    Ok(RawFit {
+        theta: [k_sen, tau],
+        inverse: invert_sym2(a11, a12, a22),
+        rss,
+        n,
+    })
+}
+
 fn standard_errors(raw: &RawFit, linear: bool) -> (Option<f64>, Option<f64>) {
     if raw.n <= 2 {
         return (None, None);
@@ -492,6 +688,9 @@ pub fn estimate(
     max_rate: f64,
     options: &SelectionOptions,
 ) -> Result<EstimatorFit, EstimationError> {
+    if kind == EstimatorKind::DeadZone && options.censored {
+        return censored_estimate(samples, max_rate, options);
+    }
     let base = unsaturated_mask(samples, max_rate, options);
     let mut mask = base.clone();
     let run = |mask: &[bool]| -> Result<(RawFit, f64, f64), EstimationError> {
@@ -539,10 +738,39 @@ pub fn estimate(
         }
     }
     let (raw, k_sen, td_min) = fit;
+    finish(kind, &raw, k_sen, td_min)
+}
+
+/// The censored dead-zone estimator: every informative step off the road-wheel limit, the
+/// cap in the model. The linear fit on the eq. 51 selection only bounds the τ grid.
+fn censored_estimate(
+    samples: &[RegressionSample],
+    max_rate: f64,
+    options: &SelectionOptions,
+) -> Result<EstimatorFit, EstimationError> {
+    let unsaturated = unsaturated_mask(samples, max_rate, options);
+    let tau_linear = linear_raw(samples, &unsaturated)
+        .ok()
+        .map(|r| r.theta[1] / r.theta[0]);
+    let mask: Vec<bool> = samples
+        .iter()
+        .map(|s| s.is_informative() && !s.at_wheel_limit)
+        .collect();
+    let raw = censored_raw(samples, &mask, tau_linear, max_rate)?;
+    let (k_sen, td_min) = (raw.theta[0], raw.theta[1]);
+    finish(EstimatorKind::DeadZone, &raw, k_sen, td_min)
+}
+
+fn finish(
+    kind: EstimatorKind,
+    raw: &RawFit,
+    k_sen: f64,
+    td_min: f64,
+) -> Result<EstimatorFit, EstimationError> {
     if !k_sen.is_finite() || !td_min.is_finite() {
         return Err(EstimationError::Degenerate("non-finite estimate"));
     }
-    let (se_k, se_td) = standard_errors(&raw, kind == EstimatorKind::Linear);
+    let (se_k, se_td) = standard_errors(raw, kind == EstimatorKind::Linear);
     Ok(EstimatorFit {
         kind,
         sensitivity_gain: Estimate {
@@ -632,6 +860,137 @@ mod tests {
         assert!(fit.sensitivity_gain.value < 0.0);
         assert!(matches!(fit.status, FitStatus::Implausible { ref reasons }
             if reasons.iter().any(|r| r.condition == BoundingCondition::SensitivityGainNotPositive)));
+    }
+
+    /// A driver of eqs. 48–49 (K_sen, TD_min, cap per step) on a difficulty that swells and
+    /// ebbs, right side only, T_s = 1/24 s and ratio 16; `noise_sw` (rad, σ) on the logged
+    /// steering-wheel angle, so the changes carry the difference of two noise draws.
+    fn capped_driver(
+        k_sen: f64,
+        td_min: f64,
+        rate: f64,
+        noise_sw: f64,
+        seed: u64,
+    ) -> Vec<RegressionSample> {
+        let mut g = crate::model::fitting::synthetic::Gaussian::new(seed);
+        let (ts, ratio) = (1.0 / 24.0, 16.0);
+        let cap = rate * ts / ratio;
+        let mut prev_noise = noise_sw * g.sample() / ratio;
+        (0..2000)
+            .map(|i| {
+                let x = i as f64;
+                let td = (1.2 + 1.4 * (x / 23.0).sin() + 0.4 * (x / 7.0).cos()).max(0.0);
+                let ks = 0.003 * (1.0 + 0.3 * (x / 11.0).sin());
+                let noise = noise_sw * g.sample() / ratio;
+                let change =
+                    (k_sen * ks * (td - td_min).max(0.0)).clamp(-cap, cap) + noise - prev_noise;
+                prev_noise = noise;
+                RegressionSample {
+                    change,
+                    right: Some(Driving {
+                        gain: ks,
+                        difficulty: td,
+                    }),
+                    left: None,
+                    sample_time: ts,
+                    steering_ratio: ratio,
+                    at_wheel_limit: false,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn censored_dead_zone_is_exact_on_a_saturating_noise_free_driver() {
+        let rate = 121f64.to_radians();
+        let s = capped_driver(1.23, 0.71, rate, 0.0, 1);
+        let cap = rate / 24.0 / 16.0;
+        let at_cap = s.iter().filter(|x| x.change.abs() > 0.999 * cap).count();
+        assert!(at_cap > 200, "the driver must saturate often: {at_cap}");
+        let fit = estimate(
+            EstimatorKind::DeadZone,
+            &s,
+            rate,
+            &SelectionOptions::default(),
+        )
+        .expect("fit");
+        assert!(
+            (fit.sensitivity_gain.value / 1.23 - 1.0).abs() < 1e-6,
+            "{fit:?}"
+        );
+        assert!((fit.min_difficulty.value - 0.71).abs() < 1e-6, "{fit:?}");
+        assert!(fit.residual_std < 1e-9, "{fit:?}");
+    }
+
+    #[test]
+    fn censoring_removes_the_truncation_bias_of_eq_51_under_noise() {
+        // Table 4's driver 2 with 0.3° of steering-wheel noise, five seeds: the censored
+        // estimator against the same dead-zone model on the eq. 51 selection.
+        let rate = 121f64.to_radians();
+        let truncated = SelectionOptions {
+            censored: false,
+            ..SelectionOptions::default()
+        };
+        let (mut worst_censored, mut mean_truncated) = (0.0f64, 0.0);
+        for seed in 0..5 {
+            let s = capped_driver(1.23, 0.71, rate, 0.3f64.to_radians(), 100 + seed);
+            let c = estimate(
+                EstimatorKind::DeadZone,
+                &s,
+                rate,
+                &SelectionOptions::default(),
+            )
+            .expect("censored fit");
+            let t = estimate(EstimatorKind::DeadZone, &s, rate, &truncated).expect("truncated fit");
+            let err = |f: &EstimatorFit| (f.sensitivity_gain.value / 1.23 - 1.0).abs();
+            println!(
+                "seed {seed}: censored K_sen {:.4} TD_min {:.4}; eq. 51 K_sen {:.4} TD_min {:.4}",
+                c.sensitivity_gain.value,
+                c.min_difficulty.value,
+                t.sensitivity_gain.value,
+                t.min_difficulty.value
+            );
+            assert!((c.min_difficulty.value - 0.71).abs() < 0.05, "{c:?}");
+            // The standard error is honest: the truth within 4 of them.
+            let se = c.sensitivity_gain.standard_error.expect("se");
+            assert!((c.sensitivity_gain.value - 1.23).abs() < 4.0 * se, "{c:?}");
+            worst_censored = worst_censored.max(err(&c));
+            mean_truncated += err(&t) / 5.0;
+        }
+        assert!(
+            worst_censored < 0.05,
+            "censored K_sen error {worst_censored}"
+        );
+        assert!(
+            mean_truncated > 2.0 * worst_censored,
+            "eq. 51 selection {mean_truncated} vs censored {worst_censored}"
+        );
+    }
+
+    #[test]
+    fn censored_gain_matches_a_brute_force_scan() {
+        let terms: Vec<CensoredTerm> = (0..40)
+            .map(|i| {
+                let x = i as f64;
+                CensoredTerm {
+                    g: 0.5 * (x / 3.0).sin() + 0.1,
+                    c: 0.2 + 0.05 * (x / 5.0).cos(),
+                    y: 0.3 * (x / 4.0).sin(),
+                }
+            })
+            .collect();
+        let f = |k: f64| -> f64 {
+            terms
+                .iter()
+                .map(|t| (t.y - (k * t.g).clamp(-t.c, t.c)).powi(2))
+                .sum()
+        };
+        let (rss, k) = censored_gain(&terms, &mut Vec::new());
+        assert!((f(k) - rss).abs() < 1e-12, "{rss} vs f(k) {}", f(k));
+        let brute = (-40_000..=40_000)
+            .map(|i| f(i as f64 * 1e-4))
+            .fold(f64::INFINITY, f64::min);
+        assert!(rss <= brute + 1e-12, "{rss} > brute force {brute}");
     }
 
     #[test]
