@@ -4,6 +4,13 @@
 //! A log holds eight `f64` columns (64 bytes a row): time `t` (s), centre-of-mass position `x`,
 //! `y` (m), `yaw` (rad), centre-of-mass velocity `vx`, `vy` (m/s, world frame like every vector
 //! of the model), `yaw_rate` (rad/s) and `steering_wheel_angle` (rad of steering wheel).
+//!
+//! Optionally three more, all or none: the centre-of-mass acceleration `ax`, `ay` (m/s²,
+//! world frame) and `yaw_acceleration` (rad/s²). A simulator or an instrumented car logs
+//! them; where they are present the fit evaluates the snapshots with them, and only a log
+//! without them falls back on the bicycle model's acceleration (eqs. 20–21). A scenario
+//! trace carries them, so a trace fits back to its driver exactly: the driver in the loop
+//! saw the plant's acceleration, not the bicycle model's.
 
 use std::fmt;
 use std::io::Read;
@@ -120,6 +127,16 @@ impl LogSample {
     }
 }
 
+/// The optional acceleration columns, in storage order: `ax`, `ay` (m/s², world frame) and
+/// `yaw_acceleration` (rad/s²).
+pub const ACCELERATION_COLUMNS: [&str; 3] = ["ax", "ay", "yaw_acceleration"];
+
+fn acceleration_index(name: &[u8]) -> Option<usize> {
+    ACCELERATION_COLUMNS
+        .iter()
+        .position(|c| c.as_bytes() == name)
+}
+
 /// A bad log: which data row (1-based) and column, and why.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, thiserror::Error)]
 pub struct LogError {
@@ -167,12 +184,16 @@ enum Origin {
 }
 
 fn cell_error(origin: Origin, row: usize, column: Column, message: String) -> LogError {
+    named_cell_error(origin, row, column.name(), message)
+}
+
+fn named_cell_error(origin: Origin, row: usize, name: &str, message: String) -> LogError {
     LogError {
         row: Some(row),
-        column: Some(column.name().to_owned()),
+        column: Some(name.to_owned()),
         pointer: match origin {
             Origin::Csv => None,
-            Origin::Json => Some(format!("/samples/{}/{}", row - 1, column.name())),
+            Origin::Json => Some(format!("/samples/{}/{name}", row - 1)),
         },
         message,
     }
@@ -183,6 +204,8 @@ fn cell_error(origin: Origin, row: usize, column: Column, message: String) -> Lo
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Log {
     columns: [Vec<f64>; 8],
+    /// `ax`, `ay`, `yaw_acceleration`, when the log has them (every row then has them).
+    accelerations: Option<[Vec<f64>; 3]>,
 }
 
 impl Log {
@@ -230,6 +253,35 @@ impl Log {
         LogSample::from_values(v)
     }
 
+    /// Whether the log carries the optional acceleration columns.
+    pub fn has_accelerations(&self) -> bool {
+        self.accelerations.is_some()
+    }
+
+    /// Row `i`'s logged acceleration `[ax, ay, yaw_acceleration]` (m/s² world frame, rad/s²),
+    /// when the log has the columns. Panics if out of range, like slice indexing.
+    pub fn acceleration(&self, i: usize) -> Option<[f64; 3]> {
+        self.accelerations
+            .as_ref()
+            .map(|a| [a[0][i], a[1][i], a[2][i]])
+    }
+
+    /// The same log with other steering-wheel angles (one per row), every other column kept,
+    /// the accelerations included.
+    ///
+    /// # Panics
+    /// If `angles` has not one value per row or holds a non-finite value.
+    pub fn with_steering_wheel_angles(&self, angles: Vec<f64>) -> Log {
+        assert_eq!(angles.len(), self.len(), "one steering-wheel angle per row");
+        assert!(
+            angles.iter().all(|a| a.is_finite()),
+            "finite steering-wheel angles"
+        );
+        let mut out = self.clone();
+        out.columns[Column::SteeringWheelAngle.index()] = angles;
+        out
+    }
+
     /// Time span t_last − t_first, s.
     pub fn duration(&self) -> f64 {
         match (self.times().first(), self.times().last()) {
@@ -265,6 +317,56 @@ impl Log {
         }
         for (col, value) in self.columns.iter_mut().zip(v) {
             col.push(value);
+        }
+        Ok(())
+    }
+
+    /// Append one row's optional accelerations: the first row decides whether the log has
+    /// them; every later row must agree (all three or none, like the first).
+    fn push_accelerations(
+        &mut self,
+        origin: Origin,
+        row: usize,
+        values: [Option<f64>; 3],
+    ) -> Result<(), LogError> {
+        let present = values.iter().filter(|v| v.is_some()).count();
+        let expected = match (row, &self.accelerations) {
+            (1, _) => present > 0,
+            (_, Some(_)) => true,
+            (_, None) => false,
+        };
+        if present != 0 && present != 3 || (present == 3) != expected {
+            let missing = ACCELERATION_COLUMNS
+                .iter()
+                .zip(&values)
+                .find(|(_, v)| v.is_none() == expected)
+                .map_or(ACCELERATION_COLUMNS[0], |(c, _)| *c);
+            return Err(named_cell_error(
+                origin,
+                row,
+                missing,
+                "ax, ay and yaw_acceleration are optional but come together, in every row or \
+                 in none"
+                    .to_owned(),
+            ));
+        }
+        for (name, value) in ACCELERATION_COLUMNS.iter().zip(values.iter().flatten()) {
+            if !value.is_finite() {
+                return Err(named_cell_error(
+                    origin,
+                    row,
+                    name,
+                    format!("value {value} is not finite"),
+                ));
+            }
+        }
+        if present == 3 {
+            let cols = self
+                .accelerations
+                .get_or_insert_with(|| [Vec::new(), Vec::new(), Vec::new()]);
+            for (col, value) in cols.iter_mut().zip(values.iter().flatten()) {
+                col.push(*value);
+            }
         }
         Ok(())
     }
@@ -307,6 +409,30 @@ impl Log {
                 });
             }
         }
+        let mut accel_index = [usize::MAX; 3];
+        for (i, name) in headers.iter().enumerate() {
+            if let Some(a) = acceleration_index(name)
+                && accel_index[a] == usize::MAX
+            {
+                accel_index[a] = i;
+            }
+        }
+        let accel_count = accel_index.iter().filter(|i| **i != usize::MAX).count();
+        if accel_count != 0 && accel_count != 3 {
+            let missing = ACCELERATION_COLUMNS
+                .iter()
+                .zip(accel_index)
+                .find(|(_, i)| *i == usize::MAX)
+                .map_or(ACCELERATION_COLUMNS[0], |(c, _)| *c);
+            return Err(LogError {
+                row: None,
+                column: Some(missing.to_owned()),
+                pointer: None,
+                message: "missing column in the CSV header: ax, ay and yaw_acceleration are \
+                          optional but come together"
+                    .to_owned(),
+            });
+        }
         let mut log = Log::default();
         let mut record = csv::ByteRecord::new();
         let mut row = 0usize;
@@ -345,6 +471,24 @@ impl Log {
                 })?;
             }
             log.push_checked(Origin::Csv, row, v)?;
+            if accel_count == 3 {
+                let mut a = [None; 3];
+                for (slot, (&i, name)) in a
+                    .iter_mut()
+                    .zip(accel_index.iter().zip(ACCELERATION_COLUMNS))
+                {
+                    let cell = record.get(i).unwrap_or(b"");
+                    *slot = Some(parse_cell(cell).ok_or_else(|| {
+                        named_cell_error(
+                            Origin::Csv,
+                            row,
+                            name,
+                            format!("`{}` is not a number", String::from_utf8_lossy(cell)),
+                        )
+                    })?);
+                }
+                log.push_accelerations(Origin::Csv, row, a)?;
+            }
         }
         log.require_rows()?;
         Ok(log)
@@ -406,6 +550,13 @@ impl Log {
         for col in &mut out.columns {
             col.reserve(steps + 1);
         }
+        if self.accelerations.is_some() {
+            out.accelerations = Some([
+                Vec::with_capacity(steps + 1),
+                Vec::with_capacity(steps + 1),
+                Vec::with_capacity(steps + 1),
+            ]);
+        }
         let mut j = 0usize;
         for k in 0..=steps {
             let tk = (t0 + k as f64 * sample_time).min(t[n - 1]);
@@ -430,6 +581,11 @@ impl Log {
                     src[a] + w * (src[b] - src[a])
                 };
                 col.push(value);
+            }
+            if let (Some(src), Some(dst)) = (&self.accelerations, &mut out.accelerations) {
+                for (s, d) in src.iter().zip(dst.iter_mut()) {
+                    d.push(s[a] + w * (s[b] - s[a]));
+                }
             }
         }
         out
@@ -566,8 +722,15 @@ impl<'de> Visitor<'de> for SamplesSeed<'_> {
             let seed = SampleSeed { row: row + 1 };
             match seq.next_element_seed(seed) {
                 Ok(None) => return Ok(()),
-                Ok(Some(Ok(values))) => {
-                    if let Err(e) = ctx.log.push_checked(Origin::Json, row + 1, values) {
+                Ok(Some(Ok((values, accelerations)))) => {
+                    let pushed = ctx
+                        .log
+                        .push_checked(Origin::Json, row + 1, values)
+                        .and_then(|()| {
+                            ctx.log
+                                .push_accelerations(Origin::Json, row + 1, accelerations)
+                        });
+                    if let Err(e) = pushed {
                         *ctx.error = Some(e);
                         return Err(de::Error::custom("invalid sample"));
                     }
@@ -587,21 +750,25 @@ struct SampleSeed {
     row: usize,
 }
 
+/// One JSON sample: the eight required values and the optional accelerations.
+type SampleValues = ([f64; 8], [Option<f64>; 3]);
+
 impl<'de> DeserializeSeed<'de> for SampleSeed {
-    type Value = Result<[f64; 8], LogError>;
+    type Value = Result<SampleValues, LogError>;
     fn deserialize<D: de::Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
         d.deserialize_map(self)
     }
 }
 
 impl<'de> Visitor<'de> for SampleSeed {
-    type Value = Result<[f64; 8], LogError>;
+    type Value = Result<SampleValues, LogError>;
     fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str("a sample object")
     }
     fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
         let mut values = [f64::NAN; 8];
         let mut seen = [false; 8];
+        let mut accelerations = [None; 3];
         let mut first_error = None;
         while let Some(key) = map.next_key::<SampleKey>()? {
             match key {
@@ -622,6 +789,22 @@ impl<'de> Visitor<'de> for SampleSeed {
                     }
                     seen[column.index()] = true;
                 }
+                SampleKey::Acceleration(i) => {
+                    let value = map.next_value::<serde_json::Value>()?;
+                    match value.as_f64() {
+                        Some(v) => accelerations[i] = Some(v),
+                        None => {
+                            first_error.get_or_insert_with(|| {
+                                named_cell_error(
+                                    Origin::Json,
+                                    self.row,
+                                    ACCELERATION_COLUMNS[i],
+                                    format!("`{value}` is not a number"),
+                                )
+                            });
+                        }
+                    }
+                }
                 SampleKey::Other => {
                     map.next_value::<IgnoredAny>()?;
                 }
@@ -640,7 +823,7 @@ impl<'de> Visitor<'de> for SampleSeed {
                 )));
             }
         }
-        Ok(Ok(values))
+        Ok(Ok((values, accelerations)))
     }
     fn visit_unit<E: de::Error>(self) -> Result<Self::Value, E> {
         Ok(Err(LogError {
@@ -654,6 +837,7 @@ impl<'de> Visitor<'de> for SampleSeed {
 
 enum SampleKey {
     Known(Column),
+    Acceleration(usize),
     Other,
 }
 
@@ -668,7 +852,8 @@ impl<'de> Deserialize<'de> for SampleKey {
             fn visit_str<E: de::Error>(self, s: &str) -> Result<SampleKey, E> {
                 Ok(match Column::from_name(s.as_bytes()) {
                     Some(c) => SampleKey::Known(c),
-                    None => SampleKey::Other,
+                    None => acceleration_index(s.as_bytes())
+                        .map_or(SampleKey::Other, SampleKey::Acceleration),
                 })
             }
         }
@@ -687,6 +872,61 @@ mod tests {
         let u = unwrap(&[3.0, -3.0, -2.9]);
         assert!((u[1] - (-3.0 + std::f64::consts::TAU)).abs() < 1e-12);
         assert!((u[2] - (-2.9 + std::f64::consts::TAU)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn accelerations_are_optional_all_or_none_and_resampled() {
+        let text = "t,x,y,yaw,vx,vy,yaw_rate,steering_wheel_angle,ay,ax,yaw_acceleration\n\
+                    0,0,0,0,10,0,0,0,1.0,-2.0,0.5\n\
+                    1,10,0,0,10,0,0,0,3.0,-4.0,1.5\n";
+        let log = Log::from_csv(text.as_bytes(), 10).expect("valid log");
+        assert!(log.has_accelerations());
+        assert_eq!(log.acceleration(1), Some([-4.0, 3.0, 1.5]));
+        let r = log.resample(0.25);
+        assert_eq!(r.len(), 5);
+        let mid = r.acceleration(2).expect("kept by the resampling");
+        assert!((mid[0] + 3.0).abs() < 1e-12 && (mid[1] - 2.0).abs() < 1e-12);
+        assert!((mid[2] - 1.0).abs() < 1e-12);
+        let swapped = r.with_steering_wheel_angles(vec![0.1; 5]);
+        assert_eq!(swapped.acceleration(2), r.acceleration(2));
+        assert_eq!(swapped.steering_wheel_angles(), &[0.1; 5]);
+        // Without the columns: none, and the plain header still parses.
+        let plain = format!("{HEADER}0,0,0,0,10,0,0,0\n");
+        let log = Log::from_csv(plain.as_bytes(), 10).expect("valid log");
+        assert!(!log.has_accelerations() && log.acceleration(0).is_none());
+        // Two of the three: the header error names the missing one.
+        let partial = "t,x,y,yaw,vx,vy,yaw_rate,steering_wheel_angle,ax,ay\n0,0,0,0,1,0,0,0,0,0\n";
+        let e = Log::from_csv(partial.as_bytes(), 10).expect_err("partial accelerations");
+        assert_eq!(e.column.as_deref(), Some("yaw_acceleration"));
+        // A bad value names its row and column.
+        let bad = "t,x,y,yaw,vx,vy,yaw_rate,steering_wheel_angle,ax,ay,yaw_acceleration\n\
+                   0,0,0,0,1,0,0,0,0,0,0\n0.1,0,0,0,1,0,0,0,0,nan,0\n";
+        let e = Log::from_csv(bad.as_bytes(), 10).expect_err("NaN acceleration");
+        assert_eq!((e.row, e.column.as_deref()), (Some(2), Some("ay")));
+    }
+
+    #[test]
+    fn json_accelerations_must_be_in_every_row_or_none() {
+        let row = |t: f64, acc: &str| {
+            format!(
+                r#"{{"t":{t},"x":0,"y":0,"yaw":0,"vx":1,"vy":0,"yaw_rate":0,"steering_wheel_angle":0{acc}}}"#
+            )
+        };
+        let all = r#","ax":1,"ay":2,"yaw_acceleration":3"#;
+        let text = format!(r#"{{"samples":[{},{}]}}"#, row(0.0, all), row(0.1, all));
+        let log = Log::from_json(text.as_bytes(), 10).expect("valid log");
+        assert_eq!(log.acceleration(1), Some([1.0, 2.0, 3.0]));
+        let text = format!(r#"{{"samples":[{},{}]}}"#, row(0.0, ""), row(0.1, all));
+        let e = Log::from_json(text.as_bytes(), 10).expect_err("accelerations appear late");
+        assert_eq!(e.row, Some(2));
+        assert_eq!(e.pointer.as_deref(), Some("/samples/1/ax"));
+        let text = format!(
+            r#"{{"samples":[{},{}]}}"#,
+            row(0.0, all),
+            row(0.1, r#","ax":1"#)
+        );
+        let e = Log::from_json(text.as_bytes(), 10).expect_err("two of three missing");
+        assert_eq!((e.row, e.column.as_deref()), (Some(2), Some("ay")));
     }
 
     #[test]

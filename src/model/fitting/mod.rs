@@ -2,8 +2,8 @@
 //! and the goodness of fit of Table 3.
 //!
 //! The pipeline, per log: resample to the driver's T_s ([`Log::resample`]); at every step
-//! k → k+1 evaluate the snapshot (ideal driver, logged state and steering angle, ego
-//! acceleration from the bicycle model) to get each object's TD and K_s; keep, per side, the
+//! k → k+1 evaluate the snapshot (ideal driver, logged state and steering angle, the logged
+//! ego acceleration, or the bicycle model's where the log has none) to get each object's TD and K_s; keep, per side, the
 //! object that drives the steering; pool the steps of all logs; estimate δ̇_max (eq. 50 or a
 //! noise-robust slope), select the unsaturated steps (eq. 51) and run the linear (eqs. 52–54)
 //! and dead-zone least squares; check §4.1's bounding conditions; replay the fitted driver
@@ -42,7 +42,7 @@ pub use estimator::{
     BoundingCondition, Driving, Estimate, EstimationError, EstimatorFit, EstimatorKind, FitStatus,
     Implausibility, RateMethod, RegressionSample, SelectionOptions,
 };
-pub use log::{Column, Log, LogError, LogSample};
+pub use log::{ACCELERATION_COLUMNS, Column, Log, LogError, LogSample};
 pub use statistics::{FitStatistics, StatisticsError, statistics};
 
 /// What the driver faced: obstacles over time and road edges (a resolved scenario implements
@@ -432,16 +432,18 @@ pub fn snapshot_at(
     obstacles: Vec<ObstacleState>,
 ) -> Snapshot {
     let s = log.sample(k);
+    let logged = log.acceleration(k);
     let (length, width) = env.ego_footprint();
     Snapshot {
         ego: EgoState {
             position: Vec2::new(s.x, s.y),
             yaw: s.yaw,
             velocity: Vec2::new(s.vx, s.vy),
-            // The log has no accelerations: the bicycle model supplies them (eqs. 20–21).
-            acceleration: None,
+            // The logged accelerations where the log has them; otherwise the bicycle model
+            // supplies them (eqs. 20–21).
+            acceleration: logged.map(|a| Vec2::new(a[0], a[1])),
             yaw_rate: s.yaw_rate,
-            yaw_acceleration: None,
+            yaw_acceleration: logged.map(|a| a[2]),
             steering_angle,
             length,
             width,

@@ -278,13 +278,9 @@ pub fn fit_scenario_logs(
 /// // exactly the fitting's form, so a trace fits back to its driver.
 pub fn command_aligned(log: &Log) -> Log {
     let swa = log.steering_wheel_angles();
-    let rows = (0..log.len()).map(|i| {
-        let mut s = log.sample(i);
-        s.steering_wheel_angle = swa[i.saturating_sub(1)];
-        s
-    });
-    // The times and values are the validated log's: still valid.
-    Log::from_samples(rows).expect("a validated log with its own values moved stays valid")
+    let shifted = (0..log.len()).map(|i| swa[i.saturating_sub(1)]).collect();
+    // The log's own finite values, one per row: still valid (accelerations kept).
+    log.with_steering_wheel_angles(shifted)
 }
 
 /// Linear interpolation of (`t`, `v`) at `x`, held constant outside (a run stopped by a

@@ -253,7 +253,7 @@ struct Columns {
 }
 
 /// Fixed trace columns, before the per-tire and per-object ones.
-const BASE_COLUMNS: [&str; 20] = [
+const BASE_COLUMNS: [&str; 23] = [
     "t",
     "x",
     "y",
@@ -274,6 +274,11 @@ const BASE_COLUMNS: [&str; 20] = [
     "task_difficulty_right",
     "drive_torque",
     "brake_torque",
+    // The plant's centre-of-mass acceleration (world frame) and yaw acceleration, as the
+    // driver saw them: a log with them fits back to its driver exactly.
+    "ax",
+    "ay",
+    "yaw_acceleration",
 ];
 
 impl Columns {
@@ -363,6 +368,9 @@ fn fill_row(row: &mut Vec<f64>, n_objects: usize, r: &RowInput<'_>) {
         right[2],
         r.controls.drive_torque,
         r.controls.brake_torque,
+        k.acceleration.x,
+        k.acceleration.y,
+        k.yaw_acceleration,
     ]);
     row.extend(r.tires.iter().map(|t| t.slip_angle));
     row.extend(r.tires.iter().map(|t| t.lateral_force));
