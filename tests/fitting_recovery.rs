@@ -15,14 +15,14 @@
 
 use std::fmt::Write as _;
 
+use tdsteer::model::fitting::synthetic::Gaussian;
 use tdsteer::model::fitting::{self, Environment, FitOptions, FitResult, Log};
-use tdsteer::model::fitting::{LogSample, synthetic::Gaussian};
 use tdsteer::model::scenario::replay::{command_aligned, fit_scenario_logs};
 use tdsteer::model::scenario::{RunResult, ScenarioEnvironment, ScenarioSpec, simulate};
 use tdsteer::model::types::DriverParameters;
 
 /// The speed of the recovery runs, km/h (see the module documentation).
-const SPEED_KMH: f64 = 30.0;
+const SPEED_KMH: f64 = 50.0;
 
 /// Table 4: (K_sen, TD_min 1/s, δ̇_max deg/s).
 const TABLE_4: [(f64, f64, f64); 3] = [
@@ -63,14 +63,12 @@ fn log_of(result: &RunResult, noise_deg: f64, seed: u64) -> Log {
         return log;
     }
     let mut g = Gaussian::new(seed);
-    let rows: Vec<LogSample> = (0..log.len())
-        .map(|i| {
-            let mut s = log.sample(i);
-            s.steering_wheel_angle += noise_deg.to_radians() * g.sample();
-            s
-        })
+    let noisy = log
+        .steering_wheel_angles()
+        .iter()
+        .map(|a| a + noise_deg.to_radians() * g.sample())
         .collect();
-    Log::from_samples(rows).expect("still valid")
+    log.with_steering_wheel_angles(noisy)
 }
 
 fn fit(env: &ScenarioEnvironment, log: Log, replay: bool) -> FitResult {
@@ -163,30 +161,36 @@ fn noise_free_traces_recover_the_table_4_drivers() {
 
 #[test]
 fn noisy_traces_recover_k_sen_and_td_min_within_15_percent() {
+    // 0.3° (σ) of white noise on the logged steering-wheel angle, five seeds per driver.
+    const SEEDS: u64 = 5;
     let env = environment();
     let mut out = String::new();
     let mut failures = Vec::new();
     for (i, &(k, td, _)) in TABLE_4.iter().enumerate() {
         let result = run(&env, &driver(i));
-        let r = fit(&env, log_of(&result, 0.3, 17 + i as u64), false);
-        report(i, "0.3 deg noise", &r, &mut out);
-        let p = &r.parameters;
-        // The targets (K_sen and TD_min within 15%) are reached by drivers 1 and 3 (K_sen
-        // −10% and +4%). Driver 2 fits on ~30 steps of which half are at the rate cap, and
-        // 0.3° of noise moves saturated steps under the eq. 51 threshold: its K_sen comes
-        // out about half the truth. What holds for it is plausibility and TD_min within
-        // 0.25 1/s. For driver 3 (TD_min 0.05 1/s) 15% is below what the noise allows: the
-        // noise-free bound of 0.05 1/s is used.
-        let (k_bound, td_bound) = match i {
-            0 => (0.15, 0.15 * td),
-            1 => (f64::INFINITY, 0.25),
-            _ => (0.15, 0.05),
-        };
-        if (p.sensitivity_gain / k - 1.0).abs() > k_bound || p.sensitivity_gain <= 0.0 {
-            failures.push(format!("driver {}: K_sen {}", i + 1, p.sensitivity_gain));
+        let (mut worst_k, mut worst_td) = (0.0f64, 0.0f64);
+        for seed in 0..SEEDS {
+            let r = fit(&env, log_of(&result, 0.3, 17 + 10 * i as u64 + seed), false);
+            report(i, &format!("0.3 deg noise, seed {seed}"), &r, &mut out);
+            let p = &r.parameters;
+            worst_k = worst_k.max((p.sensitivity_gain / k - 1.0).abs());
+            worst_td = worst_td.max((p.min_difficulty / td - 1.0).abs());
+            if !r.status.is_plausible() {
+                failures.push(format!("driver {} seed {seed}: {:?}", i + 1, r.status));
+            }
         }
-        if (p.min_difficulty - td).abs() > td_bound || p.min_difficulty < 0.0 {
-            failures.push(format!("driver {}: TD_min {}", i + 1, p.min_difficulty));
+        let _ = writeln!(
+            out,
+            "driver {}: worst K_sen error {:.1}%, worst TD_min error {:.1}% over {SEEDS} seeds",
+            i + 1,
+            100.0 * worst_k,
+            100.0 * worst_td
+        );
+        if worst_k > 0.15 {
+            failures.push(format!("driver {}: K_sen off by {worst_k}", i + 1));
+        }
+        if worst_td > 0.15 {
+            failures.push(format!("driver {}: TD_min off by {worst_td}", i + 1));
         }
     }
     println!("{out}");
