@@ -5,6 +5,7 @@
 //! Everything here works on [`RegressionSample`]s, so it can be exercised on synthetic
 //! difficulty and gain series without a snapshot model.
 
+use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// The object that drives the steering on one side at one step: its gain and difficulty.
@@ -232,12 +233,35 @@ pub struct EstimatorFit {
     pub sensitivity_gain: Estimate,
     /// Minimum noticeable difficulty TD_min, 1/s.
     pub min_difficulty: Estimate,
-    /// Standard deviation of the residual Δδ, rad of road-wheel angle.
+    /// Standard deviation of the least squares' residual, rad of road-wheel angle: of the
+    /// change Δδ, or of the angle δ for the angle-domain refinement
+    /// ([`SelectionOptions::angles`]).
     pub residual_std: f64,
     /// Samples in the least squares.
     pub samples_used: usize,
     /// The bounding conditions of §4.1.
     pub status: FitStatus,
+    /// δ̇_max (rad/s of steering wheel) refined with K_sen and TD_min by the angle-domain
+    /// fit ([`SelectionOptions::angles`]); `None` where the estimator took it as given.
+    #[serde(default)]
+    pub max_steering_wheel_rate: Option<f64>,
+    /// What the least squares compared with the model: the steering changes or the angles.
+    #[serde(default)]
+    pub fitted_on: FitDomain,
+}
+
+/// What an estimator's least squares ran on (see [`SelectionOptions::angles`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FitDomain {
+    /// The per-step changes Δδ (eqs. 52–54 and the censored fit).
+    #[default]
+    Changes,
+    /// The angles along each run of informative steps (the refinement was accepted).
+    Angles,
+    /// The changes: the angle refinement moved further than 3 standard errors of the change
+    /// fit, a sign that the model does not explain the log's angles, and was rejected.
+    ChangesAnglesRejected,
 }
 
 /// How the sample set is chosen.
@@ -264,6 +288,17 @@ pub struct SelectionOptions {
     /// regressors and the parameters, and the least squares stays consistent.
     #[serde(default = "default_true")]
     pub censored: bool,
+    /// Refine the censored fit on the steering angles rather than their changes (default
+    /// true; only with `censored`).
+    ///
+    /// Why: noise n_k on the logged angle reaches a change as n_{k+1} − n_k, twice the
+    /// variance and correlated from step to step, while the model's changes add up along a
+    /// run. Over each run of consecutive informative steps the summed model changes are
+    /// compared with the logged angle relative to the run's start, with a free offset per
+    /// run (the start's own noise): that is the generalised least squares for white noise on
+    /// the angle, and it uses the run's whole ramp instead of its step-to-step jitter.
+    #[serde(default = "default_true")]
+    pub angles: bool,
 }
 
 fn default_true() -> bool {
@@ -276,6 +311,7 @@ impl Default for SelectionOptions {
             saturation_fraction: 0.95,
             exclude_model_saturated: true,
             censored: true,
+            angles: true,
         }
     }
 }
@@ -313,7 +349,10 @@ struct RawFit {
     /// Inverse of JᵀJ.
     inverse: Option<[f64; 3]>,
     rss: f64,
+    /// Samples in the fit.
     n: usize,
+    /// Degrees of freedom of the residual (points − parameters).
+    dof: usize,
 }
 
 fn invert_sym2(a: f64, b: f64, c: f64) -> Option<[f64; 3]> {
@@ -352,6 +391,7 @@ fn linear_raw(samples: &[RegressionSample], mask: &[bool]) -> Result<RawFit, Est
         inverse: Some(inv),
         rss,
         n,
+        dof: n.saturating_sub(2),
     })
 }
 
@@ -475,6 +515,7 @@ fn dead_zone_raw(
         inverse,
         rss,
         n,
+        dof: n.saturating_sub(2),
     })
 }
 
@@ -652,14 +693,15 @@ fn censored_raw(
         inverse: invert_sym2(a11, a12, a22),
         rss,
         n,
+        dof: n.saturating_sub(2),
     })
 }
 
 fn standard_errors(raw: &RawFit, linear: bool) -> (Option<f64>, Option<f64>) {
-    if raw.n <= 2 {
+    if raw.dof == 0 {
         return (None, None);
     }
-    let sigma2 = raw.rss / (raw.n - 2) as f64;
+    let sigma2 = raw.rss / raw.dof as f64;
     let Some(inv) = raw.inverse else {
         return (None, None);
     };
@@ -756,9 +798,192 @@ fn censored_estimate(
         .iter()
         .map(|s| s.is_informative() && !s.at_wheel_limit)
         .collect();
-    let raw = censored_raw(samples, &mask, tau_linear, max_rate)?;
+    let mut raw = censored_raw(samples, &mask, tau_linear, max_rate)?;
+    let mut rate = None;
+    let mut fitted_on = FitDomain::Changes;
+    if options.angles
+        && let Some((refined, r)) = angle_refinement(samples, &mask, max_rate, raw.theta)
+    {
+        // A consistency check in the spirit of Hausman's: with the model right both fits
+        // estimate the same parameters and the angle fit is the more precise, so they
+        // differ by less than the change fit's own uncertainty. A model error (a log whose
+        // driver saw other accelerations than the snapshot model assumes, steering the model
+        // does not explain) accumulates along a run in the angles but stays local in the
+        // changes: a refinement further than 3 standard errors of the change fit is
+        // rejected, and the change fit stands.
+        let (se_k, se_td) = standard_errors(&raw, false);
+        let within =
+            |a: f64, b: f64, se: Option<f64>| se.is_some_and(|se| (a - b).abs() <= 3.0 * se);
+        if within(refined.theta[0], raw.theta[0], se_k)
+            && within(refined.theta[1], raw.theta[1], se_td)
+        {
+            raw = refined;
+            rate = Some(r);
+            fitted_on = FitDomain::Angles;
+        } else {
+            fitted_on = FitDomain::ChangesAnglesRejected;
+        }
+    }
     let (k_sen, td_min) = (raw.theta[0], raw.theta[1]);
-    finish(EstimatorKind::DeadZone, &raw, k_sen, td_min)
+    let mut fit = finish(EstimatorKind::DeadZone, &raw, k_sen, td_min)?;
+    fit.max_steering_wheel_rate = rate;
+    fit.fitted_on = fitted_on;
+    Ok(fit)
+}
+
+/// The runs of consecutive used steps: half-open index ranges into `samples`.
+fn runs(mask: &[bool]) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut start = None;
+    for (i, &m) in mask.iter().chain(std::iter::once(&false)).enumerate() {
+        match (m, start) {
+            (true, None) => start = Some(i),
+            (false, Some(s)) => {
+                out.push((s, i));
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+/// The angle-domain objective at θ = (K_sen, τ, δ̇_max): Σ over runs of Σ_m (d_m − mean d)²,
+/// with d_m = Y_m − P_m, Y_m the logged angle m steps into the run relative to its start
+/// (the sum of the logged changes) and P_m the sum of the model's clamped changes, the cap
+/// T_s·δ̇_max/N; also JᵀJ and Jᵀr of the centred d for a Gauss–Newton step (J = ∂P/∂θ,
+/// the clamped steps' only derivative being ∂/∂δ̇_max = ±T_s/N). Returns (RSS, points,
+/// JᵀJ, Jᵀr).
+fn angle_objective(
+    samples: &[RegressionSample],
+    runs: &[(usize, usize)],
+    theta: [f64; 3],
+    buf: &mut Vec<[f64; 4]>,
+) -> (f64, usize, Matrix3<f64>, Vector3<f64>) {
+    let [k, tau, rate] = theta;
+    let (mut rss, mut points) = (0.0, 0usize);
+    let (mut jj, mut jr) = (Matrix3::zeros(), Vector3::zeros());
+    for &(a, b) in runs {
+        // Per point m = 0..=L: (d, ∂P/∂K, ∂P/∂τ, ∂P/∂δ̇_max), then centred.
+        buf.clear();
+        let (mut y, mut p) = (0.0, 0.0);
+        let mut d = [0.0; 3];
+        buf.push([0.0; 4]);
+        for s in &samples[a..b] {
+            let (g, gb) = s.dead_zone_regressor(tau);
+            let per_rate = s.sample_time / s.steering_ratio;
+            let raw = k * g;
+            if raw.abs() < rate * per_rate {
+                p += raw;
+                d[0] += g;
+                d[1] -= k * gb;
+            } else {
+                p += raw.signum() * rate * per_rate;
+                d[2] += raw.signum() * per_rate;
+            }
+            y += s.change;
+            buf.push([y - p, d[0], d[1], d[2]]);
+        }
+        let n = buf.len() as f64;
+        let mut mean = [0.0; 4];
+        for v in buf.iter() {
+            for (m, x) in mean.iter_mut().zip(v) {
+                *m += x / n;
+            }
+        }
+        for v in buf.iter() {
+            let r = v[0] - mean[0];
+            let j = Vector3::new(v[1] - mean[1], v[2] - mean[2], v[3] - mean[3]);
+            rss += r * r;
+            jj += j * j.transpose();
+            jr += j * r;
+        }
+        points += buf.len();
+    }
+    (rss, points, jj, jr)
+}
+
+/// Levenberg–Marquardt on the angle-domain objective from the censored fit `start` and the
+/// rate estimate `max_rate`, refining K_sen, TD_min and δ̇_max together (a ramp at the cap
+/// is a straight line in the angles whose slope is δ̇_max: a cap set a little high by the
+/// noisy rate estimate would otherwise bend K_sen down to match the ramp). Without any step
+/// at the cap δ̇_max is not identified and stays at `max_rate`. `None` when there is too
+/// little to fit. The standard errors come from the final JᵀJ with σ² = RSS / (points −
+/// runs − parameters) (one offset per run). Returns the fit and the refined δ̇_max.
+fn angle_refinement(
+    samples: &[RegressionSample],
+    mask: &[bool],
+    max_rate: f64,
+    start: [f64; 2],
+) -> Option<(RawFit, f64)> {
+    let runs = runs(mask);
+    let mut buf = Vec::new();
+    let mut theta = [start[0], start[1], max_rate];
+    let (mut rss, points, mut jj, mut jr) = angle_objective(samples, &runs, theta, &mut buf);
+    let dof = points.checked_sub(runs.len() + 3).filter(|d| *d >= 1)?;
+    let mut lambda = 1e-3;
+    for _ in 0..60 {
+        let mut accepted = false;
+        for _ in 0..12 {
+            // (JᵀJ + λ·diag(JᵀJ))·Δ = Jᵀr; r = Y − P and J = ∂P/∂θ, so θ + Δ lowers RSS.
+            // A parameter the data do not see (no step at the cap: a zero row) is held.
+            let mut a = jj;
+            let mut rhs = jr;
+            for i in 0..3 {
+                if a[(i, i)] <= 0.0 {
+                    a.fill_row(i, 0.0);
+                    a.fill_column(i, 0.0);
+                    a[(i, i)] = 1.0;
+                    rhs[i] = 0.0;
+                } else {
+                    a[(i, i)] *= 1.0 + lambda;
+                }
+            }
+            let Some(step) = a.lu().solve(&rhs) else {
+                break;
+            };
+            let next = [theta[0] + step[0], theta[1] + step[1], theta[2] + step[2]];
+            if next[2] <= 0.0 {
+                lambda *= 10.0;
+                continue;
+            }
+            let (r2, _, jj2, jr2) = angle_objective(samples, &runs, next, &mut buf);
+            if r2.is_finite() && r2 <= rss {
+                let small = (0..3).all(|i| step[i].abs() <= 1e-10 * theta[i].abs().max(1.0));
+                theta = next;
+                (rss, jj, jr) = (r2, jj2, jr2);
+                lambda = (lambda * 0.3).max(1e-9);
+                accepted = !small;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !accepted {
+            break;
+        }
+    }
+    if theta.iter().any(|t| !t.is_finite()) || theta[0] == 0.0 {
+        return None;
+    }
+    // Standard errors of (K_sen, τ) from the inverse of the full JᵀJ (the rate's row held
+    // out when it is not identified).
+    let mut full = jj;
+    if full[(2, 2)] <= 0.0 {
+        full[(2, 2)] = 1.0;
+    }
+    let inverse = full
+        .try_inverse()
+        .map(|inv| [inv[(0, 0)], inv[(0, 1)], inv[(1, 1)]]);
+    Some((
+        RawFit {
+            theta: [theta[0], theta[1]],
+            inverse,
+            rss,
+            n: mask.iter().filter(|m| **m).count(),
+            dof,
+        },
+        theta[2],
+    ))
 }
 
 fn finish(
@@ -781,9 +1006,11 @@ fn finish(
             value: td_min,
             standard_error: se_td,
         },
-        residual_std: (raw.rss / raw.n as f64).sqrt(),
+        residual_std: (raw.rss / (raw.dof + 2) as f64).sqrt(),
         samples_used: raw.n,
         status: FitStatus::check(k_sen, td_min),
+        max_steering_wheel_rate: None,
+        fitted_on: FitDomain::Changes,
     })
 }
 
@@ -965,6 +1192,65 @@ mod tests {
             mean_truncated > 2.0 * worst_censored,
             "eq. 51 selection {mean_truncated} vs censored {worst_censored}"
         );
+    }
+
+    #[test]
+    fn the_angle_domain_refinement_shrinks_the_spread_under_noise() {
+        // Short runs, as in a trace that ends at a collision: 60 steps of driver 2, twenty
+        // seeds; the RMS errors of the refined fit against the change-domain censored fit.
+        let rate = 121f64.to_radians();
+        let changes = SelectionOptions {
+            angles: false,
+            ..SelectionOptions::default()
+        };
+        let (mut angle_sq, mut change_sq) = (0.0, 0.0);
+        for seed in 0..20 {
+            let s = &capped_driver(1.23, 0.71, rate, 0.3f64.to_radians(), 500 + seed)[..60];
+            let a = estimate(
+                EstimatorKind::DeadZone,
+                s,
+                rate,
+                &SelectionOptions::default(),
+            )
+            .expect("angle fit");
+            let c = estimate(EstimatorKind::DeadZone, s, rate, &changes).expect("change fit");
+            angle_sq += (a.sensitivity_gain.value / 1.23 - 1.0).powi(2) / 20.0;
+            change_sq += (c.sensitivity_gain.value / 1.23 - 1.0).powi(2) / 20.0;
+        }
+        let (angle, change) = (angle_sq.sqrt(), change_sq.sqrt());
+        println!("K_sen RMS error: angles {angle:.4}, changes {change:.4}");
+        assert!(angle < 0.6 * change, "angles {angle} vs changes {change}");
+    }
+
+    #[test]
+    fn an_angle_refinement_far_from_the_change_fit_is_rejected() {
+        // The same driver with steering the model does not explain: a slow drift of the
+        // wheel (0.02 rad/s of road wheel, a driver easing off) added to every change. In the
+        // changes it is a small bias; in the angles it accumulates along the run.
+        let rate = 121f64.to_radians();
+        let mut s = capped_driver(1.23, 0.71, rate, 0.0, 3);
+        for x in &mut s {
+            x.change -= 0.02 * x.sample_time;
+        }
+        let fit = estimate(
+            EstimatorKind::DeadZone,
+            &s,
+            rate,
+            &SelectionOptions::default(),
+        )
+        .expect("fit");
+        assert_eq!(fit.fitted_on, FitDomain::ChangesAnglesRejected, "{fit:?}");
+        assert_eq!(fit.max_steering_wheel_rate, None);
+        // On the model's own data the refinement is kept.
+        let clean = capped_driver(1.23, 0.71, rate, 0.3f64.to_radians(), 3);
+        let fit = estimate(
+            EstimatorKind::DeadZone,
+            &clean,
+            rate,
+            &SelectionOptions::default(),
+        )
+        .expect("fit");
+        assert_eq!(fit.fitted_on, FitDomain::Angles, "{fit:?}");
     }
 
     #[test]

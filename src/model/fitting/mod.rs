@@ -39,8 +39,8 @@ use super::snapshot::{EgoState, Evaluation, ObjectEvaluation, ObstacleState, Roa
 use super::types::{BicycleParameters, DriverParameters, RoadEdgeMethod, Side, Vec2};
 
 pub use estimator::{
-    BoundingCondition, Driving, Estimate, EstimationError, EstimatorFit, EstimatorKind, FitStatus,
-    Implausibility, RateMethod, RegressionSample, SelectionOptions,
+    BoundingCondition, Driving, Estimate, EstimationError, EstimatorFit, EstimatorKind, FitDomain,
+    FitStatus, Implausibility, RateMethod, RegressionSample, SelectionOptions,
 };
 pub use log::{ACCELERATION_COLUMNS, Column, Log, LogError, LogSample};
 pub use statistics::{FitStatistics, StatisticsError, statistics};
@@ -342,7 +342,9 @@ pub fn fit_with(
     let parameters = DriverParameters {
         sensitivity_gain: chosen.sensitivity_gain.value,
         min_difficulty: chosen.min_difficulty.value,
-        max_steering_wheel_rate: Some(selected_rate),
+        // The dead-zone fit's own δ̇_max where it refined it (the angle-domain fit), else the
+        // rate estimate of `rate_method`.
+        max_steering_wheel_rate: Some(chosen.max_steering_wheel_rate.unwrap_or(selected_rate)),
     };
 
     let mut model_swa = Vec::new();
