@@ -39,7 +39,9 @@ fn trace() -> &'static RunResult {
     })
 }
 
-const COLUMNS: [&str; 8] = [
+/// The log's columns as a trace exports them, the optional accelerations included (the
+/// CSV of a trace carries them too, so the JSON and CSV logs hold the same samples).
+const COLUMNS: [&str; 11] = [
     "t",
     "x",
     "y",
@@ -48,6 +50,9 @@ const COLUMNS: [&str; 8] = [
     "vy",
     "yaw_rate",
     "steering_wheel_angle",
+    "ax",
+    "ay",
+    "yaw_acceleration",
 ];
 
 /// The trace's samples as JSON objects, the steering scaled by `steer_sign`.
