@@ -196,7 +196,7 @@ fn noisy_traces_recover_k_sen_and_td_min_within_15_percent() {
             100.0 * worst_td
         );
         // "Within 15%" read over the noise: the RMS error over the seeds. Driver 2 fits on
-        // 18 unsaturated steps before its collision, and one seed in five lands just past
+        // 12 unsaturated steps before its collision, and one seed in five lands just past
         // 15% (15.9% at the last measurement); no single seed may pass 20%.
         if rms_k > 0.15 || worst_k > 0.20 {
             failures.push(format!(
