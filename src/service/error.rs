@@ -7,6 +7,8 @@ use utoipa::ToSchema;
 
 /// Media type of every error body (RFC 9457 §3).
 pub const PROBLEM_JSON: &str = "application/problem+json";
+/// `Retry-After` of a 429 ([`ApiError::QueueFull`]), seconds.
+pub const RETRY_AFTER_SECONDS: u64 = 10;
 
 /// One offending field of a request.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
@@ -65,6 +67,24 @@ pub enum ApiError {
     /// The path exists but not with this method.
     #[error("method not allowed on this path")]
     MethodNotAllowed,
+    /// The resource exists but has no result yet (a job's run that has not succeeded).
+    #[error("{0}")]
+    NotReady(String),
+    /// The `Idempotency-Key` (carried here) was first used with another body.
+    #[error("the Idempotency-Key {0:?} was used with a different body")]
+    IdempotencyKeyReused(String),
+    /// The job queue is full: 429 with `Retry-After`.
+    #[error(
+        "{queued} runs are queued and the bound is {bound}; this job adds {adding}: retry later"
+    )]
+    QueueFull {
+        /// Runs queued now.
+        queued: u64,
+        /// The bound.
+        bound: u64,
+        /// Runs the refused job had.
+        adding: u64,
+    },
     /// A dependency (the database) is not available.
     #[error("{0}")]
     Unavailable(String),
@@ -73,10 +93,22 @@ pub enum ApiError {
     Internal(#[from] anyhow::Error),
 }
 
+/// What a handler returns.
+pub type ApiResult<T> = Result<T, ApiError>;
+
 impl ApiError {
     /// A 422 for one field.
     pub fn field(pointer: impl Into<String>, detail: impl Into<String>) -> Self {
         Self::Validation(vec![FieldError::new(pointer, detail)])
+    }
+
+    /// `Ok` when `errors` is empty, else a 422 listing every one of them.
+    pub fn check(errors: Vec<FieldError>) -> ApiResult<()> {
+        if errors.is_empty() {
+            Ok(())
+        } else {
+            Err(Self::Validation(errors))
+        }
     }
 
     /// The status code of this error.
@@ -88,6 +120,9 @@ impl ApiError {
             Self::Validation(_) => StatusCode::UNPROCESSABLE_ENTITY,
             Self::NotFound(_) => StatusCode::NOT_FOUND,
             Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
+            Self::NotReady(_) => StatusCode::CONFLICT,
+            Self::IdempotencyKeyReused(_) => StatusCode::UNPROCESSABLE_ENTITY,
+            Self::QueueFull { .. } => StatusCode::TOO_MANY_REQUESTS,
             Self::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
@@ -101,6 +136,9 @@ impl ApiError {
             Self::Validation(_) => ("validation", "Invalid request"),
             Self::NotFound(_) => ("not-found", "Not found"),
             Self::MethodNotAllowed => ("method-not-allowed", "Method not allowed"),
+            Self::NotReady(_) => ("not-ready", "No result yet"),
+            Self::IdempotencyKeyReused(_) => ("idempotency-key-reused", "Idempotency key reused"),
+            Self::QueueFull { .. } => ("queue-full", "Too many queued runs"),
             Self::Unavailable(_) => ("unavailable", "Service unavailable"),
             Self::Internal(_) => ("internal", "Internal server error"),
         }
@@ -111,6 +149,11 @@ impl ApiError {
         let (slug, title) = self.slug_and_title();
         let errors = match self {
             Self::Validation(errors) => errors.clone(),
+            // The whole body is what differs from the first request with this key.
+            Self::IdempotencyKeyReused(_) => vec![FieldError::new(
+                "",
+                "the body differs from the one first sent with this key",
+            )],
             _ => Vec::new(),
         };
         Problem {
@@ -145,7 +188,13 @@ impl IntoResponse for ApiError {
             Self::Unavailable(detail) => tracing::warn!(detail, "service unavailable"),
             _ => {}
         }
-        problem_response(&self.problem())
+        let mut response = problem_response(&self.problem());
+        if let Self::QueueFull { .. } = self {
+            response
+                .headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECONDS));
+        }
+        response
     }
 }
 
@@ -167,5 +216,86 @@ impl tower_http::catch_panic::ResponseForPanic for PanicProblem {
             .unwrap_or("unknown panic");
         tracing::error!(panic = message, "handler panicked");
         problem_response(&ApiError::Internal(anyhow::anyhow!("panic")).problem())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn body(error: &ApiError) -> serde_json::Value {
+        serde_json::to_value(error.problem()).expect("a problem serializes")
+    }
+
+    #[test]
+    fn queue_full_is_a_429_with_retry_after() {
+        let error = ApiError::QueueFull {
+            queued: 7,
+            bound: 8,
+            adding: 3,
+        };
+        assert_eq!(
+            body(&error),
+            serde_json::json!({
+                "type": "https://tdsteer.invalid/problems/queue-full",
+                "title": "Too many queued runs",
+                "status": 429,
+                "detail": "7 runs are queued and the bound is 8; this job adds 3: retry later",
+                "errors": [],
+            })
+        );
+        let response = error.into_response();
+        assert_eq!(response.status(), StatusCode::TOO_MANY_REQUESTS);
+        assert_eq!(
+            response.headers().get(header::RETRY_AFTER),
+            Some(&HeaderValue::from(RETRY_AFTER_SECONDS))
+        );
+        assert_eq!(
+            response.headers().get(header::CONTENT_TYPE),
+            Some(&HeaderValue::from_static(PROBLEM_JSON))
+        );
+    }
+
+    #[test]
+    fn reused_key_points_at_the_whole_body() {
+        let error = ApiError::IdempotencyKeyReused("k-1".to_owned());
+        assert_eq!(
+            body(&error),
+            serde_json::json!({
+                "type": "https://tdsteer.invalid/problems/idempotency-key-reused",
+                "title": "Idempotency key reused",
+                "status": 422,
+                "detail": "the Idempotency-Key \"k-1\" was used with a different body",
+                "errors": [{"pointer": "", "detail": "the body differs from the one first sent with this key"}],
+            })
+        );
+        assert!(
+            error
+                .into_response()
+                .headers()
+                .get(header::RETRY_AFTER)
+                .is_none()
+        );
+    }
+
+    #[test]
+    fn not_ready_is_a_409_with_its_detail() {
+        let error = ApiError::NotReady("run 2 of job j is queued: no trace".to_owned());
+        let p = error.problem();
+        assert_eq!(
+            (
+                p.status,
+                p.kind.as_str(),
+                p.title.as_str(),
+                p.detail.as_str()
+            ),
+            (
+                409,
+                "https://tdsteer.invalid/problems/not-ready",
+                "No result yet",
+                "run 2 of job j is queued: no trace"
+            )
+        );
+        assert!(p.errors.is_empty());
     }
 }

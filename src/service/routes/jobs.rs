@@ -23,7 +23,7 @@ use uuid::Uuid;
 use crate::model::scenario::{RunResult, Summary};
 use crate::model::types::DriverParameters;
 use crate::report;
-use crate::service::error::{ApiError, FieldError, Problem, problem_response};
+use crate::service::error::{ApiError, ApiResult, FieldError, Problem};
 use crate::service::extract::JsonBody;
 use crate::service::jobs::plan::{self, Plan, SubmitJobRequest};
 use crate::service::jobs::queue::{JobRecord, NewJob, QueueError, RunRecord, Status, Submitted};
@@ -35,8 +35,7 @@ use crate::service::store::evaluations::now_ms;
 pub const DEFAULT_PAGE_SIZE: u32 = 50;
 /// Largest page size of the listings.
 pub const MAX_PAGE_SIZE: u32 = 1000;
-/// `Retry-After` of a 429, seconds.
-pub const RETRY_AFTER_SECONDS: u64 = 10;
+pub use crate::service::error::RETRY_AFTER_SECONDS;
 /// Longest accepted `Idempotency-Key`.
 pub const MAX_IDEMPOTENCY_KEY: usize = 255;
 /// Bodies with more scenarios than this are planned on the blocking pool.
@@ -44,98 +43,15 @@ const INLINE_PLAN_LIMIT: usize = 32;
 /// How often an event stream looks at its job.
 const EVENT_POLL: Duration = Duration::from_millis(200);
 
-/// The failures of the jobs endpoints: the service's errors plus the ones only jobs have.
-#[derive(Debug)]
-pub enum JobsError {
-    /// Any of the service's errors.
-    Api(ApiError),
-    /// The queue is full: 429 with `Retry-After`.
-    QueueFull {
-        /// Runs queued now.
-        queued: u64,
-        /// The bound.
-        bound: u64,
-        /// Runs the refused job had.
-        adding: u64,
-    },
-    /// The `Idempotency-Key` was used with another body: 422.
-    KeyReused(String),
-    /// The run exists but has no result yet: 409.
-    NotReady(String),
-}
-
-impl From<ApiError> for JobsError {
-    fn from(e: ApiError) -> Self {
-        Self::Api(e)
-    }
-}
-
-impl From<QueueError> for JobsError {
+/// A failing queue: corrupt rows are a bug (500), a failing database is a 503.
+impl From<QueueError> for ApiError {
     fn from(e: QueueError) -> Self {
-        Self::Api(match e {
+        match e {
             QueueError::Corrupt(_) => ApiError::Internal(e.into()),
             QueueError::Database(_) => ApiError::Unavailable(format!("the database failed: {e}")),
-        })
-    }
-}
-
-fn problem(status: StatusCode, slug: &str, title: &str, detail: String) -> Problem {
-    Problem {
-        kind: format!("https://tdsteer.invalid/problems/{slug}"),
-        title: title.to_owned(),
-        status: status.as_u16(),
-        detail,
-        errors: Vec::new(),
-    }
-}
-
-impl IntoResponse for JobsError {
-    fn into_response(self) -> Response {
-        match self {
-            JobsError::Api(e) => e.into_response(),
-            JobsError::QueueFull {
-                queued,
-                bound,
-                adding,
-            } => {
-                let p = problem(
-                    StatusCode::TOO_MANY_REQUESTS,
-                    "queue-full",
-                    "Too many queued runs",
-                    format!(
-                        "{queued} runs are queued and the bound is {bound}; this job adds \
-                         {adding}: retry later"
-                    ),
-                );
-                let mut r = problem_response(&p);
-                r.headers_mut()
-                    .insert(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECONDS));
-                r
-            }
-            JobsError::KeyReused(key) => {
-                let mut p = problem(
-                    StatusCode::UNPROCESSABLE_ENTITY,
-                    "idempotency-key-reused",
-                    "Idempotency key reused",
-                    format!("the Idempotency-Key {key:?} was used with a different body"),
-                );
-                p.errors = vec![FieldError::new(
-                    "",
-                    "the body differs from the one first sent with this key",
-                )];
-                problem_response(&p)
-            }
-            JobsError::NotReady(detail) => problem_response(&problem(
-                StatusCode::CONFLICT,
-                "not-ready",
-                "No result yet",
-                detail,
-            )),
         }
     }
 }
-
-type JobsResult<T> = Result<T, JobsError>;
 
 /// A job's progress: runs finished out of `total`.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
@@ -238,13 +154,13 @@ pub struct Validated {
     pub specs: Vec<Value>,
 }
 
-fn parse_id(id: &str) -> JobsResult<Uuid> {
+fn parse_id(id: &str) -> ApiResult<Uuid> {
     // An id that is not a UUID cannot name a job.
-    Uuid::parse_str(id).map_err(|_| ApiError::NotFound(format!("no job {id:?}")).into())
+    Uuid::parse_str(id).map_err(|_| ApiError::NotFound(format!("no job {id:?}")))
 }
 
-fn no_job(id: Uuid) -> JobsError {
-    ApiError::NotFound(format!("no job {id}")).into()
+fn no_job(id: Uuid) -> ApiError {
+    ApiError::NotFound(format!("no job {id}"))
 }
 
 fn page_size(value: Option<&str>, errors: &mut Vec<FieldError>) -> u32 {
@@ -285,11 +201,11 @@ fn untoken(prefix: char, value: Option<&str>, errors: &mut Vec<FieldError>) -> O
     parsed
 }
 
-fn validation(errors: Vec<FieldError>) -> JobsResult<()> {
+fn validation(errors: Vec<FieldError>) -> ApiResult<()> {
     if errors.is_empty() {
         Ok(())
     } else {
-        Err(ApiError::Validation(errors).into())
+        Err(ApiError::Validation(errors))
     }
 }
 
@@ -299,7 +215,7 @@ pub struct SubmitQuery {
     validate_only: Option<String>,
 }
 
-fn idempotency_key(headers: &HeaderMap) -> JobsResult<Option<String>> {
+fn idempotency_key(headers: &HeaderMap) -> ApiResult<Option<String>> {
     let Some(value) = headers.get("idempotency-key") else {
         return Ok(None);
     };
@@ -319,7 +235,7 @@ fn idempotency_key(headers: &HeaderMap) -> JobsResult<Option<String>> {
 
 /// The profiles named in the body, then the plan on the blocking pool (big bodies: a
 /// thousand specs take milliseconds to resolve, which must not stall the runtime).
-async fn plan_request(jobs: &Jobs, request: SubmitJobRequest) -> JobsResult<Plan> {
+async fn plan_request(jobs: &Jobs, request: SubmitJobRequest) -> ApiResult<Plan> {
     let profiles = lookup_profiles(jobs, &plan::profile_ids(&request)).await?;
     let limits = jobs.limits;
     tokio::task::spawn_blocking(move || {
@@ -329,7 +245,7 @@ async fn plan_request(jobs: &Jobs, request: SubmitJobRequest) -> JobsResult<Plan
     .await
     .context("the planning task failed")
     .map_err(ApiError::Internal)?
-    .map_err(|e| ApiError::Validation(e).into())
+    .map_err(ApiError::Validation)
 }
 
 /// Submit a job: scenarios, a sweep, max-speed scans.
@@ -362,12 +278,12 @@ pub async fn submit(
     Query(query): Query<SubmitQuery>,
     headers: HeaderMap,
     body: JsonBody<SubmitJobRequest>,
-) -> JobsResult<Response> {
+) -> ApiResult<Response> {
     let validate_only = match query.validate_only.as_deref() {
         None | Some("false") => false,
         Some("true") => true,
         Some(_) => {
-            return Err(ApiError::field("/validate_only", "must be true or false").into());
+            return Err(ApiError::field("/validate_only", "must be true or false"));
         }
     };
     let key = idempotency_key(&headers)?;
@@ -420,9 +336,11 @@ pub async fn submit(
             record
         }
         Submitted::Existing(record) => record,
-        Submitted::KeyReused => return Err(JobsError::KeyReused(key.unwrap_or_default())),
+        Submitted::KeyReused => {
+            return Err(ApiError::IdempotencyKeyReused(key.unwrap_or_default()));
+        }
         Submitted::Full { queued, bound } => {
-            return Err(JobsError::QueueFull {
+            return Err(ApiError::QueueFull {
                 queued,
                 bound,
                 adding,
@@ -439,7 +357,7 @@ pub async fn submit(
 async fn lookup_profiles(
     jobs: &Jobs,
     ids: &[String],
-) -> JobsResult<HashMap<String, DriverParameters>> {
+) -> ApiResult<HashMap<String, DriverParameters>> {
     if ids.is_empty() {
         return Ok(HashMap::new());
     }
@@ -462,7 +380,7 @@ async fn lookup_profiles(
 pub async fn get_job(
     State(state): State<AppState>,
     Path(id): Path<String>,
-) -> JobsResult<Json<JobDto>> {
+) -> ApiResult<Json<JobDto>> {
     let id = parse_id(&id)?;
     let job = state.jobs.queue.get(id).await?.ok_or_else(|| no_job(id))?;
     Ok(Json(JobDto::from(&job)))
@@ -491,7 +409,7 @@ pub struct ListQuery {
 pub async fn list_jobs(
     State(state): State<AppState>,
     Query(query): Query<ListQuery>,
-) -> JobsResult<Json<JobPage>> {
+) -> ApiResult<Json<JobPage>> {
     let mut errors = Vec::new();
     let size = page_size(query.page_size.as_deref(), &mut errors);
     let after = untoken('j', query.page_token.as_deref(), &mut errors);
@@ -530,7 +448,7 @@ pub struct RunsQuery {
     format: Option<String>,
 }
 
-fn run_item(run: RunRecord) -> JobsResult<RunItem> {
+fn run_item(run: RunRecord) -> ApiResult<RunItem> {
     let summary = run
         .summary
         .as_deref()
@@ -572,7 +490,7 @@ pub async fn list_runs(
     State(state): State<AppState>,
     Path(id): Path<String>,
     Query(query): Query<RunsQuery>,
-) -> JobsResult<Response> {
+) -> ApiResult<Response> {
     let id = parse_id(&id)?;
     let mut errors = Vec::new();
     let size = page_size(query.page_size.as_deref(), &mut errors);
@@ -616,7 +534,7 @@ pub async fn list_runs(
     } else {
         None
     };
-    let items = rows.into_iter().map(run_item).collect::<JobsResult<_>>()?;
+    let items = rows.into_iter().map(run_item).collect::<ApiResult<_>>()?;
     Ok(Json(RunPage {
         items,
         next_page_token,
@@ -651,7 +569,7 @@ fn cell(v: Option<&Value>) -> String {
     }
 }
 
-fn runs_csv(runs: Vec<RunRecord>) -> JobsResult<Vec<u8>> {
+fn runs_csv(runs: Vec<RunRecord>) -> ApiResult<Vec<u8>> {
     let keys: BTreeSet<String> = runs
         .iter()
         .flat_map(|r| r.work.vary().keys().cloned())
@@ -726,7 +644,7 @@ fn runs_csv(runs: Vec<RunRecord>) -> JobsResult<Vec<u8>> {
         out.write_record(&record).map_err(fail)?;
     }
     out.into_inner()
-        .map_err(|e| ApiError::Internal(anyhow::anyhow!("CSV writing failed: {e}")).into())
+        .map_err(|e| ApiError::Internal(anyhow::anyhow!("CSV writing failed: {e}")))
 }
 
 /// Query of the trace endpoint.
@@ -740,9 +658,9 @@ async fn stored_trace(
     state: &AppState,
     id: &str,
     index: &str,
-) -> JobsResult<crate::service::jobs::queue::StoredTrace> {
+) -> ApiResult<crate::service::jobs::queue::StoredTrace> {
     let id = parse_id(id)?;
-    let no_run = || JobsError::from(ApiError::NotFound(format!("job {id} has no run {index:?}")));
+    let no_run = || ApiError::NotFound(format!("job {id} has no run {index:?}"));
     let index: u32 = index.parse().map_err(|_| no_run())?;
     let queue = &state.jobs.queue;
     if let Some(trace) = queue.trace(id, index).await? {
@@ -751,7 +669,7 @@ async fn stored_trace(
     match queue.run_status(id, index).await? {
         None if queue.get(id).await?.is_none() => Err(no_job(id)),
         None => Err(no_run()),
-        Some(status) => Err(JobsError::NotReady(format!(
+        Some(status) => Err(ApiError::NotReady(format!(
             "run {index} of job {id} is {}: no trace",
             status.as_str()
         ))),
@@ -782,11 +700,11 @@ pub async fn get_trace(
     State(state): State<AppState>,
     Path((id, index)): Path<(String, String)>,
     Query(query): Query<TraceQuery>,
-) -> JobsResult<Response> {
+) -> ApiResult<Response> {
     let csv = match query.format.as_deref() {
         None | Some("json") => false,
         Some("csv") => true,
-        Some(_) => return Err(ApiError::field("/format", "must be json or csv").into()),
+        Some(_) => return Err(ApiError::field("/format", "must be json or csv")),
     };
     let stored = stored_trace(&state, &id, &index).await?;
     if csv {
@@ -852,7 +770,7 @@ fn inflate_stream(gz: Vec<u8>) -> impl Stream<Item = Result<Bytes, std::io::Erro
 pub async fn get_plot(
     State(state): State<AppState>,
     Path((id, index, plot)): Path<(String, String, String)>,
-) -> JobsResult<Response> {
+) -> ApiResult<Response> {
     let render: fn(&RunResult) -> String = match plot.as_str() {
         "trajectory.svg" => report::trajectory_svg,
         "steering.svg" => report::steering_svg,
@@ -860,8 +778,7 @@ pub async fn get_plot(
         _ => {
             return Err(ApiError::NotFound(format!(
                 "no plot {plot:?}: trajectory.svg, steering.svg or task_difficulty.svg"
-            ))
-            .into());
+            )));
         }
     };
     let stored = stored_trace(&state, &id, &index).await?;
@@ -890,7 +807,7 @@ pub async fn get_plot(
 pub async fn cancel_job(
     State(state): State<AppState>,
     Path(id): Path<String>,
-) -> JobsResult<Json<JobDto>> {
+) -> ApiResult<Json<JobDto>> {
     let id = parse_id(&id)?;
     let job = state
         .jobs
@@ -912,7 +829,7 @@ pub async fn cancel_job(
 pub async fn delete_job(
     State(state): State<AppState>,
     Path(id): Path<String>,
-) -> JobsResult<StatusCode> {
+) -> ApiResult<StatusCode> {
     let id = parse_id(&id)?;
     if state.jobs.queue.delete(id).await? {
         Ok(StatusCode::NO_CONTENT)
@@ -943,7 +860,7 @@ pub async fn job_events(
     State(state): State<AppState>,
     Path(id): Path<String>,
     headers: HeaderMap,
-) -> JobsResult<Sse<impl Stream<Item = Result<Event, Infallible>>>> {
+) -> ApiResult<Sse<impl Stream<Item = Result<Event, Infallible>>>> {
     let id = parse_id(&id)?;
     let queue = state.jobs.queue.clone();
     let first = queue.get(id).await?.ok_or_else(|| no_job(id))?;

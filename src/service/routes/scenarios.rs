@@ -11,7 +11,6 @@ use crate::model::scenario::{ResolvedScenario, list_builtins, simulate};
 use crate::service::error::{ApiError, FieldError, Problem};
 use crate::service::extract::JsonBody;
 use crate::service::jobs::plan::{self, Limits, SubmitJobRequest};
-use crate::service::routes::jobs::JobsError;
 use crate::service::state::AppState;
 
 /// Longest simulated duration of an interactive run, s (longer ones: submit a job).
@@ -91,7 +90,7 @@ pub struct RunResponse {
 pub async fn run(
     State(state): State<AppState>,
     body: JsonBody<Value>,
-) -> Result<Json<RunResponse>, JobsError> {
+) -> Result<Json<RunResponse>, ApiError> {
     // Validated as a one-scenario job, with the interactive duration bound; the pointers
     // are re-rooted at the body.
     let request = SubmitJobRequest {
