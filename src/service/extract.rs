@@ -35,6 +35,30 @@ impl<T: DeserializeOwned> FromRequest<AppState> for JsonBody<T> {
     }
 }
 
+/// The `format` query parameter of the endpoints that answer JSON or CSV.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// `json`, the default.
+    Json,
+    /// `csv`.
+    Csv,
+}
+
+impl Format {
+    /// `json` (or absent) or `csv`; anything else is added to `errors` at `/format` and read
+    /// as JSON, so the other parameters are still checked.
+    pub fn parse(value: Option<&str>, errors: &mut Vec<FieldError>) -> Self {
+        match value {
+            None | Some("json") => Self::Json,
+            Some("csv") => Self::Csv,
+            Some(_) => {
+                errors.push(FieldError::new("/format", "must be json or csv"));
+                Self::Json
+            }
+        }
+    }
+}
+
 /// Accept `application/json` and any `application/*+json`, with parameters.
 fn check_content_type(req: &Request) -> Result<(), ApiError> {
     let found = req

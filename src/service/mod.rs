@@ -7,6 +7,7 @@ pub mod error;
 pub mod extract;
 pub mod jobs;
 pub mod openapi;
+pub mod paging;
 pub mod routes;
 pub mod state;
 pub mod store;

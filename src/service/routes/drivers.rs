@@ -30,6 +30,7 @@ use crate::model::scenario::replay::{ScenarioEnvironment, SteeringSeries, fit_sc
 use crate::model::types::DriverParameters;
 use crate::service::error::{ApiError, FieldError, Problem};
 use crate::service::extract::{JsonBody, parse};
+use crate::service::paging::{DriverToken, Paging};
 use crate::service::state::AppState;
 use crate::service::store::StoreError;
 use crate::service::store::drivers::{self as store, DriverRow, NewFit, NewLog};
@@ -45,9 +46,6 @@ pub const MAX_LOGS: usize = 64;
 const MAX_NAME_BYTES: usize = 200;
 /// Longest notes, bytes.
 const MAX_NOTES_BYTES: usize = 10_000;
-/// Default and largest page size of the listing.
-const DEFAULT_PAGE_SIZE: u32 = 50;
-const MAX_PAGE_SIZE: u32 = 500;
 
 /// Body of `POST /v1/drivers`.
 #[derive(Debug, Clone, Deserialize, ToSchema)]
@@ -338,50 +336,21 @@ pub async fn list_drivers(
     Query(query): Query<ListQuery>,
 ) -> Result<Response, ApiError> {
     let mut errors = Vec::new();
-    let page_size = match query.page_size.as_deref() {
-        None => DEFAULT_PAGE_SIZE,
-        Some(s) => match s.parse::<u32>() {
-            Ok(n) if (1..=MAX_PAGE_SIZE).contains(&n) => n,
-            _ => {
-                errors.push(FieldError::new(
-                    "/page_size",
-                    format!("must be an integer from 1 to {MAX_PAGE_SIZE}"),
-                ));
-                DEFAULT_PAGE_SIZE
-            }
-        },
-    };
-    let after = match query.page_token.as_deref() {
-        None => 0,
-        Some(t) => match t.parse::<i64>() {
-            Ok(n) if n >= 0 => n,
-            _ => {
-                errors.push(FieldError::new(
-                    "/page_token",
-                    "not a token of this listing",
-                ));
-                0
-            }
-        },
-    };
-    if !errors.is_empty() {
-        return Err(ApiError::Validation(errors));
-    }
+    let paging = Paging::<DriverToken>::parse(
+        query.page_size.as_deref(),
+        query.page_token.as_deref(),
+        &mut errors,
+    );
+    ApiError::check(errors)?;
     let mut rows = store::list_drivers(
         state.store.pool(),
         query.name.as_deref(),
-        after,
-        page_size + 1,
+        paging.after.map_or(0, |t| t.0),
+        paging.fetch(),
     )
     .await
     .map_err(store_error)?;
-    let more = rows.len() > page_size as usize;
-    rows.truncate(page_size as usize);
-    let next_page_token = if more {
-        rows.last().map(|r| r.seq.to_string())
-    } else {
-        None
-    };
+    let next_page_token = paging.finish(&mut rows, |r| DriverToken(r.seq));
     let page = DriverPage {
         drivers: rows.into_iter().map(|r| driver_response(r, None)).collect(),
         next_page_token,

@@ -13,14 +13,12 @@ use uuid::Uuid;
 use crate::service::dto::{
     EvaluateResponse, EvaluationPage, ObjectKindDto, SideDto, StoredEvaluation,
 };
-use crate::service::error::{ApiError, FieldError, Problem};
+use crate::service::error::{ApiError, Problem};
+use crate::service::extract::Format;
+use crate::service::paging::Paging;
 use crate::service::state::AppState;
 use crate::service::store::{Cursor, EvaluationRow, StoreError};
 
-/// Default page size of a session listing.
-pub const DEFAULT_PAGE_SIZE: u32 = 100;
-/// Largest page size of a session listing.
-pub const MAX_PAGE_SIZE: u32 = 1000;
 /// Response header carrying the next page token of a CSV page.
 pub const NEXT_PAGE_TOKEN_HEADER: &str = "next-page-token";
 
@@ -77,11 +75,6 @@ pub struct PageQuery {
     format: Option<String>,
 }
 
-enum Format {
-    Json,
-    Csv,
-}
-
 /// Page through a session's stored evaluations in time order (ties in insertion order).
 ///
 /// JSON by default; `format=csv` gives one row per object per evaluation (an evaluation
@@ -108,55 +101,20 @@ pub async fn list_session(
     Query(query): Query<PageQuery>,
 ) -> Result<Response, ApiError> {
     let mut errors = Vec::new();
-    let page_size = match query.page_size.as_deref() {
-        None => DEFAULT_PAGE_SIZE,
-        Some(s) => match s.parse::<u32>() {
-            Ok(n) if (1..=MAX_PAGE_SIZE).contains(&n) => n,
-            _ => {
-                errors.push(FieldError::new(
-                    "/page_size",
-                    format!("must be an integer from 1 to {MAX_PAGE_SIZE}"),
-                ));
-                DEFAULT_PAGE_SIZE
-            }
-        },
-    };
-    let after = match query.page_token.as_deref() {
-        None => None,
-        Some(token) => {
-            let cursor = Cursor::decode(token);
-            if cursor.is_none() {
-                errors.push(FieldError::new(
-                    "/page_token",
-                    "not a token of this listing",
-                ));
-            }
-            cursor
-        }
-    };
-    let format = match query.format.as_deref() {
-        None | Some("json") => Format::Json,
-        Some("csv") => Format::Csv,
-        Some(_) => {
-            errors.push(FieldError::new("/format", "must be json or csv"));
-            Format::Json
-        }
-    };
-    if !errors.is_empty() {
-        return Err(ApiError::Validation(errors));
-    }
+    let paging = Paging::<Cursor>::parse(
+        query.page_size.as_deref(),
+        query.page_token.as_deref(),
+        &mut errors,
+    );
+    let format = Format::parse(query.format.as_deref(), &mut errors);
+    ApiError::check(errors)?;
 
     let mut rows = state
         .store
-        .session_page(&session, after, page_size + 1)
+        .session_page(&session, paging.after, paging.fetch())
         .await
         .map_err(store_error)?;
-    let next_page_token = if rows.len() > page_size as usize {
-        rows.truncate(page_size as usize);
-        rows.last().map(|r| r.cursor.encode())
-    } else {
-        None
-    };
+    let next_page_token = paging.finish(&mut rows, |r| r.cursor);
 
     match format {
         Format::Json => {

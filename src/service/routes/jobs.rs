@@ -24,17 +24,14 @@ use crate::model::scenario::{RunResult, Summary};
 use crate::model::types::DriverParameters;
 use crate::report;
 use crate::service::error::{ApiError, ApiResult, FieldError, Problem};
-use crate::service::extract::JsonBody;
+use crate::service::extract::{Format, JsonBody};
 use crate::service::jobs::plan::{self, Plan, SubmitJobRequest};
 use crate::service::jobs::queue::{JobRecord, NewJob, QueueError, RunRecord, Status, Submitted};
 use crate::service::jobs::{Jobs, runner};
+use crate::service::paging::{JobToken, PageToken, Paging, RunToken};
 use crate::service::state::AppState;
 use crate::service::store::evaluations::now_ms;
 
-/// Default page size of the listings.
-pub const DEFAULT_PAGE_SIZE: u32 = 50;
-/// Largest page size of the listings.
-pub const MAX_PAGE_SIZE: u32 = 1000;
 pub use crate::service::error::RETRY_AFTER_SECONDS;
 /// Longest accepted `Idempotency-Key`.
 pub const MAX_IDEMPOTENCY_KEY: usize = 255;
@@ -161,52 +158,6 @@ fn parse_id(id: &str) -> ApiResult<Uuid> {
 
 fn no_job(id: Uuid) -> ApiError {
     ApiError::NotFound(format!("no job {id}"))
-}
-
-fn page_size(value: Option<&str>, errors: &mut Vec<FieldError>) -> u32 {
-    match value {
-        None => DEFAULT_PAGE_SIZE,
-        Some(s) => match s.parse::<u32>() {
-            Ok(n) if (1..=MAX_PAGE_SIZE).contains(&n) => n,
-            _ => {
-                errors.push(FieldError::new(
-                    "/page_size",
-                    format!("must be an integer from 1 to {MAX_PAGE_SIZE}"),
-                ));
-                DEFAULT_PAGE_SIZE
-            }
-        },
-    }
-}
-
-/// Page tokens: `j` or `r` and 16 hex digits, so a token of one listing is refused by the
-/// other.
-fn token(prefix: char, n: i64) -> String {
-    format!("{prefix}{n:016x}")
-}
-
-fn untoken(prefix: char, value: Option<&str>, errors: &mut Vec<FieldError>) -> Option<i64> {
-    let s = value?;
-    let parsed = s
-        .strip_prefix(prefix)
-        .filter(|h| h.len() == 16)
-        .and_then(|h| i64::from_str_radix(h, 16).ok())
-        .filter(|n| *n >= 0);
-    if parsed.is_none() {
-        errors.push(FieldError::new(
-            "/page_token",
-            "not a token of this listing",
-        ));
-    }
-    parsed
-}
-
-fn validation(errors: Vec<FieldError>) -> ApiResult<()> {
-    if errors.is_empty() {
-        Ok(())
-    } else {
-        Err(ApiError::Validation(errors))
-    }
 }
 
 /// Query of `POST /v1/jobs`.
@@ -411,8 +362,11 @@ pub async fn list_jobs(
     Query(query): Query<ListQuery>,
 ) -> ApiResult<Json<JobPage>> {
     let mut errors = Vec::new();
-    let size = page_size(query.page_size.as_deref(), &mut errors);
-    let after = untoken('j', query.page_token.as_deref(), &mut errors);
+    let paging = Paging::<JobToken>::parse(
+        query.page_size.as_deref(),
+        query.page_token.as_deref(),
+        &mut errors,
+    );
     let status = match query.status.as_deref() {
         None => None,
         Some(s) => {
@@ -426,14 +380,10 @@ pub async fn list_jobs(
             status
         }
     };
-    validation(errors)?;
-    let mut rows = state.jobs.queue.list(status, after, size + 1).await?;
-    let next_page_token = if rows.len() > size as usize {
-        rows.truncate(size as usize);
-        rows.last().map(|j| token('j', j.cursor))
-    } else {
-        None
-    };
+    ApiError::check(errors)?;
+    let after = paging.after.map(|t| t.0);
+    let mut rows = state.jobs.queue.list(status, after, paging.fetch()).await?;
+    let next_page_token = paging.finish(&mut rows, |j| JobToken(j.cursor));
     Ok(Json(JobPage {
         items: rows.iter().map(JobDto::from).collect(),
         next_page_token,
@@ -493,28 +443,23 @@ pub async fn list_runs(
 ) -> ApiResult<Response> {
     let id = parse_id(&id)?;
     let mut errors = Vec::new();
-    let size = page_size(query.page_size.as_deref(), &mut errors);
-    let after = untoken('r', query.page_token.as_deref(), &mut errors)
-        .map(|n| u32::try_from(n).unwrap_or(u32::MAX));
-    let csv = match query.format.as_deref() {
-        None | Some("json") => false,
-        Some("csv") => true,
-        Some(_) => {
-            errors.push(FieldError::new("/format", "must be json or csv"));
-            false
-        }
-    };
-    validation(errors)?;
+    let paging = Paging::<RunToken>::parse(
+        query.page_size.as_deref(),
+        query.page_token.as_deref(),
+        &mut errors,
+    );
+    let format = Format::parse(query.format.as_deref(), &mut errors);
+    ApiError::check(errors)?;
     let queue = &state.jobs.queue;
-    if csv {
+    if format == Format::Csv {
         let mut runs = Vec::new();
         let mut after = None;
         loop {
             let page = queue
-                .runs(id, after, MAX_PAGE_SIZE)
+                .runs(id, after, RunToken::MAX_SIZE)
                 .await?
                 .ok_or_else(|| no_job(id))?;
-            let done = page.len() < MAX_PAGE_SIZE as usize;
+            let done = page.len() < RunToken::MAX_SIZE as usize;
             after = page.last().map(|r| r.index);
             runs.extend(page);
             if done {
@@ -525,15 +470,10 @@ pub async fn list_runs(
         return Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], body).into_response());
     }
     let mut rows = queue
-        .runs(id, after, size + 1)
+        .runs(id, paging.after.map(|t| t.0), paging.fetch())
         .await?
         .ok_or_else(|| no_job(id))?;
-    let next_page_token = if rows.len() > size as usize {
-        rows.truncate(size as usize);
-        rows.last().map(|r| token('r', i64::from(r.index)))
-    } else {
-        None
-    };
+    let next_page_token = paging.finish(&mut rows, |r| RunToken(r.index));
     let items = rows.into_iter().map(run_item).collect::<ApiResult<_>>()?;
     Ok(Json(RunPage {
         items,
@@ -701,13 +641,11 @@ pub async fn get_trace(
     Path((id, index)): Path<(String, String)>,
     Query(query): Query<TraceQuery>,
 ) -> ApiResult<Response> {
-    let csv = match query.format.as_deref() {
-        None | Some("json") => false,
-        Some("csv") => true,
-        Some(_) => return Err(ApiError::field("/format", "must be json or csv")),
-    };
+    let mut errors = Vec::new();
+    let format = Format::parse(query.format.as_deref(), &mut errors);
+    ApiError::check(errors)?;
     let stored = stored_trace(&state, &id, &index).await?;
-    if csv {
+    if format == Format::Csv {
         return Ok((
             [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
             Body::from_stream(inflate_stream(stored.trace_gz)),

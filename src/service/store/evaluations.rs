@@ -74,28 +74,14 @@ pub struct EvaluationRow {
     pub cursor: Cursor,
 }
 
-/// A position in a session's order (time, then insertion); the page token is its encoding.
+/// A position in a session's order (time, then insertion); its page token is in
+/// [`crate::service::paging`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Cursor {
-    time: f64,
-    seq: i64,
-}
-
-impl Cursor {
-    /// The opaque page token: 32 hex digits.
-    pub fn encode(self) -> String {
-        format!("{:016x}{:016x}", self.time.to_bits(), self.seq)
-    }
-
-    /// Decode a token made by [`Cursor::encode`]; `None` for anything else.
-    pub fn decode(token: &str) -> Option<Self> {
-        if token.len() != 32 || !token.is_ascii() {
-            return None;
-        }
-        let time = f64::from_bits(u64::from_str_radix(&token[..16], 16).ok()?);
-        let seq = i64::from_str_radix(&token[16..], 16).ok()?;
-        (!time.is_nan() && seq >= 0).then_some(Self { time, seq })
-    }
+    /// The evaluation's session time (NaN-free; absent times sort as +∞).
+    pub(crate) time: f64,
+    /// The evaluation's insertion sequence number.
+    pub(crate) seq: i64,
 }
 
 thread_local! {
@@ -335,27 +321,6 @@ pub fn now_ms() -> i64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn cursor_token_round_trips_and_rejects_garbage() {
-        for c in [
-            Cursor { time: 12.5, seq: 7 },
-            Cursor {
-                time: f64::INFINITY,
-                seq: 1 << 40,
-            },
-            Cursor {
-                time: -3.25,
-                seq: 0,
-            },
-        ] {
-            assert_eq!(Cursor::decode(&c.encode()), Some(c));
-        }
-        assert_eq!(Cursor::decode("abc"), None);
-        assert_eq!(Cursor::decode(&"z".repeat(32)), None);
-        let nan = format!("{:016x}{:016x}", f64::NAN.to_bits(), 1);
-        assert_eq!(Cursor::decode(&nan), None);
-    }
 
     #[test]
     fn compression_round_trips() {
