@@ -378,6 +378,43 @@ async fn bad_paging_parameters_are_422() {
     }
 }
 
+/// Failures of the query string or of a path parameter that axum answers in plain text
+/// (a parameter given twice, a path segment that is not UTF-8 once percent-decoded) are
+/// problem+json 422s naming the parameter, like the values the handlers refuse.
+#[tokio::test]
+async fn malformed_query_strings_and_path_parameters_are_422_problems() {
+    let app = TestApp::spawn().await;
+    for (path, pointer) in [
+        (
+            "/v1/sessions/s/evaluations?format=json&format=csv",
+            "/format",
+        ),
+        (
+            "/v1/sessions/s/evaluations?page_size=2&page_size=3",
+            "/page_size",
+        ),
+        (
+            "/v1/sessions/s/evaluations?page_token=a&page_token=b",
+            "/page_token",
+        ),
+        ("/v1/sessions/%FF/evaluations", "/session"),
+        ("/v1/sessions/%FF/evaluations?format=xml", "/session"),
+        ("/v1/evaluations/%FF", "/id"),
+        ("/v1/evaluations/%C3%28", "/id"),
+    ] {
+        assert_eq!(
+            common::parameter_problem(app.get(path).await).await,
+            [pointer],
+            "{path}"
+        );
+    }
+    // A query string that decodes to nonsense is still the handler's own 422.
+    assert_eq!(
+        common::parameter_problem(app.get("/v1/sessions/s/evaluations?page_size=%FF").await).await,
+        ["/page_size"]
+    );
+}
+
 #[tokio::test]
 async fn session_as_csv() {
     let app = TestApp::spawn().await;

@@ -588,3 +588,39 @@ async fn the_fit_route_takes_bodies_over_the_general_limit() {
         .expect("sent");
     assert_eq!(r.status(), StatusCode::PAYLOAD_TOO_LARGE);
 }
+
+/// Query-string and path-parameter failures of the driver routes are problem+json 422s
+/// naming the parameter.
+#[tokio::test]
+async fn malformed_query_strings_and_path_parameters_are_422_problems() {
+    let app = TestApp::spawn().await;
+    for (path, pointer) in [
+        ("/v1/drivers?name=a&name=b", "/name"),
+        ("/v1/drivers?page_size=1&page_size=1", "/page_size"),
+        ("/v1/drivers/%FF", "/id"),
+        ("/v1/drivers/%FF/fits", "/id"),
+        ("/v1/fits/%FF", "/id"),
+        ("/v1/fits/%FF/plots/steering.svg", "/id"),
+    ] {
+        assert_eq!(
+            common::parameter_problem(app.get(path).await).await,
+            [pointer],
+            "{path}"
+        );
+    }
+    let delete = app
+        .client
+        .delete(app.url("/v1/drivers/%FF"))
+        .send()
+        .await
+        .expect("the request is sent");
+    assert_eq!(common::parameter_problem(delete).await, ["/id"]);
+    let fit = app
+        .client
+        .post(app.url("/v1/drivers/%FF/fits"))
+        .json(&json!({}))
+        .send()
+        .await
+        .expect("the request is sent");
+    assert_eq!(common::parameter_problem(fit).await, ["/id"]);
+}

@@ -1,6 +1,8 @@
 //! The jobs API end to end: the real router and workers on an ephemeral port over a real
 //! SQLite file, driven with reqwest. Short scenarios, coarse scans.
 
+mod common;
+
 use std::time::{Duration, Instant};
 
 use reqwest::StatusCode;
@@ -880,4 +882,57 @@ async fn a_job_copies_a_stored_driver_profile_and_rejects_an_unknown_one() {
     )
     .await;
     assert_eq!(pointers(&p), vec!["/scenarios/0/driver/profile"]);
+}
+
+/// Query-string and path-parameter failures of the jobs routes are problem+json 422s
+/// naming the parameter; the query is read after the path, the body after both.
+#[tokio::test]
+async fn malformed_query_strings_and_path_parameters_are_422_problems() {
+    let app = spawn_idle().await;
+    let job = app.submit(&json!({"scenarios": [short(30.0)]})).await;
+    let id = job["id"].as_str().expect("an id");
+    for (path, pointer) in [
+        ("/v1/jobs?status=queued&status=failed".to_owned(), "/status"),
+        (
+            "/v1/jobs?page_token=j&page_token=j".to_owned(),
+            "/page_token",
+        ),
+        ("/v1/jobs/%FF".to_owned(), "/id"),
+        ("/v1/jobs/%FF/runs?format=xml".to_owned(), "/id"),
+        ("/v1/jobs/%FF/events".to_owned(), "/id"),
+        (
+            format!("/v1/jobs/{id}/runs?format=csv&format=json"),
+            "/format",
+        ),
+        (format!("/v1/jobs/{id}/runs/%FF/trace"), "/index"),
+        (
+            format!("/v1/jobs/{id}/runs/0/trace?format=a&format=b"),
+            "/format",
+        ),
+        (format!("/v1/jobs/{id}/runs/0/plots/%FF"), "/plot"),
+    ] {
+        assert_eq!(
+            common::parameter_problem(app.get(&path).await).await,
+            [pointer],
+            "{path}"
+        );
+    }
+    let twice = app
+        .post("/v1/jobs?validate_only=true&validate_only=true", &json!({}))
+        .await;
+    assert_eq!(common::parameter_problem(twice).await, ["/validate_only"]);
+    let cancel = app
+        .client
+        .post(app.url("/v1/jobs/%FF/cancel"))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(common::parameter_problem(cancel).await, ["/id"]);
+    let delete = app
+        .client
+        .delete(app.url("/v1/jobs/%FF"))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(common::parameter_problem(delete).await, ["/id"]);
 }

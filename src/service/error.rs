@@ -13,8 +13,8 @@ pub const RETRY_AFTER_SECONDS: u64 = 10;
 /// One offending field of a request.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
 pub struct FieldError {
-    /// JSON pointer (RFC 6901) to the field in the request body, or `/<name>` for a query
-    /// parameter; `""` for the whole body.
+    /// JSON pointer (RFC 6901) to the field in the request body, or `/<name>` for a query,
+    /// path or header parameter; `""` for the whole body.
     pub pointer: String,
     /// What is wrong with it.
     pub detail: String,

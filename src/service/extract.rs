@@ -1,8 +1,23 @@
-//! A JSON body extractor whose rejection is [`ApiError`], so malformed bodies get the same
-//! problem+json shape as every other failure, with JSON pointers to the offending fields.
+//! Extractors whose rejection is [`ApiError`], so a malformed body, query string or path
+//! parameter gets the same problem+json shape as every other failure, with a pointer to the
+//! offending field or parameter.
+//!
+//! # 400 or 422
+//!
+//! A body that is not JSON at all is a 400 (`malformed-json`): its syntax is broken before
+//! any field can be named. Everything that can be named is a 422 (`validation`) with
+//! `errors: [{pointer, detail}]`: a body field of the wrong shape (`/ego/yaw`), and every
+//! query-string or path-parameter failure, because the request line always parses into
+//! named parameters (percent-decoding is lossy for a query, and a path parameter that is
+//! not UTF-8 once decoded is still named by its route). A parameter is pointed at as
+//! `/<name>` (`/page_size`, `/format`, `/id`), the convention the hand-parsed parameters
+//! already used.
 
 use axum::body::Bytes;
-use axum::extract::{FromRequest, Request};
+use axum::extract::path::ErrorKind;
+use axum::extract::rejection::PathRejection;
+use axum::extract::{FromRequest, FromRequestParts, RawPathParams, Request};
+use axum::http::request::Parts;
 use axum::http::{StatusCode, header};
 use serde::de::DeserializeOwned;
 
@@ -32,6 +47,99 @@ impl<T: DeserializeOwned> FromRequest<AppState> for JsonBody<T> {
         })?;
         let value = parse(&raw)?;
         Ok(Self { value, raw })
+    }
+}
+
+/// The query string deserialized into `T` (a struct of its parameters). A failure, such as
+/// a parameter given twice or a value of the wrong type, is a 422 at `/<parameter>`.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Query<T>(pub T);
+
+impl<T: DeserializeOwned, S: Send + Sync> FromRequestParts<S> for Query<T> {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
+        parse_query(parts.uri.query().unwrap_or_default()).map(Self)
+    }
+}
+
+/// Deserialize a query string (without the `?`) as `T`; a failure names its parameter.
+pub fn parse_query<T: DeserializeOwned>(query: &str) -> Result<T, ApiError> {
+    let de = serde_urlencoded::Deserializer::new(form_urlencoded::parse(query.as_bytes()));
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let pointer = pointer_of(e.path());
+        let message = e.into_inner().to_string();
+        ApiError::Validation(vec![field_error(pointer, message)])
+    })
+}
+
+/// The route's path parameters deserialized into `T`. A parameter that is not UTF-8 once
+/// percent-decoded, or that does not parse as `T` asks, is a 422 at `/<parameter>`; a route
+/// whose parameters do not fit `T` is a bug (500).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Path<T>(pub T);
+
+impl<T: DeserializeOwned + Send, S: Send + Sync> FromRequestParts<S> for Path<T> {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, Self::Rejection> {
+        match axum::extract::Path::<T>::from_request_parts(parts, state).await {
+            Ok(axum::extract::Path(value)) => Ok(Self(value)),
+            Err(rejection) => {
+                // The names of the route's parameters, in order, for the failures that
+                // carry only a position.
+                let names: Vec<String> = RawPathParams::from_request_parts(parts, state)
+                    .await
+                    .map(|raw| raw.iter().map(|(name, _)| name.to_owned()).collect())
+                    .unwrap_or_default();
+                Err(path_error(rejection, &names))
+            }
+        }
+    }
+}
+
+fn path_error(rejection: PathRejection, names: &[String]) -> ApiError {
+    let PathRejection::FailedToDeserializePathParams(failure) = rejection else {
+        return ApiError::Internal(anyhow::anyhow!(
+            "a path extractor on a route without parameters: {}",
+            rejection.body_text()
+        ));
+    };
+    let at = |name: &str| format!("/{}", escape(name));
+    let named = |index: usize| names.get(index).map_or_else(String::new, |n| at(n));
+    match failure.kind() {
+        ErrorKind::InvalidUtf8InPathParam { key } => {
+            ApiError::field(at(key), "is not valid UTF-8 once percent-decoded")
+        }
+        ErrorKind::ParseErrorAtKey {
+            key,
+            value,
+            expected_type,
+        } => ApiError::field(
+            at(key),
+            format!("cannot parse {value:?} as {expected_type}"),
+        ),
+        ErrorKind::ParseErrorAtIndex {
+            index,
+            value,
+            expected_type,
+        } => ApiError::field(
+            named(*index),
+            format!("cannot parse {value:?} as {expected_type}"),
+        ),
+        ErrorKind::ParseError {
+            value,
+            expected_type,
+        } => ApiError::field(
+            named(0),
+            format!("cannot parse {value:?} as {expected_type}"),
+        ),
+        ErrorKind::DeserializeError { key, message, .. } => {
+            ApiError::field(at(key), message.clone())
+        }
+        ErrorKind::Message(message) => ApiError::field("", message.clone()),
+        // The route and the extracted type disagree: a bug, not the client's.
+        _ => ApiError::Internal(anyhow::anyhow!("path parameters: {}", failure.body_text())),
     }
 }
 
@@ -98,7 +206,7 @@ pub fn parse<T: DeserializeOwned>(raw: &[u8]) -> Result<T, ApiError> {
         let inner = e.into_inner();
         match inner.classify() {
             serde_json::error::Category::Data => {
-                ApiError::Validation(vec![field_error(pointer, &inner)])
+                ApiError::Validation(vec![field_error(pointer, inner.to_string())])
             }
             _ => ApiError::MalformedJson(inner.to_string()),
         }
@@ -126,17 +234,19 @@ fn escape(key: &str) -> String {
     key.replace('~', "~0").replace('/', "~1")
 }
 
-/// serde reports a missing field at the enclosing object with the field's name in the
-/// message (serde's fixed wording "missing field `x`"); point at the field itself. An
-/// unknown field's path already ends in its key.
-fn field_error(pointer: String, error: &serde_json::Error) -> FieldError {
-    let message = error.to_string();
+/// serde reports a missing or repeated field at the enclosing object with the field's name
+/// in the message (serde's fixed wordings "missing field `x`", "duplicate field `x`"); point
+/// at the field itself. An unknown field's path already ends in its key.
+fn field_error(pointer: String, message: String) -> FieldError {
     // serde_json appends " at line L column C"; the pointer says where.
     let message = match message.rfind(" at line ") {
         Some(i) => message[..i].to_owned(),
         None => message,
     };
-    if let Some(rest) = message.strip_prefix("missing field `")
+    let named = ["missing field `", "duplicate field `"]
+        .iter()
+        .find_map(|prefix| message.strip_prefix(prefix));
+    if let Some(rest) = named
         && let Some(end) = rest.find('`')
     {
         let name = &rest[..end];
@@ -185,5 +295,57 @@ mod tests {
         assert_eq!(p(r#"{"items":[{"x":"a"}"#).0, 400);
         assert_eq!(p(r#"{"items":[]} x"#).0, 400);
         assert!(parse::<Outer>(br#"{"items":[{"x":2.5}]}"#).is_ok());
+    }
+
+    #[derive(Debug, Deserialize, PartialEq)]
+    #[serde(rename_all = "snake_case")]
+    enum Shade {
+        Light,
+        Dark,
+    }
+
+    #[derive(Debug, Deserialize, PartialEq)]
+    struct Params {
+        n: Option<u32>,
+        shade: Option<Shade>,
+        name: Option<String>,
+    }
+
+    fn query_error(query: &str) -> (String, String) {
+        match parse_query::<Params>(query).expect_err("invalid on purpose") {
+            ApiError::Validation(errors) if errors.len() == 1 => {
+                (errors[0].pointer.clone(), errors[0].detail.clone())
+            }
+            other => panic!("not one field error: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn query_failures_name_their_parameter() {
+        assert_eq!(
+            parse_query::<Params>("n=3&shade=dark&name=a%20b&other=1").expect("valid"),
+            Params {
+                n: Some(3),
+                shade: Some(Shade::Dark),
+                name: Some("a b".to_owned()),
+            }
+        );
+        assert_eq!(
+            parse_query::<Params>("").expect("valid"),
+            Params {
+                n: None,
+                shade: None,
+                name: None
+            }
+        );
+        assert_eq!(query_error("n=abc").0, "/n");
+        assert_eq!(query_error("n=-1").0, "/n");
+        let (pointer, detail) = query_error("shade=grey");
+        assert_eq!(pointer, "/shade");
+        assert!(detail.contains("grey"), "{detail}");
+        assert_eq!(
+            query_error("name=a&name=b"),
+            ("/name".to_owned(), "duplicate field `name`".to_owned())
+        );
     }
 }

@@ -161,3 +161,31 @@ pub fn four_obstacles_two_edges() -> Value {
         ]
     })
 }
+
+/// Assert that `response` is a 422 problem+json of the `validation` type and return the
+/// pointers it names.
+pub async fn parameter_problem(response: reqwest::Response) -> Vec<String> {
+    assert_eq!(response.status(), reqwest::StatusCode::UNPROCESSABLE_ENTITY);
+    let content_type = response
+        .headers()
+        .get("content-type")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or_default()
+        .to_owned();
+    assert_eq!(content_type, "application/problem+json");
+    let body: Value = response.json().await.expect("a JSON problem");
+    assert_eq!(
+        body["type"],
+        json!("https://tdsteer.invalid/problems/validation")
+    );
+    assert_eq!(body["status"], json!(422));
+    body["errors"]
+        .as_array()
+        .expect("errors")
+        .iter()
+        .map(|e| {
+            assert!(e["detail"].as_str().is_some_and(|d| !d.is_empty()), "{e}");
+            e["pointer"].as_str().expect("a pointer").to_owned()
+        })
+        .collect()
+}

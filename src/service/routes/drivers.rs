@@ -14,7 +14,7 @@ use std::io::Read;
 
 use anyhow::Context;
 use axum::body::Bytes;
-use axum::extract::{FromRequest, Multipart, Path, Query, Request, State};
+use axum::extract::{FromRequest, Multipart, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
@@ -29,7 +29,7 @@ use crate::model::scenario::ScenarioSpec;
 use crate::model::scenario::replay::{ScenarioEnvironment, SteeringSeries, fit_scenario_logs};
 use crate::model::types::DriverParameters;
 use crate::service::error::{ApiError, FieldError, Problem};
-use crate::service::extract::{JsonBody, parse};
+use crate::service::extract::{JsonBody, Path, Query, parse};
 use crate::service::paging::{DriverToken, Paging};
 use crate::service::state::AppState;
 use crate::service::store::StoreError;
@@ -389,6 +389,8 @@ fn summaries(rows: Vec<store::FitRow>) -> Result<Vec<FitSummary>, ApiError> {
         (status = 200, description = "The profile", body = DriverResponse),
         (status = 404, description = "No such profile", body = Problem,
             content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
+            content_type = "application/problem+json"),
     ))]
 pub async fn get_driver(
     State(state): State<AppState>,
@@ -410,6 +412,8 @@ pub async fn get_driver(
     responses(
         (status = 204, description = "Deleted"),
         (status = 404, description = "No such profile", body = Problem,
+            content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
             content_type = "application/problem+json"),
     ))]
 pub async fn delete_driver(
@@ -831,7 +835,8 @@ async fn parse_multipart(mut multipart: Multipart) -> Result<Vec<ParsedLog>, Api
         (status = 415, description = "Neither JSON nor multipart", body = Problem,
             content_type = "application/problem+json"),
         (status = 422, description = "A bad log: the row and column, or the environment's \
-            fields", body = Problem, content_type = "application/problem+json"),
+            fields; or an invalid path parameter", body = Problem,
+            content_type = "application/problem+json"),
     ))]
 pub async fn create_fit(
     State(state): State<AppState>,
@@ -921,6 +926,8 @@ pub async fn create_fit(
         (status = 200, description = "The fits", body = FitList),
         (status = 404, description = "No such profile", body = Problem,
             content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
+            content_type = "application/problem+json"),
     ))]
 pub async fn list_fits(
     State(state): State<AppState>,
@@ -949,6 +956,8 @@ pub async fn list_fits(
         (status = 200, description = "The fit", body = FitReport),
         (status = 404, description = "No such fit", body = Problem,
             content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
+            content_type = "application/problem+json"),
     ))]
 pub async fn get_fit(
     State(state): State<AppState>,
@@ -968,6 +977,8 @@ pub async fn get_fit(
     responses(
         (status = 200, description = "SVG", body = String, content_type = "image/svg+xml"),
         (status = 404, description = "No such fit", body = Problem,
+            content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
             content_type = "application/problem+json"),
     ))]
 pub async fn steering_plot(

@@ -3,7 +3,7 @@
 use super::rfc3339;
 use anyhow::Context;
 use axum::Json;
-use axum::extract::{Path, Query, State};
+use axum::extract::State;
 use axum::http::{HeaderName, HeaderValue, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
@@ -14,7 +14,7 @@ use crate::service::dto::{
     EvaluateResponse, EvaluationPage, ObjectKindDto, SideDto, StoredEvaluation,
 };
 use crate::service::error::{ApiError, Problem};
-use crate::service::extract::Format;
+use crate::service::extract::{Format, Path, Query};
 use crate::service::paging::Paging;
 use crate::service::state::AppState;
 use crate::service::store::{Cursor, EvaluationRow, StoreError};
@@ -55,6 +55,8 @@ fn stored(row: EvaluationRow) -> Result<StoredEvaluation, ApiError> {
         (status = 200, description = "The stored evaluation", body = StoredEvaluation),
         (status = 404, description = "No such evaluation", body = Problem,
             content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
+            content_type = "application/problem+json"),
     ))]
 pub async fn get_evaluation(
     State(state): State<AppState>,
@@ -92,7 +94,7 @@ pub struct PageQuery {
             (EvaluationPage = "application/json"),
             (String = "text/csv"),
         )),
-        (status = 422, description = "Invalid query parameter", body = Problem,
+        (status = 422, description = "Invalid path or query parameter", body = Problem,
             content_type = "application/problem+json"),
     ))]
 pub async fn list_session(

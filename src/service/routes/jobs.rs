@@ -9,7 +9,7 @@ use std::time::Duration;
 use anyhow::Context;
 use axum::Json;
 use axum::body::{Body, Bytes};
-use axum::extract::{Path, Query, State};
+use axum::extract::State;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
@@ -24,7 +24,7 @@ use crate::model::scenario::{RunResult, Summary};
 use crate::model::types::DriverParameters;
 use crate::report;
 use crate::service::error::{ApiError, ApiResult, FieldError, Problem};
-use crate::service::extract::{Format, JsonBody};
+use crate::service::extract::{Format, JsonBody, Path, Query};
 use crate::service::jobs::plan::{self, Plan, SubmitJobRequest};
 use crate::service::jobs::queue::{JobRecord, NewJob, QueueError, RunRecord, Status, Submitted};
 use crate::service::jobs::{Jobs, runner};
@@ -217,9 +217,9 @@ async fn plan_request(jobs: &Jobs, request: SubmitJobRequest) -> ApiResult<Plan>
         (status = 200, description = "validate_only: the resolved specs", body = Validated),
         (status = 400, description = "The body is not JSON", body = Problem,
             content_type = "application/problem+json"),
-        (status = 422, description = "Invalid specs or limits, with JSON pointers; or the \
-            Idempotency-Key was used with another body", body = Problem,
-            content_type = "application/problem+json"),
+        (status = 422, description = "Invalid specs or limits, with JSON pointers; the \
+            Idempotency-Key was used with another body; or an invalid query parameter",
+            body = Problem, content_type = "application/problem+json"),
         (status = 429, description = "Too many queued runs", body = Problem,
             content_type = "application/problem+json",
             headers(("retry-after" = u64, description = "Seconds"))),
@@ -312,12 +312,11 @@ async fn lookup_profiles(
     if ids.is_empty() {
         return Ok(HashMap::new());
     }
-    Ok(jobs
-        .profiles
+    jobs.profiles
         .lookup(ids)
         .await
         .context("looking up driver profiles")
-        .map_err(ApiError::Internal)?)
+        .map_err(ApiError::Internal)
 }
 
 /// Read a job: status, progress, times, error.
@@ -326,6 +325,8 @@ async fn lookup_profiles(
     responses(
         (status = 200, description = "The job", body = JobDto),
         (status = 404, description = "No such job", body = Problem,
+            content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
             content_type = "application/problem+json"),
     ))]
 pub async fn get_job(
@@ -433,7 +434,7 @@ fn run_item(run: RunRecord) -> ApiResult<RunItem> {
         )),
         (status = 404, description = "No such job", body = Problem,
             content_type = "application/problem+json"),
-        (status = 422, description = "Invalid query parameter", body = Problem,
+        (status = 422, description = "Invalid path or query parameter", body = Problem,
             content_type = "application/problem+json"),
     ))]
 pub async fn list_runs(
@@ -633,7 +634,7 @@ async fn stored_trace(
             content_type = "application/problem+json"),
         (status = 409, description = "The run has not succeeded", body = Problem,
             content_type = "application/problem+json"),
-        (status = 422, description = "Invalid query parameter", body = Problem,
+        (status = 422, description = "Invalid path or query parameter", body = Problem,
             content_type = "application/problem+json"),
     ))]
 pub async fn get_trace(
@@ -704,6 +705,8 @@ fn inflate_stream(gz: Vec<u8>) -> impl Stream<Item = Result<Bytes, std::io::Erro
             content_type = "application/problem+json"),
         (status = 409, description = "The run has not succeeded", body = Problem,
             content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
+            content_type = "application/problem+json"),
     ))]
 pub async fn get_plot(
     State(state): State<AppState>,
@@ -741,6 +744,8 @@ pub async fn get_plot(
         (status = 200, description = "The job after cancelling", body = JobDto),
         (status = 404, description = "No such job", body = Problem,
             content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
+            content_type = "application/problem+json"),
     ))]
 pub async fn cancel_job(
     State(state): State<AppState>,
@@ -762,6 +767,8 @@ pub async fn cancel_job(
     responses(
         (status = 204, description = "Deleted"),
         (status = 404, description = "No such job", body = Problem,
+            content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
             content_type = "application/problem+json"),
     ))]
 pub async fn delete_job(
@@ -792,6 +799,8 @@ fn job_event(kind: &str, id: u64, job: &JobRecord) -> Event {
     responses(
         (status = 200, description = "The event stream", content((String = "text/event-stream"))),
         (status = 404, description = "No such job", body = Problem,
+            content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
             content_type = "application/problem+json"),
     ))]
 pub async fn job_events(
