@@ -703,3 +703,125 @@ pub struct EvaluationPage {
     /// Pass as `page_token` for the next page; null on the last page.
     pub next_page_token: Option<String>,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn errors(body: serde_json::Value) -> Vec<(String, String)> {
+        let request: EvaluateRequest = serde_json::from_value(body).expect("the shape is valid");
+        request
+            .validate()
+            .expect_err("invalid on purpose")
+            .into_iter()
+            .map(|e| (e.pointer, e.detail))
+            .collect()
+    }
+
+    fn pair(pointer: &str, detail: &str) -> (String, String) {
+        (pointer.to_owned(), detail.to_owned())
+    }
+
+    #[test]
+    fn every_invalid_field_is_listed_in_request_order() {
+        let p = |x: f64, y: f64| json!({"x": x, "y": y});
+        let obstacle = |id: &str| {
+            json!({"id": id, "position": p(10.0, 0.0), "yaw": 0.0, "velocity": p(0.0, 0.0),
+                   "length": 4.0, "width": 2.0})
+        };
+        let mut first = obstacle("a");
+        first["length"] = json!(0.0);
+        let mut second = obstacle("a");
+        second["yaw_acceleration"] = json!(2e9);
+        second["width"] = json!(-1.0);
+        let found = errors(json!({
+            "session": "",
+            "time": 2e9,
+            "sample_time": 0.0,
+            "ego": {
+                "position": p(2e9, 0.0), "yaw": 0.0, "velocity": p(0.0, -2e9),
+                "acceleration": p(3e9, 0.0), "yaw_rate": 1e10, "steering_angle": -1e10,
+                "length": 0.0, "width": -1.0,
+                "vehicle": {"mass": -1.0, "drag_coefficient": -0.1, "max_road_wheel_angle": 2.0}
+            },
+            "obstacles": [first, second],
+            "road_edges": [
+                {"id": "a", "points": [p(0.0, 5.0)]},
+                {"id": "", "points": [p(0.0, -5.0), p(1e10, -5.0)]}
+            ],
+            "driver": {"sensitivity_gain": -1.0, "max_steering_wheel_rate": 0.0}
+        }));
+        let magnitude = "must be finite with magnitude at most 1e9";
+        let expected = vec![
+            pair("/session", "must not be empty"),
+            pair("/time", magnitude),
+            pair("/sample_time", "must be positive"),
+            pair("/ego/position/x", magnitude),
+            pair("/ego/velocity/y", magnitude),
+            pair("/ego/acceleration/x", magnitude),
+            pair("/ego/yaw_rate", magnitude),
+            pair("/ego/steering_angle", magnitude),
+            pair("/ego/length", "must be positive"),
+            pair("/ego/width", "must be positive"),
+            pair("/ego/vehicle/mass", "must be positive"),
+            pair("/ego/vehicle/drag_coefficient", "must not be negative"),
+            pair(
+                "/ego/vehicle/max_road_wheel_angle",
+                "must be less than π/2 rad",
+            ),
+            pair("/obstacles/0/length", "must be positive"),
+            pair(
+                "/obstacles/1/id",
+                "duplicate id \"a\", first at /obstacles/0/id",
+            ),
+            pair("/obstacles/1/yaw_acceleration", magnitude),
+            pair("/obstacles/1/width", "must be positive"),
+            pair(
+                "/road_edges/0/id",
+                "duplicate id \"a\", first at /obstacles/0/id",
+            ),
+            pair(
+                "/road_edges/0/points",
+                "a road edge needs at least 2 points, found 1",
+            ),
+            pair("/road_edges/1/id", "must not be empty"),
+            pair("/road_edges/1/points/1/x", magnitude),
+            pair("/driver/sensitivity_gain", "must not be negative"),
+            pair("/driver/max_steering_wheel_rate", "must be positive"),
+        ];
+        assert_eq!(found, expected);
+    }
+
+    #[test]
+    fn collections_over_their_bounds_are_one_error_each() {
+        let obstacle = json!({"id": "o", "position": {"x": 10.0, "y": 0.0}, "yaw": 0.0,
+                              "velocity": {"x": 0.0, "y": 0.0}, "length": 4.0, "width": 2.0});
+        let edge = json!({"id": "e", "points": [{"x": 0.0, "y": 5.0}, {"x": 1.0, "y": 5.0}]});
+        let long_edge = json!({"id": "long",
+            "points": vec![json!({"x": 0.0, "y": 5.0}); MAX_ROAD_EDGE_POINTS + 1]});
+        let mut body = json!({
+            "ego": {"position": {"x": 0.0, "y": 0.0}, "yaw": 0.0, "velocity": {"x": 1.0, "y": 0.0},
+                    "vehicle": {"max_road_wheel_angle": 1.6}},
+            "obstacles": vec![obstacle; MAX_OBSTACLES + 1],
+            "road_edges": [long_edge],
+        });
+        assert_eq!(
+            errors(body.clone()),
+            vec![
+                pair(
+                    "/ego/vehicle/max_road_wheel_angle",
+                    "must be less than π/2 rad"
+                ),
+                pair("/obstacles", "at most 1000 obstacles, found 1001"),
+                pair("/road_edges/0/points", "at most 10000 points, found 10001"),
+            ]
+        );
+        body["obstacles"] = json!([]);
+        body["road_edges"] = json!(vec![edge; MAX_ROAD_EDGES + 1]);
+        assert_eq!(
+            errors(body)[1..],
+            [pair("/road_edges", "at most 100 road edges, found 101")]
+        );
+    }
+}
