@@ -308,6 +308,90 @@ impl Checker {
             self.fail(pointer, format!("must be at most {MAX_ID_BYTES} bytes"));
         }
     }
+
+    /// Each given value of `values` as any number, at `{base}/{name}`.
+    fn optional_numbers(&mut self, base: &str, values: &[(&str, Option<f64>)]) {
+        for &(name, v) in values {
+            if let Some(v) = v {
+                self.number(|| format!("{base}/{name}"), v);
+            }
+        }
+    }
+
+    /// A pose and its motion under `base`: position, yaw, velocity, the acceleration when
+    /// given, then the optional `rates` in order.
+    fn motion(
+        &mut self,
+        base: &str,
+        (position, yaw, velocity): (&Point, f64, &Point),
+        acceleration: Option<&Point>,
+        rates: &[(&str, Option<f64>)],
+    ) {
+        self.point(&format!("{base}/position"), position);
+        self.number(|| format!("{base}/yaw"), yaw);
+        self.point(&format!("{base}/velocity"), velocity);
+        if let Some(a) = acceleration {
+            self.point(&format!("{base}/acceleration"), a);
+        }
+        self.optional_numbers(base, rates);
+    }
+
+    /// Whether a collection of `n` items (`what`) at `pointer` holds at most `max`; one
+    /// error for the collection when not.
+    fn at_most(&mut self, pointer: &str, what: &str, n: usize, max: usize) -> bool {
+        if n > max {
+            self.fail(pointer, format!("at most {max} {what}, found {n}"));
+            return false;
+        }
+        true
+    }
+
+    /// An object's id: a valid id, and unique across obstacles and road edges (the
+    /// response and `most_demanding` name objects by id). `seen` maps each id to the
+    /// pointer of its first use.
+    fn object_id<'a>(&mut self, seen: &mut HashMap<&'a str, String>, pointer: String, id: &'a str) {
+        self.id(pointer.clone(), id);
+        if let Some(first) = seen.get(id) {
+            self.fail(pointer, format!("duplicate id {id:?}, first at {first}"));
+        } else {
+            seen.insert(id, pointer);
+        }
+    }
+}
+
+impl VehicleDto {
+    /// These parameters, each omitted one taken from `defaults`.
+    fn over(&self, defaults: BicycleParameters) -> BicycleParameters {
+        let d = defaults;
+        BicycleParameters {
+            mass: self.mass.unwrap_or(d.mass),
+            yaw_inertia: self.yaw_inertia.unwrap_or(d.yaw_inertia),
+            cg_to_front: self.cg_to_front.unwrap_or(d.cg_to_front),
+            cg_to_rear: self.cg_to_rear.unwrap_or(d.cg_to_rear),
+            front_cornering_stiffness: self
+                .front_cornering_stiffness
+                .unwrap_or(d.front_cornering_stiffness),
+            rear_cornering_stiffness: self
+                .rear_cornering_stiffness
+                .unwrap_or(d.rear_cornering_stiffness),
+            drag_coefficient: self.drag_coefficient.unwrap_or(d.drag_coefficient),
+            steering_ratio: self.steering_ratio.unwrap_or(d.steering_ratio),
+            max_road_wheel_angle: self.max_road_wheel_angle.unwrap_or(d.max_road_wheel_angle),
+        }
+    }
+}
+
+impl DriverDto {
+    /// These parameters, each omitted one taken from `defaults`.
+    fn over(&self, defaults: DriverParameters) -> DriverParameters {
+        DriverParameters {
+            sensitivity_gain: self.sensitivity_gain.unwrap_or(defaults.sensitivity_gain),
+            min_difficulty: self.min_difficulty.unwrap_or(defaults.min_difficulty),
+            max_steering_wheel_rate: self
+                .max_steering_wheel_rate
+                .or(defaults.max_steering_wheel_rate),
+        }
+    }
 }
 
 /// A request that passed validation: the model's snapshot and what the service keeps.
@@ -340,46 +424,27 @@ impl EvaluateRequest {
         }
 
         let ego = &self.ego;
-        c.point("/ego/position", &ego.position);
-        c.number(|| "/ego/yaw".to_owned(), ego.yaw);
-        c.point("/ego/velocity", &ego.velocity);
-        if let Some(a) = &ego.acceleration {
-            c.point("/ego/acceleration", a);
-        }
-        for (name, v) in [
-            ("yaw_rate", ego.yaw_rate),
-            ("yaw_acceleration", ego.yaw_acceleration),
-            ("steering_angle", ego.steering_angle),
-        ] {
-            if let Some(v) = v {
-                c.number(|| format!("/ego/{name}"), v);
-            }
-        }
+        c.motion(
+            "/ego",
+            (&ego.position, ego.yaw, &ego.velocity),
+            ego.acceleration.as_ref(),
+            &[
+                ("yaw_rate", ego.yaw_rate),
+                ("yaw_acceleration", ego.yaw_acceleration),
+                ("steering_angle", ego.steering_angle),
+            ],
+        );
         for (name, v) in [("length", ego.length), ("width", ego.width)] {
             if let Some(v) = v {
                 c.positive(|| format!("/ego/{name}"), v);
             }
         }
-        let sedan = BicycleParameters::sedan();
-        let vehicle = ego.vehicle.clone().unwrap_or_default();
-        let pick = |v: Option<f64>, d: f64| v.unwrap_or(d);
-        let params = BicycleParameters {
-            mass: pick(vehicle.mass, sedan.mass),
-            yaw_inertia: pick(vehicle.yaw_inertia, sedan.yaw_inertia),
-            cg_to_front: pick(vehicle.cg_to_front, sedan.cg_to_front),
-            cg_to_rear: pick(vehicle.cg_to_rear, sedan.cg_to_rear),
-            front_cornering_stiffness: pick(
-                vehicle.front_cornering_stiffness,
-                sedan.front_cornering_stiffness,
-            ),
-            rear_cornering_stiffness: pick(
-                vehicle.rear_cornering_stiffness,
-                sedan.rear_cornering_stiffness,
-            ),
-            drag_coefficient: pick(vehicle.drag_coefficient, sedan.drag_coefficient),
-            steering_ratio: pick(vehicle.steering_ratio, sedan.steering_ratio),
-            max_road_wheel_angle: pick(vehicle.max_road_wheel_angle, sedan.max_road_wheel_angle),
-        };
+        let params = ego
+            .vehicle
+            .as_ref()
+            .map_or_else(BicycleParameters::sedan, |v| {
+                v.over(BicycleParameters::sedan())
+            });
         for (name, v) in [
             ("mass", params.mass),
             ("yaw_inertia", params.yaw_inertia),
@@ -406,95 +471,55 @@ impl EvaluateRequest {
             );
         }
 
-        // Ids are unique across obstacles and road edges: the response and
-        // `most_demanding` name objects by id.
         let mut seen: HashMap<&str, String> = HashMap::new();
-        fn unique<'a>(
-            seen: &mut HashMap<&'a str, String>,
-            c: &mut Checker,
-            id: &'a str,
-            pointer: String,
+        if c.at_most(
+            "/obstacles",
+            "obstacles",
+            self.obstacles.len(),
+            MAX_OBSTACLES,
         ) {
-            if let Some(first) = seen.get(id) {
-                c.fail(pointer, format!("duplicate id {id:?}, first at {first}"));
-            } else {
-                seen.insert(id, pointer);
-            }
-        }
-
-        if self.obstacles.len() > MAX_OBSTACLES {
-            c.fail(
-                "/obstacles",
-                format!(
-                    "at most {MAX_OBSTACLES} obstacles, found {}",
-                    self.obstacles.len()
-                ),
-            );
-        } else {
             for (i, o) in self.obstacles.iter().enumerate() {
                 let base = format!("/obstacles/{i}");
-                c.id(format!("{base}/id"), &o.id);
-                unique(&mut seen, &mut c, &o.id, format!("{base}/id"));
-                c.point(&format!("{base}/position"), &o.position);
-                c.number(|| format!("{base}/yaw"), o.yaw);
-                c.point(&format!("{base}/velocity"), &o.velocity);
-                if let Some(a) = &o.acceleration {
-                    c.point(&format!("{base}/acceleration"), a);
-                }
-                for (name, v) in [
-                    ("yaw_rate", o.yaw_rate),
-                    ("yaw_acceleration", o.yaw_acceleration),
-                ] {
-                    if let Some(v) = v {
-                        c.number(|| format!("{base}/{name}"), v);
-                    }
-                }
+                c.object_id(&mut seen, format!("{base}/id"), &o.id);
+                c.motion(
+                    &base,
+                    (&o.position, o.yaw, &o.velocity),
+                    o.acceleration.as_ref(),
+                    &[
+                        ("yaw_rate", o.yaw_rate),
+                        ("yaw_acceleration", o.yaw_acceleration),
+                    ],
+                );
                 c.positive(|| format!("{base}/length"), o.length);
                 c.positive(|| format!("{base}/width"), o.width);
             }
         }
-
-        if self.road_edges.len() > MAX_ROAD_EDGES {
-            c.fail(
-                "/road_edges",
-                format!(
-                    "at most {MAX_ROAD_EDGES} road edges, found {}",
-                    self.road_edges.len()
-                ),
-            );
-        } else {
+        let edges = self.road_edges.len();
+        if c.at_most("/road_edges", "road edges", edges, MAX_ROAD_EDGES) {
             for (i, e) in self.road_edges.iter().enumerate() {
                 let base = format!("/road_edges/{i}");
-                c.id(format!("{base}/id"), &e.id);
-                unique(&mut seen, &mut c, &e.id, format!("{base}/id"));
+                c.object_id(&mut seen, format!("{base}/id"), &e.id);
+                let points = format!("{base}/points");
                 let n = e.points.len();
                 if n < 2 {
                     c.fail(
-                        format!("{base}/points"),
+                        points,
                         format!("a road edge needs at least 2 points, found {n}"),
                     );
-                } else if n > MAX_ROAD_EDGE_POINTS {
-                    c.fail(
-                        format!("{base}/points"),
-                        format!("at most {MAX_ROAD_EDGE_POINTS} points, found {n}"),
-                    );
-                } else {
+                } else if c.at_most(&points, "points", n, MAX_ROAD_EDGE_POINTS) {
                     for (j, p) in e.points.iter().enumerate() {
-                        c.point(&format!("{base}/points/{j}"), p);
+                        c.point(&format!("{points}/{j}"), p);
                     }
                 }
             }
         }
 
-        let ideal = DriverParameters::ideal();
-        let driver = self.driver.clone().unwrap_or_default();
-        let driver = DriverParameters {
-            sensitivity_gain: driver.sensitivity_gain.unwrap_or(ideal.sensitivity_gain),
-            min_difficulty: driver.min_difficulty.unwrap_or(ideal.min_difficulty),
-            max_steering_wheel_rate: driver
-                .max_steering_wheel_rate
-                .or(ideal.max_steering_wheel_rate),
-        };
+        let driver = self
+            .driver
+            .as_ref()
+            .map_or_else(DriverParameters::ideal, |d| {
+                d.over(DriverParameters::ideal())
+            });
         c.non_negative(
             || "/driver/sensitivity_gain".to_owned(),
             driver.sensitivity_gain,
