@@ -5,39 +5,10 @@ mod common;
 
 use std::time::Duration;
 
-use common::{TestApp, empty_snapshot, four_obstacles_two_edges};
+use common::{TestApp, empty_snapshot, four_obstacles_two_edges, pointers, problem};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 use tdsteer::service::config::Retention;
-
-/// Assert a problem+json response with `status` and return its body.
-async fn problem(response: reqwest::Response, status: StatusCode) -> Value {
-    assert_eq!(response.status(), status);
-    let content_type = response
-        .headers()
-        .get("content-type")
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or_default()
-        .to_owned();
-    assert_eq!(content_type, "application/problem+json");
-    let body: Value = response.json().await.expect("a JSON problem");
-    assert_eq!(body["status"], json!(status.as_u16()));
-    assert!(body["type"].as_str().is_some_and(|t| !t.is_empty()));
-    assert!(body["title"].as_str().is_some_and(|t| !t.is_empty()));
-    assert!(body["detail"].as_str().is_some_and(|t| !t.is_empty()));
-    assert!(body["errors"].is_array());
-    body
-}
-
-/// The pointers of a 422 problem.
-fn pointers(problem: &Value) -> Vec<String> {
-    problem["errors"]
-        .as_array()
-        .expect("an errors array")
-        .iter()
-        .map(|e| e["pointer"].as_str().expect("a pointer").to_owned())
-        .collect()
-}
 
 async fn assert_422_at(app: &TestApp, body: &Value, pointer: &str) -> Value {
     let p = problem(app.evaluate(body).await, StatusCode::UNPROCESSABLE_ENTITY).await;
@@ -399,20 +370,15 @@ async fn malformed_query_strings_and_path_parameters_are_422_problems() {
         ),
         ("/v1/sessions/%FF/evaluations", "/session"),
         ("/v1/sessions/%FF/evaluations?format=xml", "/session"),
+        // A query value that decodes to nonsense is the handler's own 422.
+        ("/v1/sessions/s/evaluations?page_size=%FF", "/page_size"),
         ("/v1/evaluations/%FF", "/id"),
         ("/v1/evaluations/%C3%28", "/id"),
     ] {
-        assert_eq!(
-            common::parameter_problem(app.get(path).await).await,
-            [pointer],
-            "{path}"
-        );
+        let found =
+            common::parameter_problem(&app.client, reqwest::Method::GET, app.url(path)).await;
+        assert_eq!(found, [pointer], "{path}");
     }
-    // A query string that decodes to nonsense is still the handler's own 422.
-    assert_eq!(
-        common::parameter_problem(app.get("/v1/sessions/s/evaluations?page_size=%FF").await).await,
-        ["/page_size"]
-    );
 }
 
 #[tokio::test]

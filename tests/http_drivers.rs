@@ -109,12 +109,7 @@ async fn post_fit(app: &TestApp, id: &str, body: &Value) -> (StatusCode, Value) 
         .await
         .expect("sent");
     let status = r.status();
-    let content_type = r
-        .headers()
-        .get("content-type")
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or_default()
-        .to_owned();
+    let content_type = common::content_type(&r);
     let v: Value = r.json().await.expect("json");
     if status.is_client_error() {
         assert_eq!(content_type, "application/problem+json");
@@ -593,34 +588,23 @@ async fn the_fit_route_takes_bodies_over_the_general_limit() {
 /// naming the parameter.
 #[tokio::test]
 async fn malformed_query_strings_and_path_parameters_are_422_problems() {
+    use reqwest::Method;
     let app = TestApp::spawn().await;
-    for (path, pointer) in [
-        ("/v1/drivers?name=a&name=b", "/name"),
-        ("/v1/drivers?page_size=1&page_size=1", "/page_size"),
-        ("/v1/drivers/%FF", "/id"),
-        ("/v1/drivers/%FF/fits", "/id"),
-        ("/v1/fits/%FF", "/id"),
-        ("/v1/fits/%FF/plots/steering.svg", "/id"),
+    for (method, path, pointer) in [
+        (Method::GET, "/v1/drivers?name=a&name=b", "/name"),
+        (
+            Method::GET,
+            "/v1/drivers?page_size=1&page_size=1",
+            "/page_size",
+        ),
+        (Method::GET, "/v1/drivers/%FF", "/id"),
+        (Method::DELETE, "/v1/drivers/%FF", "/id"),
+        (Method::GET, "/v1/drivers/%FF/fits", "/id"),
+        (Method::POST, "/v1/drivers/%FF/fits", "/id"),
+        (Method::GET, "/v1/fits/%FF", "/id"),
+        (Method::GET, "/v1/fits/%FF/plots/steering.svg", "/id"),
     ] {
-        assert_eq!(
-            common::parameter_problem(app.get(path).await).await,
-            [pointer],
-            "{path}"
-        );
+        let found = common::parameter_problem(&app.client, method, app.url(path)).await;
+        assert_eq!(found, [pointer], "{path}");
     }
-    let delete = app
-        .client
-        .delete(app.url("/v1/drivers/%FF"))
-        .send()
-        .await
-        .expect("the request is sent");
-    assert_eq!(common::parameter_problem(delete).await, ["/id"]);
-    let fit = app
-        .client
-        .post(app.url("/v1/drivers/%FF/fits"))
-        .json(&json!({}))
-        .send()
-        .await
-        .expect("the request is sent");
-    assert_eq!(common::parameter_problem(fit).await, ["/id"]);
 }

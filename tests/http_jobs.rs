@@ -5,6 +5,7 @@ mod common;
 
 use std::time::{Duration, Instant};
 
+use common::{content_type, pointers, problem};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 use tdsteer::model::scenario::{ScenarioSpec, max_speed_scan};
@@ -118,37 +119,6 @@ impl App {
 /// A short built-in run: 2 s of the step steer.
 fn short(speed_kmh: f64) -> Value {
     json!({"builtin": "step_steer", "speed_kmh": speed_kmh, "duration": 2.0})
-}
-
-async fn problem(response: reqwest::Response, status: StatusCode) -> Value {
-    assert_eq!(response.status(), status);
-    let content_type = response
-        .headers()
-        .get("content-type")
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or_default()
-        .to_owned();
-    assert_eq!(content_type, "application/problem+json");
-    let body: Value = response.json().await.expect("a problem");
-    assert_eq!(body["status"], json!(status.as_u16()));
-    body
-}
-
-fn pointers(problem: &Value) -> Vec<String> {
-    problem["errors"]
-        .as_array()
-        .expect("errors")
-        .iter()
-        .map(|e| e["pointer"].as_str().expect("a pointer").to_owned())
-        .collect()
-}
-
-fn content_type(r: &reqwest::Response) -> String {
-    r.headers()
-        .get("content-type")
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or_default()
-        .to_owned()
 }
 
 #[tokio::test]
@@ -888,51 +858,57 @@ async fn a_job_copies_a_stored_driver_profile_and_rejects_an_unknown_one() {
 /// naming the parameter; the query is read after the path, the body after both.
 #[tokio::test]
 async fn malformed_query_strings_and_path_parameters_are_422_problems() {
+    use reqwest::Method;
     let app = spawn_idle().await;
     let job = app.submit(&json!({"scenarios": [short(30.0)]})).await;
     let id = job["id"].as_str().expect("an id");
-    for (path, pointer) in [
-        ("/v1/jobs?status=queued&status=failed".to_owned(), "/status"),
+    for (method, path, pointer) in [
         (
+            Method::GET,
+            "/v1/jobs?status=queued&status=failed".to_owned(),
+            "/status",
+        ),
+        (
+            Method::GET,
             "/v1/jobs?page_token=j&page_token=j".to_owned(),
             "/page_token",
         ),
-        ("/v1/jobs/%FF".to_owned(), "/id"),
-        ("/v1/jobs/%FF/runs?format=xml".to_owned(), "/id"),
-        ("/v1/jobs/%FF/events".to_owned(), "/id"),
         (
+            Method::POST,
+            "/v1/jobs?validate_only=true&validate_only=true".to_owned(),
+            "/validate_only",
+        ),
+        (Method::GET, "/v1/jobs/%FF".to_owned(), "/id"),
+        (Method::DELETE, "/v1/jobs/%FF".to_owned(), "/id"),
+        (Method::POST, "/v1/jobs/%FF/cancel".to_owned(), "/id"),
+        (
+            Method::GET,
+            "/v1/jobs/%FF/runs?format=xml".to_owned(),
+            "/id",
+        ),
+        (Method::GET, "/v1/jobs/%FF/events".to_owned(), "/id"),
+        (
+            Method::GET,
             format!("/v1/jobs/{id}/runs?format=csv&format=json"),
             "/format",
         ),
-        (format!("/v1/jobs/{id}/runs/%FF/trace"), "/index"),
         (
+            Method::GET,
+            format!("/v1/jobs/{id}/runs/%FF/trace"),
+            "/index",
+        ),
+        (
+            Method::GET,
             format!("/v1/jobs/{id}/runs/0/trace?format=a&format=b"),
             "/format",
         ),
-        (format!("/v1/jobs/{id}/runs/0/plots/%FF"), "/plot"),
+        (
+            Method::GET,
+            format!("/v1/jobs/{id}/runs/0/plots/%FF"),
+            "/plot",
+        ),
     ] {
-        assert_eq!(
-            common::parameter_problem(app.get(&path).await).await,
-            [pointer],
-            "{path}"
-        );
+        let found = common::parameter_problem(&app.client, method, app.url(&path)).await;
+        assert_eq!(found, [pointer], "{path}");
     }
-    let twice = app
-        .post("/v1/jobs?validate_only=true&validate_only=true", &json!({}))
-        .await;
-    assert_eq!(common::parameter_problem(twice).await, ["/validate_only"]);
-    let cancel = app
-        .client
-        .post(app.url("/v1/jobs/%FF/cancel"))
-        .send()
-        .await
-        .expect("sent");
-    assert_eq!(common::parameter_problem(cancel).await, ["/id"]);
-    let delete = app
-        .client
-        .delete(app.url("/v1/jobs/%FF"))
-        .send()
-        .await
-        .expect("sent");
-    assert_eq!(common::parameter_problem(delete).await, ["/id"]);
 }

@@ -162,30 +162,54 @@ pub fn four_obstacles_two_edges() -> Value {
     })
 }
 
-/// Assert that `response` is a 422 problem+json of the `validation` type and return the
-/// pointers it names.
-pub async fn parameter_problem(response: reqwest::Response) -> Vec<String> {
-    assert_eq!(response.status(), reqwest::StatusCode::UNPROCESSABLE_ENTITY);
-    let content_type = response
+/// The response's `Content-Type`, `""` when absent.
+pub fn content_type(response: &reqwest::Response) -> String {
+    response
         .headers()
         .get("content-type")
         .and_then(|v| v.to_str().ok())
         .unwrap_or_default()
-        .to_owned();
-    assert_eq!(content_type, "application/problem+json");
+        .to_owned()
+}
+
+/// Assert a problem+json response with `status` and return its body.
+pub async fn problem(response: reqwest::Response, status: reqwest::StatusCode) -> Value {
+    assert_eq!(response.status(), status);
+    assert_eq!(content_type(&response), "application/problem+json");
     let body: Value = response.json().await.expect("a JSON problem");
+    assert_eq!(body["status"], json!(status.as_u16()));
+    assert!(body["type"].as_str().is_some_and(|t| !t.is_empty()));
+    assert!(body["title"].as_str().is_some_and(|t| !t.is_empty()));
+    assert!(body["detail"].as_str().is_some_and(|t| !t.is_empty()));
+    assert!(body["errors"].is_array());
+    body
+}
+
+/// The pointers of a 422 problem.
+pub fn pointers(problem: &Value) -> Vec<String> {
+    problem["errors"]
+        .as_array()
+        .expect("an errors array")
+        .iter()
+        .map(|e| e["pointer"].as_str().expect("a pointer").to_owned())
+        .collect()
+}
+
+/// Send `method path` and return the pointers of the 422 `validation` problem it must get,
+/// each with a detail.
+pub async fn parameter_problem(
+    client: &reqwest::Client,
+    method: reqwest::Method,
+    url: String,
+) -> Vec<String> {
+    let response = client.request(method, url).send().await.expect("sent");
+    let body = problem(response, reqwest::StatusCode::UNPROCESSABLE_ENTITY).await;
     assert_eq!(
         body["type"],
         json!("https://tdsteer.invalid/problems/validation")
     );
-    assert_eq!(body["status"], json!(422));
-    body["errors"]
-        .as_array()
-        .expect("errors")
-        .iter()
-        .map(|e| {
-            assert!(e["detail"].as_str().is_some_and(|d| !d.is_empty()), "{e}");
-            e["pointer"].as_str().expect("a pointer").to_owned()
-        })
-        .collect()
+    for e in body["errors"].as_array().expect("errors") {
+        assert!(e["detail"].as_str().is_some_and(|d| !d.is_empty()), "{e}");
+    }
+    pointers(&body)
 }
