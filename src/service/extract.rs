@@ -348,4 +348,71 @@ mod tests {
             ("/name".to_owned(), "duplicate field `name`".to_owned())
         );
     }
+
+    /// The pointer and status of a GET of `uri` on a router whose handler extracts `T`
+    /// from the route `/{a}/{b}`.
+    async fn path_failure<T>(uri: &str) -> (u16, String)
+    where
+        T: DeserializeOwned + Send + 'static,
+    {
+        use tower::ServiceExt;
+        let app =
+            axum::Router::new().route("/{a}/{b}", axum::routing::get(|_: Path<T>| async { "ok" }));
+        let request = Request::builder()
+            .uri(uri)
+            .body(axum::body::Body::empty())
+            .expect("a valid request");
+        let response = app.oneshot(request).await.expect("infallible");
+        let status = response.status().as_u16();
+        let body = axum::body::to_bytes(response.into_body(), 1 << 16)
+            .await
+            .expect("a body");
+        let problem: serde_json::Value = serde_json::from_slice(&body).expect("problem+json");
+        let pointer = problem["errors"][0]["pointer"]
+            .as_str()
+            .unwrap_or("-")
+            .to_owned();
+        (status, pointer)
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[allow(dead_code)]
+    struct Named {
+        a: String,
+        b: u32,
+    }
+
+    #[tokio::test]
+    async fn path_failures_name_their_parameter() {
+        assert_eq!(
+            path_failure::<(String, u32)>("/x/seven").await,
+            (422, "/b".to_owned())
+        );
+        assert_eq!(
+            path_failure::<Named>("/x/seven").await,
+            (422, "/b".to_owned())
+        );
+        assert_eq!(
+            path_failure::<(String, String)>("/%FF/y").await,
+            (422, "/a".to_owned())
+        );
+        // A type that does not fit the route is the service's bug, not the client's.
+        assert_eq!(path_failure::<String>("/x/y").await.0, 500);
+        let app = axum::Router::new().route(
+            "/{a}/{b}",
+            axum::routing::get(
+                |Path((a, b)): Path<(String, u32)>| async move { format!("{a}{b}") },
+            ),
+        );
+        let ok = tower::ServiceExt::oneshot(
+            app,
+            Request::builder()
+                .uri("/x/7")
+                .body(axum::body::Body::empty())
+                .expect("a valid request"),
+        )
+        .await
+        .expect("infallible");
+        assert_eq!(ok.status(), StatusCode::OK);
+    }
 }
