@@ -284,9 +284,10 @@ impl Checker {
         true
     }
 
-    fn point(&mut self, pointer: &str, p: &Point) {
-        self.number(|| format!("{pointer}/x"), p.x);
-        self.number(|| format!("{pointer}/y"), p.y);
+    /// Both components of `p`; the pointer is built only for an error.
+    fn point(&mut self, pointer: impl Fn() -> String, p: &Point) {
+        self.number(|| format!("{}/x", pointer()), p.x);
+        self.number(|| format!("{}/y", pointer()), p.y);
     }
 
     fn positive(&mut self, pointer: impl Fn() -> String, v: f64) {
@@ -327,11 +328,11 @@ impl Checker {
         acceleration: Option<&Point>,
         rates: &[(&str, Option<f64>)],
     ) {
-        self.point(&format!("{base}/position"), position);
+        self.point(|| format!("{base}/position"), position);
         self.number(|| format!("{base}/yaw"), yaw);
-        self.point(&format!("{base}/velocity"), velocity);
+        self.point(|| format!("{base}/velocity"), velocity);
         if let Some(a) = acceleration {
-            self.point(&format!("{base}/acceleration"), a);
+            self.point(|| format!("{base}/acceleration"), a);
         }
         self.optional_numbers(base, rates);
     }
@@ -508,7 +509,7 @@ impl EvaluateRequest {
                     );
                 } else if c.at_most(&points, "points", n, MAX_ROAD_EDGE_POINTS) {
                     for (j, p) in e.points.iter().enumerate() {
-                        c.point(&format!("{points}/{j}"), p);
+                        c.point(|| format!("{points}/{j}"), p);
                     }
                 }
             }
