@@ -14,7 +14,7 @@ use std::io::Read;
 
 use anyhow::Context;
 use axum::body::Bytes;
-use axum::extract::{FromRequest, Multipart, Path, Query, Request, State};
+use axum::extract::{FromRequest, Multipart, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
@@ -29,7 +29,8 @@ use crate::model::scenario::ScenarioSpec;
 use crate::model::scenario::replay::{ScenarioEnvironment, SteeringSeries, fit_scenario_logs};
 use crate::model::types::DriverParameters;
 use crate::service::error::{ApiError, FieldError, Problem};
-use crate::service::extract::{JsonBody, parse};
+use crate::service::extract::{JsonBody, Path, Query, parse};
+use crate::service::paging::{DriverToken, Paging};
 use crate::service::state::AppState;
 use crate::service::store::StoreError;
 use crate::service::store::drivers::{self as store, DriverRow, NewFit, NewLog};
@@ -45,9 +46,6 @@ pub const MAX_LOGS: usize = 64;
 const MAX_NAME_BYTES: usize = 200;
 /// Longest notes, bytes.
 const MAX_NOTES_BYTES: usize = 10_000;
-/// Default and largest page size of the listing.
-const DEFAULT_PAGE_SIZE: u32 = 50;
-const MAX_PAGE_SIZE: u32 = 500;
 
 /// Body of `POST /v1/drivers`.
 #[derive(Debug, Clone, Deserialize, ToSchema)]
@@ -338,50 +336,21 @@ pub async fn list_drivers(
     Query(query): Query<ListQuery>,
 ) -> Result<Response, ApiError> {
     let mut errors = Vec::new();
-    let page_size = match query.page_size.as_deref() {
-        None => DEFAULT_PAGE_SIZE,
-        Some(s) => match s.parse::<u32>() {
-            Ok(n) if (1..=MAX_PAGE_SIZE).contains(&n) => n,
-            _ => {
-                errors.push(FieldError::new(
-                    "/page_size",
-                    format!("must be an integer from 1 to {MAX_PAGE_SIZE}"),
-                ));
-                DEFAULT_PAGE_SIZE
-            }
-        },
-    };
-    let after = match query.page_token.as_deref() {
-        None => 0,
-        Some(t) => match t.parse::<i64>() {
-            Ok(n) if n >= 0 => n,
-            _ => {
-                errors.push(FieldError::new(
-                    "/page_token",
-                    "not a token of this listing",
-                ));
-                0
-            }
-        },
-    };
-    if !errors.is_empty() {
-        return Err(ApiError::Validation(errors));
-    }
+    let paging = Paging::<DriverToken>::parse(
+        query.page_size.as_deref(),
+        query.page_token.as_deref(),
+        &mut errors,
+    );
+    ApiError::check(errors)?;
     let mut rows = store::list_drivers(
         state.store.pool(),
         query.name.as_deref(),
-        after,
-        page_size + 1,
+        paging.after.map_or(0, |t| t.0),
+        paging.fetch(),
     )
     .await
     .map_err(store_error)?;
-    let more = rows.len() > page_size as usize;
-    rows.truncate(page_size as usize);
-    let next_page_token = if more {
-        rows.last().map(|r| r.seq.to_string())
-    } else {
-        None
-    };
+    let next_page_token = paging.finish(&mut rows, |r| DriverToken(r.seq));
     let page = DriverPage {
         drivers: rows.into_iter().map(|r| driver_response(r, None)).collect(),
         next_page_token,
@@ -420,6 +389,8 @@ fn summaries(rows: Vec<store::FitRow>) -> Result<Vec<FitSummary>, ApiError> {
         (status = 200, description = "The profile", body = DriverResponse),
         (status = 404, description = "No such profile", body = Problem,
             content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
+            content_type = "application/problem+json"),
     ))]
 pub async fn get_driver(
     State(state): State<AppState>,
@@ -441,6 +412,8 @@ pub async fn get_driver(
     responses(
         (status = 204, description = "Deleted"),
         (status = 404, description = "No such profile", body = Problem,
+            content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
             content_type = "application/problem+json"),
     ))]
 pub async fn delete_driver(
@@ -862,7 +835,8 @@ async fn parse_multipart(mut multipart: Multipart) -> Result<Vec<ParsedLog>, Api
         (status = 415, description = "Neither JSON nor multipart", body = Problem,
             content_type = "application/problem+json"),
         (status = 422, description = "A bad log: the row and column, or the environment's \
-            fields", body = Problem, content_type = "application/problem+json"),
+            fields; or an invalid path parameter", body = Problem,
+            content_type = "application/problem+json"),
     ))]
 pub async fn create_fit(
     State(state): State<AppState>,
@@ -952,6 +926,8 @@ pub async fn create_fit(
         (status = 200, description = "The fits", body = FitList),
         (status = 404, description = "No such profile", body = Problem,
             content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
+            content_type = "application/problem+json"),
     ))]
 pub async fn list_fits(
     State(state): State<AppState>,
@@ -980,6 +956,8 @@ pub async fn list_fits(
         (status = 200, description = "The fit", body = FitReport),
         (status = 404, description = "No such fit", body = Problem,
             content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
+            content_type = "application/problem+json"),
     ))]
 pub async fn get_fit(
     State(state): State<AppState>,
@@ -999,6 +977,8 @@ pub async fn get_fit(
     responses(
         (status = 200, description = "SVG", body = String, content_type = "image/svg+xml"),
         (status = 404, description = "No such fit", body = Problem,
+            content_type = "application/problem+json"),
+        (status = 422, description = "Invalid path parameter", body = Problem,
             content_type = "application/problem+json"),
     ))]
 pub async fn steering_plot(
