@@ -336,36 +336,237 @@ pub struct PolylineFoot {
 }
 
 /// The nearest point of the polyline `points` to `p`; `None` for fewer than two distinct
-/// points. Degenerate (zero-length) segments are skipped.
+/// points. Degenerate (zero-length) segments are skipped. Linear in the points: a brute-force
+/// scan, the reference for [`IndexedPolyline::nearest`].
 pub fn nearest_on_polyline(points: &[Vec2], p: Vec2) -> Option<PolylineFoot> {
-    let n = points.len();
     let mut best: Option<(f64, PolylineFoot)> = None;
-    for i in 0..n.saturating_sub(1) {
-        let (a, b) = (points[i], points[i + 1]);
-        let e = b - a;
-        let len2 = e.norm_squared();
-        if len2.partial_cmp(&1e-18) != Some(Ordering::Greater) {
-            continue;
-        }
-        let raw = (p - a).dot(&e) / len2;
-        let s = raw.clamp(0.0, 1.0);
-        let q = a + e * s;
-        let d2 = (p - q).norm_squared();
-        let beyond_end = (i == 0 && raw < 0.0) || (i + 2 == n && raw > 1.0);
-        if best.is_none_or(|(bd, _)| d2 < bd) {
-            best = Some((
-                d2,
-                PolylineFoot {
-                    point: q,
-                    segment: i,
-                    param: s,
-                    tangent: e / len2.sqrt(),
-                    beyond_end,
-                },
-            ));
+    for i in 0..points.len().saturating_sub(1) {
+        if let Some((d2, foot)) = segment_foot(points, i, p)
+            && best.is_none_or(|(bd, _)| d2 < bd)
+        {
+            best = Some((d2, foot));
         }
     }
     best.map(|(_, f)| f)
+}
+
+/// The nearest point to `p` of segment `i` of `points` with its squared distance; `None` for
+/// a degenerate (zero-length) segment.
+#[inline]
+fn segment_foot(points: &[Vec2], i: usize, p: Vec2) -> Option<(f64, PolylineFoot)> {
+    let n = points.len();
+    let (a, b) = (points[i], points[i + 1]);
+    let e = b - a;
+    let len2 = e.norm_squared();
+    if len2.partial_cmp(&1e-18) != Some(Ordering::Greater) {
+        return None;
+    }
+    let raw = (p - a).dot(&e) / len2;
+    let s = raw.clamp(0.0, 1.0);
+    let q = a + e * s;
+    let d2 = (p - q).norm_squared();
+    let beyond_end = (i == 0 && raw < 0.0) || (i + 2 == n && raw > 1.0);
+    Some((
+        d2,
+        PolylineFoot {
+            point: q,
+            segment: i,
+            param: s,
+            tangent: e / len2.sqrt(),
+            beyond_end,
+        },
+    ))
+}
+
+/// An axis-aligned box around a run of consecutive segments of a polyline.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Chunk {
+    min: Vec2,
+    max: Vec2,
+    /// The segments `first..end` (segment i joins points i and i + 1).
+    first: usize,
+    end: usize,
+}
+
+impl Chunk {
+    /// Squared distance from `p` to the box (0 inside).
+    #[inline]
+    fn distance2(&self, p: Vec2) -> f64 {
+        let dx = (self.min.x - p.x).max(p.x - self.max.x).max(0.0);
+        let dy = (self.min.y - p.y).max(p.y - self.max.y).max(0.0);
+        dx * dx + dy * dy
+    }
+
+    /// Distance from the box `[lo, hi]` to this one (0 when they overlap).
+    #[inline]
+    fn box_distance(&self, lo: Vec2, hi: Vec2) -> f64 {
+        let dx = (self.min.x - hi.x).max(lo.x - self.max.x).max(0.0);
+        let dy = (self.min.y - hi.y).max(lo.y - self.max.y).max(0.0);
+        dx.hypot(dy)
+    }
+}
+
+/// A polyline with bounding boxes over runs of about √n consecutive segments, for nearest-point
+/// and distance queries that give exactly the brute-force results ([`nearest_on_polyline`],
+/// [`Rectangle::distance_to_polyline`]) in O(√n) instead of O(n) for a query near the
+/// polyline. Build it once per polyline and query it many times.
+///
+/// // Why the pruning is exact. The brute-force nearest point is the first segment (lowest
+/// // index) with the least computed squared distance d²: the argmin of (d², index) in
+/// // lexicographic order, which does not depend on the order of the scan. A run of segments
+/// // may be skipped when every one of them has d² > the best d² found so far; the box's
+/// // distance is a lower bound of the distance to any point of its segments. The computed
+/// // foot q = a + e·s can lie outside the exact segment by rounding (about 1e-16 of the
+/// // coordinates), so each box is padded by 1e-9·(1 + the largest |coordinate|), far above
+/// // that rounding: a point of a segment is then at least the pad inside its box on the side
+/// // facing p, and the computed d² strictly exceeds the computed box distance² whenever it
+/// // is skipped.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IndexedPolyline<'a> {
+    points: &'a [Vec2],
+    chunks: Vec<Chunk>,
+    /// Every coordinate finite and moderate: otherwise the queries fall back to the scans
+    /// (NaN makes the bounds meaningless, and huge values overflow the squares).
+    prunable: bool,
+}
+
+/// A point whose squared distances cannot overflow and whose bounds are meaningful.
+#[inline]
+fn prunable(p: Vec2) -> bool {
+    p.x.abs() < 1e100 && p.y.abs() < 1e100
+}
+
+impl<'a> IndexedPolyline<'a> {
+    /// Index `points` (any number; fewer than two gives an empty index whose queries find
+    /// nothing, like the brute-force ones).
+    pub fn new(points: &'a [Vec2]) -> Self {
+        let segments = points.len().saturating_sub(1);
+        // √n segments a run balances the boxes scanned against the segments scanned.
+        let run = ((segments as f64).sqrt().ceil() as usize).max(4);
+        let mut chunks = Vec::with_capacity(segments.div_ceil(run));
+        let mut first = 0;
+        while first < segments {
+            let end = (first + run).min(segments);
+            let (mut min, mut max) = (points[first], points[first]);
+            let mut scale = 0.0f64;
+            for q in &points[first..=end] {
+                min = Vec2::new(min.x.min(q.x), min.y.min(q.y));
+                max = Vec2::new(max.x.max(q.x), max.y.max(q.y));
+                scale = scale.max(q.x.abs()).max(q.y.abs());
+            }
+            let pad = 1e-9 * (1.0 + scale);
+            chunks.push(Chunk {
+                min: min - Vec2::new(pad, pad),
+                max: max + Vec2::new(pad, pad),
+                first,
+                end,
+            });
+            first = end;
+        }
+        let prunable = points.iter().all(|q| prunable(*q));
+        Self {
+            points,
+            chunks,
+            prunable,
+        }
+    }
+
+    /// The polyline's points.
+    pub fn points(&self) -> &'a [Vec2] {
+        self.points
+    }
+
+    /// The nearest point of the polyline to `p`: the same foot as [`nearest_on_polyline`]
+    /// (bit for bit), found by scanning first the run whose box is nearest and then only the
+    /// runs whose box could hold a nearer point.
+    pub fn nearest(&self, p: Vec2) -> Option<PolylineFoot> {
+        if !(self.prunable && prunable(p)) {
+            return nearest_on_polyline(self.points, p);
+        }
+        let start = self
+            .chunks
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.distance2(p).total_cmp(&b.1.distance2(p)))
+            .map(|(i, _)| i)?;
+        let mut best: Option<(f64, PolylineFoot)> = None;
+        self.scan(start, p, &mut best);
+        for (k, c) in self.chunks.iter().enumerate() {
+            let skip = k == start || best.is_some_and(|(bd, _)| c.distance2(p) > bd);
+            if !skip {
+                self.scan(k, p, &mut best);
+            }
+        }
+        best.map(|(_, f)| f)
+    }
+
+    /// Fold the segments of run `k` into `best`, the least (d², segment index).
+    fn scan(&self, k: usize, p: Vec2, best: &mut Option<(f64, PolylineFoot)>) {
+        let c = &self.chunks[k];
+        for i in c.first..c.end {
+            if let Some((d2, foot)) = segment_foot(self.points, i, p)
+                && best.is_none_or(|(bd, bf)| d2 < bd || (d2 == bd && i < bf.segment))
+            {
+                *best = Some((d2, foot));
+            }
+        }
+    }
+
+    /// Euclidean distance from `rect` to the polyline (infinity for fewer than two points): the
+    /// same value as [`Rectangle::distance_to_polyline`], with the runs whose box lies
+    /// farther from the rectangle's bounding box than the best distance so far skipped.
+    ///
+    /// // The minimum of the per-segment distances does not depend on the order; a run (or a
+    /// // single segment) is skipped only when its box lies more than 1e-6·(1 + best) m beyond
+    /// // the best distance from the rectangle's bounding box, far more than parry's error on
+    /// // a cuboid–segment distance, so no skipped segment could have lowered the minimum.
+    pub fn distance_to_rectangle(&self, rect: &Rectangle) -> f64 {
+        let v = rect.vertices();
+        let lo = Vec2::new(
+            v.iter().map(|q| q.x).fold(f64::INFINITY, f64::min),
+            v.iter().map(|q| q.y).fold(f64::INFINITY, f64::min),
+        );
+        let hi = Vec2::new(
+            v.iter().map(|q| q.x).fold(f64::NEG_INFINITY, f64::max),
+            v.iter().map(|q| q.y).fold(f64::NEG_INFINITY, f64::max),
+        );
+        if !(self.prunable && prunable(lo) && prunable(hi)) {
+            return rect.distance_to_polyline(self.points);
+        }
+        let Some(start) = self
+            .chunks
+            .iter()
+            .enumerate()
+            .min_by(|a, b| {
+                a.1.box_distance(lo, hi)
+                    .total_cmp(&b.1.box_distance(lo, hi))
+            })
+            .map(|(i, _)| i)
+        else {
+            return f64::INFINITY;
+        };
+        let margin = |best: f64| best + 1e-6 * (1.0 + best);
+        // One segment folded into `best`, skipped when its own box is beyond the margin.
+        let fold = |best: f64, i: usize| {
+            let (a, b) = (self.points[i], self.points[i + 1]);
+            let dx = (a.x.min(b.x) - hi.x).max(lo.x - a.x.max(b.x)).max(0.0);
+            let dy = (a.y.min(b.y) - hi.y).max(lo.y - a.y.max(b.y)).max(0.0);
+            if dx.hypot(dy) > margin(best) {
+                best
+            } else {
+                best.min(rect.distance_to_segment(a, b))
+            }
+        };
+        let c = self.chunks[start];
+        let mut best = (c.first..c.end).fold(f64::INFINITY, fold);
+        for (k, c) in self.chunks.iter().enumerate() {
+            if k == start || c.box_distance(lo, hi) > margin(best) {
+                continue;
+            }
+            best = (c.first..c.end).fold(best, fold);
+        }
+        best
+    }
 }
 
 /// Signed curvature of the circle through three points, 1/m: positive when `a → b → c`
@@ -422,6 +623,7 @@ pub fn ray_polyline_hit(points: &[Vec2], origin: Vec2, dir: Vec2) -> Option<(Vec
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+    use proptest::prelude::Strategy;
 
     #[test]
     fn vertices_are_counter_clockwise_and_rotate_with_yaw() {
@@ -488,5 +690,141 @@ mod tests {
         let (q, t) = ray_polyline_hit(&pts, Vec2::zeros(), Vec2::new(1.0, 0.5)).expect("hit");
         assert_relative_eq!(t, 6.0, epsilon = 1e-12);
         assert_relative_eq!(q.x, 6.0, epsilon = 1e-12);
+    }
+
+    /// A random polyline: a walk of `n` points with steps of random length and heading,
+    /// sometimes repeating a point (a degenerate segment).
+    fn polyline_strategy() -> impl Strategy<Value = Vec<Vec2>> {
+        (
+            2usize..300,
+            -500.0f64..500.0,
+            -500.0f64..500.0,
+            proptest::collection::vec((0.0f64..20.0, -3.2f64..3.2, 0u8..20), 300),
+        )
+            .prop_map(|(n, x0, y0, steps)| {
+                let mut p = Vec2::new(x0, y0);
+                let mut out = vec![p];
+                for &(len, heading, repeat) in steps.iter().take(n - 1) {
+                    if repeat != 0 {
+                        p += Vec2::new(heading.cos(), heading.sin()) * len;
+                    }
+                    out.push(p);
+                }
+                out
+            })
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn indexed_nearest_point_is_the_brute_force_foot(
+            points in polyline_strategy(),
+            queries in proptest::collection::vec((-700.0f64..700.0, -700.0f64..700.0), 40),
+        ) {
+            let index = IndexedPolyline::new(&points);
+            for (x, y) in queries {
+                let p = Vec2::new(x, y);
+                proptest::prop_assert_eq!(index.nearest(p), nearest_on_polyline(&points, p));
+            }
+            // Points on the polyline's own vertices and segment midpoints: exact ties.
+            for w in points.windows(2) {
+                for p in [w[0], (w[0] + w[1]) * 0.5] {
+                    proptest::prop_assert_eq!(index.nearest(p), nearest_on_polyline(&points, p));
+                }
+            }
+        }
+
+        #[test]
+        fn indexed_rectangle_distance_is_the_brute_force_distance(
+            points in polyline_strategy(),
+            rects in proptest::collection::vec(
+                (-700.0f64..700.0, -700.0f64..700.0, -3.2f64..3.2, 0.5f64..6.0, 0.5f64..3.0),
+                10,
+            ),
+        ) {
+            let index = IndexedPolyline::new(&points);
+            for (x, y, yaw, l, w) in rects {
+                let r = Rectangle::new(Vec2::new(x, y), yaw, l, w);
+                proptest::prop_assert_eq!(
+                    index.distance_to_rectangle(&r),
+                    r.distance_to_polyline(&points)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn indexed_queries_match_the_brute_force_on_the_turns_edges() {
+        use crate::model::scenario::ScenarioSpec;
+        let scenario = ScenarioSpec::from_value(serde_json::json!({
+            "builtin": "ninety_degree_turn", "speed_kmh": 30.0, "exit_length": 300.0
+        }))
+        .and_then(|s| s.resolve())
+        .expect("the built-in turn resolves");
+        assert!(!scenario.road_edges.is_empty());
+        for edge in &scenario.road_edges {
+            let points = edge.points.as_slice();
+            assert!(points.len() > 50, "a long polyline: {}", points.len());
+            let index = IndexedPolyline::new(points);
+            let (lo, hi) = points.iter().fold(
+                (Vec2::repeat(f64::INFINITY), Vec2::repeat(f64::NEG_INFINITY)),
+                |(lo, hi), q| (lo.inf(q), hi.sup(q)),
+            );
+            // A 60 × 60 grid over the edge's box widened by 20 m, and a car on each point.
+            let mut checked = 0;
+            for i in 0..60 {
+                for j in 0..60 {
+                    let p = Vec2::new(
+                        lo.x - 20.0 + (hi.x - lo.x + 40.0) * i as f64 / 59.0,
+                        lo.y - 20.0 + (hi.y - lo.y + 40.0) * j as f64 / 59.0,
+                    );
+                    assert_eq!(index.nearest(p), nearest_on_polyline(points, p), "at {p:?}");
+                    if (i + j) % 7 == 0 {
+                        let r = Rectangle::new(p, 0.1 * i as f64, 4.4, 1.7);
+                        assert_eq!(
+                            index.distance_to_rectangle(&r),
+                            r.distance_to_polyline(points)
+                        );
+                    }
+                    checked += 1;
+                }
+            }
+            assert_eq!(checked, 3600);
+        }
+    }
+
+    #[test]
+    fn indexed_queries_fall_back_on_non_finite_input() {
+        let pts = [
+            Vec2::new(0.0, 0.0),
+            Vec2::new(f64::NAN, 1.0),
+            Vec2::new(2.0, 0.0),
+        ];
+        let index = IndexedPolyline::new(&pts);
+        let p = Vec2::new(1.0, -1.0);
+        assert_eq!(
+            format!("{:?}", index.nearest(p)),
+            format!("{:?}", nearest_on_polyline(&pts, p))
+        );
+        let good = [Vec2::new(0.0, 0.0), Vec2::new(10.0, 0.0)];
+        let index = IndexedPolyline::new(&good);
+        let nan = Vec2::new(f64::NAN, 0.0);
+        assert_eq!(
+            format!("{:?}", index.nearest(nan)),
+            format!("{:?}", nearest_on_polyline(&good, nan))
+        );
+        assert!(
+            IndexedPolyline::new(&good[..1])
+                .nearest(Vec2::zeros())
+                .is_none()
+        );
+        assert_eq!(
+            IndexedPolyline::new(&good[..1]).distance_to_rectangle(&Rectangle::new(
+                Vec2::zeros(),
+                0.0,
+                1.0,
+                1.0
+            )),
+            f64::INFINITY
+        );
     }
 }

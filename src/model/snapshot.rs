@@ -9,7 +9,8 @@ use serde::{Deserialize, Serialize};
 
 use super::bicycle::{self, BodyState};
 use super::geometry::{
-    self, Rectangle, RigidMotion, TIE_TOLERANCE, body_from_world, is_finite, perp, world_from_body,
+    self, IndexedPolyline, Rectangle, RigidMotion, TIE_TOLERANCE, body_from_world, is_finite, perp,
+    world_from_body,
 };
 use super::steering::{self, SideContribution};
 use super::task_difficulty::{self as td, RelativeKinematics};
@@ -359,8 +360,13 @@ pub fn evaluate_obstacle(
 /// R̈ = (a_P·t̂)t̂ + v_t²·κ·perp(t̂) − a_P. `None` when P lies beyond the edge's ends.
 /// R is unsigned: a vertex already across the edge sees the edge behind it, moving away
 /// (D = 0); the crossing itself is the closed loop's collision check, not the model's.
-fn perpendicular_candidate(points: &[Vec2], ego: &EgoKinematics, p: Vec2) -> Option<Candidate> {
-    let foot = geometry::nearest_on_polyline(points, p)?;
+fn perpendicular_candidate(
+    edge: &IndexedPolyline<'_>,
+    ego: &EgoKinematics,
+    p: Vec2,
+) -> Option<Candidate> {
+    let points = edge.points();
+    let foot = edge.nearest(p)?;
     if foot.beyond_end {
         return None;
     }
@@ -408,8 +414,11 @@ pub fn evaluate_road_edge(
 ) -> ObjectEvaluation {
     let points = edge.points.as_slice();
     let finite = ego.is_finite() && points.iter().all(|p| is_finite(*p));
+    // Five to seven nearest-point queries on one polyline: index it once.
+    let indexed = IndexedPolyline::new(points);
     let nearest_side = || {
-        geometry::nearest_on_polyline(points, ego.rectangle.centre)
+        indexed
+            .nearest(ego.rectangle.centre)
             .map_or(Side::Left, |f| side_of(&ego.rectangle, f.point))
     };
     let side = edge
@@ -419,7 +428,7 @@ pub fn evaluate_road_edge(
         return empty_evaluation(&edge.id, ObjectKind::RoadEdge, side, 0.0);
     }
     let candidate = |p: Vec2| match method {
-        RoadEdgeMethod::Perpendicular => perpendicular_candidate(points, ego, p),
+        RoadEdgeMethod::Perpendicular => perpendicular_candidate(&indexed, ego, p),
         RoadEdgeMethod::Rays => ray_candidate(points, ego, p),
     };
     let vertices = ego.rectangle.vertices();
@@ -434,7 +443,7 @@ pub fn evaluate_road_edge(
         .fold(0.0_f64, f64::max);
     // `best` folds from 0 with f64::max, which skips NaN.
     if best <= 0.0 {
-        let distance = ego.rectangle.distance_to_polyline(points);
+        let distance = indexed.distance_to_rectangle(&ego.rectangle);
         return empty_evaluation(&edge.id, ObjectKind::RoadEdge, side, distance);
     }
     let tol = TIE_TOLERANCE * best;
@@ -449,7 +458,7 @@ pub fn evaluate_road_edge(
         (RoadEdgeMethod::Perpendicular, Some(second)) => {
             // Only a true contact segment: the midpoint must tie too (on a curved edge two
             // corners may tie while the middle of the side is farther away).
-            perpendicular_candidate(points, ego, (first.ego_point + second.ego_point) * 0.5)
+            perpendicular_candidate(&indexed, ego, (first.ego_point + second.ego_point) * 0.5)
                 .filter(|c| (c.demand - best).abs() <= tol)
                 .unwrap_or(first)
         }
