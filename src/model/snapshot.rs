@@ -412,10 +412,22 @@ pub fn evaluate_road_edge(
     method: RoadEdgeMethod,
     driver: &DriverParameters,
 ) -> ObjectEvaluation {
+    let indexed = IndexedPolyline::new(&edge.points);
+    evaluate_indexed_road_edge(ego, ego_state, edge, &indexed, method, driver)
+}
+
+/// [`evaluate_road_edge`] with the edge's polyline already indexed (`indexed` must index
+/// `edge.points`).
+fn evaluate_indexed_road_edge(
+    ego: &EgoKinematics,
+    ego_state: &EgoState,
+    edge: &RoadEdge,
+    indexed: &IndexedPolyline<'_>,
+    method: RoadEdgeMethod,
+    driver: &DriverParameters,
+) -> ObjectEvaluation {
     let points = edge.points.as_slice();
     let finite = ego.is_finite() && points.iter().all(|p| is_finite(*p));
-    // Five to seven nearest-point queries on one polyline: index it once.
-    let indexed = IndexedPolyline::new(points);
     let nearest_side = || {
         indexed
             .nearest(ego.rectangle.centre)
@@ -428,7 +440,7 @@ pub fn evaluate_road_edge(
         return empty_evaluation(&edge.id, ObjectKind::RoadEdge, side, 0.0);
     }
     let candidate = |p: Vec2| match method {
-        RoadEdgeMethod::Perpendicular => perpendicular_candidate(&indexed, ego, p),
+        RoadEdgeMethod::Perpendicular => perpendicular_candidate(indexed, ego, p),
         RoadEdgeMethod::Rays => ray_candidate(points, ego, p),
     };
     let vertices = ego.rectangle.vertices();
@@ -458,7 +470,7 @@ pub fn evaluate_road_edge(
         (RoadEdgeMethod::Perpendicular, Some(second)) => {
             // Only a true contact segment: the midpoint must tie too (on a curved edge two
             // corners may tie while the middle of the side is farther away).
-            perpendicular_candidate(&indexed, ego, (first.ego_point + second.ego_point) * 0.5)
+            perpendicular_candidate(indexed, ego, (first.ego_point + second.ego_point) * 0.5)
                 .filter(|c| (c.demand - best).abs() <= tol)
                 .unwrap_or(first)
         }
@@ -489,18 +501,53 @@ fn finite_or_zero(x: f64) -> f64 {
 /// road-wheel limit. Objects with non-finite inputs (or all of them, when the ego's are not
 /// finite) are reported with no demand and no steering.
 pub fn evaluate(snapshot: &Snapshot) -> Evaluation {
+    evaluate_with_edges(snapshot, &PreparedEdges::new(&snapshot.road_edges))
+}
+
+/// Road edges with their polylines indexed ([`IndexedPolyline`]) once, for many evaluations
+/// against the same edges (a replay, a fit): building the index is linear in the points,
+/// each query then about √n.
+#[derive(Debug, Clone)]
+pub struct PreparedEdges<'a> {
+    edges: &'a [RoadEdge],
+    indexes: Vec<IndexedPolyline<'a>>,
+}
+
+impl<'a> PreparedEdges<'a> {
+    /// Index `edges`.
+    pub fn new(edges: &'a [RoadEdge]) -> Self {
+        Self {
+            edges,
+            indexes: edges
+                .iter()
+                .map(|e| IndexedPolyline::new(&e.points))
+                .collect(),
+        }
+    }
+
+    /// The edges.
+    pub fn edges(&self) -> &'a [RoadEdge] {
+        self.edges
+    }
+}
+
+/// [`evaluate`] against prepared road edges: the snapshot's own `road_edges` are ignored and
+/// `edges` stand in for them (same result as [`evaluate`] on the snapshot with
+/// `road_edges` = `edges.edges()`).
+pub fn evaluate_with_edges(snapshot: &Snapshot, edges: &PreparedEdges<'_>) -> Evaluation {
     let ego_state = &snapshot.ego;
     let ego = EgoKinematics::new(ego_state);
     let driver = &snapshot.driver;
-    let mut objects = Vec::with_capacity(snapshot.obstacles.len() + snapshot.road_edges.len());
+    let mut objects = Vec::with_capacity(snapshot.obstacles.len() + edges.edges.len());
     for o in &snapshot.obstacles {
         objects.push(evaluate_obstacle(&ego, ego_state, o, driver));
     }
-    for e in &snapshot.road_edges {
-        objects.push(evaluate_road_edge(
+    for (e, indexed) in edges.edges.iter().zip(&edges.indexes) {
+        objects.push(evaluate_indexed_road_edge(
             &ego,
             ego_state,
             e,
+            indexed,
             snapshot.road_edge_method,
             driver,
         ));

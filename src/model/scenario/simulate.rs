@@ -499,6 +499,8 @@ pub fn run(
         road_edge_method: spec.road_edge_method,
     };
 
+    // The road edges never change during a run: index them once for every evaluation.
+    let edges = snapshot::PreparedEdges::new(&snap.road_edges);
     let mut hold = SpeedHold {
         target: spec.speed(),
         integral: 0.0,
@@ -519,7 +521,7 @@ pub fn run(
         match &spec.open_loop_steering {
             None => {
                 snap.ego = ego_state(&kin, delta, footprint, bicycle);
-                let e = snapshot::evaluate(&snap);
+                let e = snapshot::evaluate_with_edges(&snap, &edges);
                 delta = e
                     .steering_angle
                     .clamp(-bicycle.max_road_wheel_angle, bicycle.max_road_wheel_angle);
