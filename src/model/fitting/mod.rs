@@ -35,7 +35,9 @@ pub mod synthetic;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::snapshot::{EgoState, Evaluation, ObjectEvaluation, ObstacleState, RoadEdge, Snapshot};
+use super::snapshot::{
+    EgoState, Evaluation, ObjectEvaluation, ObstacleState, PreparedEdges, RoadEdge, Snapshot,
+};
 use super::types::{BicycleParameters, DriverParameters, RoadEdgeMethod, Side, Vec2};
 
 pub use estimator::{
@@ -80,6 +82,13 @@ pub trait ClosedLoopReplay {
 pub trait SnapshotModel: Sync {
     /// Evaluate one snapshot (paper §2.4).
     fn evaluate(&self, snapshot: &Snapshot) -> Evaluation;
+
+    /// Evaluate one snapshot whose road edges `edges` were prepared once for many snapshots
+    /// (`edges` index the snapshot's own `road_edges`). The default ignores the preparation.
+    fn evaluate_prepared(&self, snapshot: &Snapshot, edges: &PreparedEdges<'_>) -> Evaluation {
+        let _ = edges;
+        self.evaluate(snapshot)
+    }
 }
 
 /// The paper's model, [`crate::model::snapshot::evaluate`].
@@ -89,6 +98,10 @@ pub struct PaperModel;
 impl SnapshotModel for PaperModel {
     fn evaluate(&self, snapshot: &Snapshot) -> Evaluation {
         super::snapshot::evaluate(snapshot)
+    }
+
+    fn evaluate_prepared(&self, snapshot: &Snapshot, edges: &PreparedEdges<'_>) -> Evaluation {
+        super::snapshot::evaluate_with_edges(snapshot, edges)
     }
 }
 
@@ -258,6 +271,81 @@ pub fn fit_with(
             logs.len()
         )));
     }
+    let estimated = estimate_parameters(logs, options, model)?;
+    let driver = estimated.parameters;
+    let open_loop: Vec<Vec<f64>> = estimated
+        .resampled
+        .iter()
+        .zip(logs)
+        .map(|(r, (_, env))| open_loop_replay(r, *env, model, &driver))
+        .collect();
+    let mut result = estimated.finish(&open_loop)?;
+    if let Some(replays) = replays {
+        let closed_loop = estimated
+            .resampled
+            .iter()
+            .zip(replays)
+            .map(|(r, replay)| replay_resampled(r, *replay, &driver))
+            .collect::<Result<Vec<_>, FitError>>()?;
+        result.closed_loop = Some(estimated.pooled_statistics(&closed_loop)?);
+    }
+    Ok(result)
+}
+
+/// A fit up to the fitted driver, before any replay: what [`fit_with`] and the scenario
+/// fit share (the latter runs its replays in parallel).
+#[derive(Debug, Clone)]
+pub(crate) struct Estimated {
+    /// The logs resampled to their environments' T_s, in order.
+    pub(crate) resampled: Vec<Log>,
+    /// The fitted driver (see [`FitResult::parameters`]).
+    pub(crate) parameters: DriverParameters,
+    status: FitStatus,
+    selected: EstimatorKind,
+    samples: SampleCounts,
+    estimators: Estimators,
+    max_steering_wheel_rate: RateEstimates,
+}
+
+impl Estimated {
+    /// Table 3 for replays of the resampled logs (steering-wheel angles, one series per log
+    /// and one angle per row) against the logged angles, all logs pooled.
+    pub(crate) fn pooled_statistics(&self, series: &[Vec<f64>]) -> Result<FitStatistics, FitError> {
+        let model: Vec<f64> = series.iter().flatten().copied().collect();
+        let logged: Vec<f64> = self
+            .resampled
+            .iter()
+            .flat_map(|r| r.steering_wheel_angles().iter().copied())
+            .collect();
+        Ok(statistics(&model, &logged)?)
+    }
+
+    /// The [`FitResult`] from the open-loop replay of each resampled log; `closed_loop` is
+    /// left empty.
+    pub(crate) fn finish(&self, open_loop: &[Vec<f64>]) -> Result<FitResult, FitError> {
+        Ok(FitResult {
+            parameters: self.parameters,
+            status: self.status.clone(),
+            selected: self.selected,
+            estimators: self.estimators.clone(),
+            max_steering_wheel_rate: self.max_steering_wheel_rate,
+            samples: self.samples,
+            open_loop: self.pooled_statistics(open_loop)?,
+            closed_loop: None,
+        })
+    }
+}
+
+/// Resample the logs, pool their regression samples and run both estimators (the steps of
+/// [`fit_with`] before the replays).
+pub(crate) fn estimate_parameters(
+    logs: &[(Log, &dyn Environment)],
+    options: &FitOptions,
+    model: &dyn SnapshotModel,
+) -> Result<Estimated, FitError> {
+    if logs.is_empty() {
+        return Err(FitError::NoLogs);
+    }
     let mut resampled = Vec::with_capacity(logs.len());
     for (index, (log, env)) in logs.iter().enumerate() {
         let ts = env.sample_time();
@@ -339,35 +427,13 @@ pub fn fit_with(
             reason: e.to_string(),
         },
     };
-    let parameters = DriverParameters {
-        sensitivity_gain: chosen.sensitivity_gain.value,
-        min_difficulty: chosen.min_difficulty.value,
-        max_steering_wheel_rate: Some(selected_rate),
-    };
-
-    let mut model_swa = Vec::new();
-    let mut log_swa = Vec::new();
-    for (r, (_, env)) in resampled.iter().zip(logs) {
-        model_swa.extend(open_loop_replay(r, *env, model, &parameters));
-        log_swa.extend_from_slice(r.steering_wheel_angles());
-    }
-    let open_loop = statistics(&model_swa, &log_swa)?;
-
-    let closed_loop = match replays {
-        None => None,
-        Some(replays) => {
-            let mut model_swa = Vec::new();
-            let mut log_swa = Vec::new();
-            for (r, replay) in resampled.iter().zip(replays) {
-                model_swa.extend(replay_resampled(r, *replay, &parameters)?);
-                log_swa.extend_from_slice(r.steering_wheel_angles());
-            }
-            Some(statistics(&model_swa, &log_swa)?)
-        }
-    };
-
-    Ok(FitResult {
-        parameters,
+    Ok(Estimated {
+        resampled,
+        parameters: DriverParameters {
+            sensitivity_gain: chosen.sensitivity_gain.value,
+            min_difficulty: chosen.min_difficulty.value,
+            max_steering_wheel_rate: Some(selected_rate),
+        },
         status: chosen.status.clone(),
         selected: options.estimator,
         samples: SampleCounts {
@@ -385,8 +451,6 @@ pub fn fit_with(
             selected: selected_rate,
             method: options.rate_method,
         },
-        open_loop,
-        closed_loop,
     })
 }
 
@@ -431,28 +495,47 @@ pub fn snapshot_at(
     driver: DriverParameters,
     obstacles: Vec<ObstacleState>,
 ) -> Snapshot {
-    let s = log.sample(k);
-    let (length, width) = env.ego_footprint();
     Snapshot {
-        ego: EgoState {
-            position: Vec2::new(s.x, s.y),
-            yaw: s.yaw,
-            velocity: Vec2::new(s.vx, s.vy),
-            // The log has no accelerations: the bicycle model supplies them (eqs. 20–21).
-            acceleration: None,
-            yaw_rate: s.yaw_rate,
-            yaw_acceleration: None,
-            steering_angle,
-            length,
-            width,
-            vehicle: env.bicycle_parameters(),
-        },
+        ego: ego_at(log, k, env, steering_angle),
         obstacles,
         road_edges: env.road_edges().to_vec(),
         driver,
         sample_time: env.sample_time(),
         road_edge_method: env.road_edge_method(),
     }
+}
+
+/// The ego of [`snapshot_at`].
+fn ego_at(log: &Log, k: usize, env: &dyn Environment, steering_angle: f64) -> EgoState {
+    let s = log.sample(k);
+    let (length, width) = env.ego_footprint();
+    EgoState {
+        position: Vec2::new(s.x, s.y),
+        yaw: s.yaw,
+        velocity: Vec2::new(s.vx, s.vy),
+        // The log has no accelerations: the bicycle model supplies them (eqs. 20–21).
+        acceleration: None,
+        yaw_rate: s.yaw_rate,
+        yaw_acceleration: None,
+        steering_angle,
+        length,
+        width,
+        vehicle: env.bicycle_parameters(),
+    }
+}
+
+/// Make `snap`, built by [`snapshot_at`] for the same log and environment, the snapshot at
+/// row `k` with `steering_angle`: the ego and the obstacles are replaced, the road edges
+/// (the bulk of a snapshot) are kept rather than copied again.
+fn move_snapshot_to(
+    snap: &mut Snapshot,
+    log: &Log,
+    k: usize,
+    env: &dyn Environment,
+    steering_angle: f64,
+) {
+    snap.ego = ego_at(log, k, env, steering_angle);
+    env.obstacles_at(log.times()[k], &mut snap.obstacles);
 }
 
 /// Per side, the object that drives the steering (see the module documentation):
@@ -503,31 +586,27 @@ pub fn regression_samples(
     let ratio = p.steering_ratio;
     let ts = env.sample_time();
     let swa = r.steering_wheel_angles();
-    let t = r.times();
+    let edges = PreparedEdges::new(env.road_edges());
     (0..n - 1)
         .into_par_iter()
-        .map_init(Vec::new, |obstacles, k| {
-            env.obstacles_at(t[k], obstacles);
-            let snap = snapshot_at(
-                r,
-                k,
-                env,
-                swa[k] / ratio,
-                DriverParameters::ideal(),
-                obstacles.clone(),
-            );
-            let eval = model.evaluate(&snap);
-            let (right, left) = driving_objects(&eval.objects);
-            let next = swa[k + 1] / ratio;
-            RegressionSample {
-                change: next - swa[k] / ratio,
-                right,
-                left,
-                sample_time: ts,
-                steering_ratio: ratio,
-                at_wheel_limit: next.abs() >= p.max_road_wheel_angle * (1.0 - 1e-9),
-            }
-        })
+        .map_init(
+            // One snapshot per rayon job, moved along its steps (the edges copied once a job).
+            || snapshot_at(r, 0, env, 0.0, DriverParameters::ideal(), Vec::new()),
+            |snap, k| {
+                move_snapshot_to(snap, r, k, env, swa[k] / ratio);
+                let eval = model.evaluate_prepared(snap, &edges);
+                let (right, left) = driving_objects(&eval.objects);
+                let next = swa[k + 1] / ratio;
+                RegressionSample {
+                    change: next - swa[k] / ratio,
+                    right,
+                    left,
+                    sample_time: ts,
+                    steering_ratio: ratio,
+                    at_wheel_limit: next.abs() >= p.max_road_wheel_angle * (1.0 - 1e-9),
+                }
+            },
+        )
         .collect()
 }
 
@@ -548,11 +627,11 @@ pub fn open_loop_replay(
     }
     let mut delta = r.steering_wheel_angles()[0] / ratio;
     out.push(delta * ratio);
-    let mut obstacles = Vec::new();
+    let mut snap = snapshot_at(r, 0, env, delta, *driver, Vec::new());
+    let edges = PreparedEdges::new(env.road_edges());
     for k in 0..n - 1 {
-        env.obstacles_at(r.times()[k], &mut obstacles);
-        let snap = snapshot_at(r, k, env, delta, *driver, obstacles.clone());
-        delta = model.evaluate(&snap).steering_angle;
+        move_snapshot_to(&mut snap, r, k, env, delta);
+        delta = model.evaluate_prepared(&snap, &edges).steering_angle;
         out.push(delta * ratio);
     }
     out

@@ -215,37 +215,52 @@ pub struct ScenarioFit {
     pub logs: Vec<Log>,
 }
 
+/// One closed-loop replay's steering-wheel angles, or why it failed.
+type Replayed = Result<Vec<f64>, FitError>;
+
 /// Fit the human parameters (§4.2) to logs of one driver in their scenarios, then replay the
 /// fitted driver open loop along each log and closed loop on each scenario's plant from the
-/// log's initial state (Table 3 for both). The closed-loop replays run in parallel.
+/// log's initial state (Table 3 for both). Each log's open-loop and closed-loop replays run
+/// in parallel with each other and with the other logs'.
 pub fn fit_scenario_logs(
     logs: Vec<(Log, &ScenarioEnvironment)>,
     options: &FitOptions,
 ) -> Result<ScenarioFit, FitError> {
-    let envs: Vec<&ScenarioEnvironment> = logs.iter().map(|(_, e)| *e).collect();
     let aligned: Vec<(Log, &dyn Environment)> = logs
         .iter()
         .map(|(l, e)| (command_aligned(l), *e as &dyn Environment))
         .collect();
-    let mut result = fitting::fit(&aligned, options)?;
-    drop(aligned);
-    let pairs: Vec<(Log, &dyn Environment)> = logs
-        .into_iter()
-        .map(|(l, e)| (l, e as &dyn Environment))
-        .collect();
-    let driver = result.parameters;
-    let series = pairs
+    let estimated = fitting::estimate_parameters(&aligned, options, &PaperModel)?;
+    let driver = estimated.parameters;
+    // // Why one open-loop replay serves both the fit's statistics and the series: the
+    // // replay reads the logged states and only the first row's steering angle, and the
+    // // command-aligned log has the original's states and first row (it moves the angles
+    // // of rows 1.. only), so both logs, resampled alike, replay to the same angles.
+    let (open_loop, closed_loop): (Vec<Vec<f64>>, Vec<Replayed>) = estimated
+        .resampled
         .par_iter()
-        .zip(envs.par_iter())
-        .map(|((log, _), env)| {
+        .zip(logs.par_iter())
+        .map(|(r, (_, env))| {
+            rayon::join(
+                || fitting::open_loop_replay(r, *env, &PaperModel, &driver),
+                || env.replay(&driver, &r.sample(0), r.times()),
+            )
+        })
+        .unzip();
+    drop(aligned);
+    // The open-loop statistics come first, as in `fit`; then the closed-loop replays' errors.
+    let mut result = estimated.finish(&open_loop)?;
+    let series = open_loop
+        .into_iter()
+        .zip(closed_loop)
+        .zip(&logs)
+        .map(|((open_loop, closed_loop), (log, env))| {
             let r = log.resample(env.sample_time());
-            let open_loop = fitting::open_loop_replay(&r, *env, &PaperModel, &driver);
-            let closed_loop = env.replay(&driver, &r.sample(0), r.times())?;
             Ok(SteeringSeries {
                 times: r.times().to_vec(),
                 driver: r.steering_wheel_angles().to_vec(),
                 open_loop,
-                closed_loop,
+                closed_loop: closed_loop?,
             })
         })
         .collect::<Result<Vec<_>, FitError>>()?;
@@ -261,7 +276,7 @@ pub fn fit_scenario_logs(
     Ok(ScenarioFit {
         result,
         series,
-        logs: pairs.into_iter().map(|(l, _)| l).collect(),
+        logs: logs.into_iter().map(|(l, _)| l).collect(),
     })
 }
 
@@ -370,5 +385,58 @@ mod tests {
         assert!((interpolate(&t, &v, 2.0) - 0.0).abs() < 1e-12);
         assert_eq!(interpolate(&t, &v, 1.0), 2.0);
         assert_eq!(interpolate(&t, &v, 5.0), -2.0);
+    }
+
+    #[test]
+    fn one_open_loop_replay_serves_the_fit_and_the_series() {
+        use crate::model::scenario::ScenarioSpec;
+        let env_spec = serde_json::json!({"builtin": "ninety_degree_turn", "speed_kmh": 30.0,
+                                          "exit_length": 60.0, "duration": 25.0});
+        let mut run_spec = env_spec.clone();
+        run_spec["trace_step"] = serde_json::json!(0.01);
+        run_spec["driver"] = serde_json::json!({"sensitivity_gain": 0.92,
+            "min_difficulty": 0.05, "max_steering_wheel_rate": 2.46});
+        let resolve = |v| {
+            ScenarioSpec::from_value(v)
+                .and_then(|s| s.resolve())
+                .expect("a valid spec")
+        };
+        let trace = super::super::simulate::simulate(&resolve(run_spec))
+            .expect("runs")
+            .trace;
+        let log = Log::from_csv(trace.to_csv().as_bytes(), 100_000).expect("a valid log");
+        let env = ScenarioEnvironment::new(resolve(env_spec)).expect("the plant builds");
+        let options = FitOptions::default();
+        let fit = fit_scenario_logs(vec![(log.clone(), &env)], &options).expect("fits");
+
+        // The plain fit of the command-aligned log, which replays open loop on its own.
+        let aligned: Vec<(Log, &dyn Environment)> = vec![(command_aligned(&log), &env)];
+        let reference = fitting::fit(&aligned, &options).expect("fits");
+        assert!(reference.samples.informative > 0);
+        assert_eq!(fit.result.parameters, reference.parameters);
+        assert_eq!(fit.result.estimators, reference.estimators);
+        assert_eq!(fit.result.samples, reference.samples);
+        assert_eq!(fit.result.open_loop, reference.open_loop);
+
+        // The series: the original log resampled, replayed open loop and closed loop.
+        let driver = fit.result.parameters;
+        let r = log.resample(env.sample_time());
+        let series = &fit.series[0];
+        assert_eq!(series.times, r.times());
+        assert_eq!(series.driver, r.steering_wheel_angles());
+        assert_eq!(
+            series.open_loop,
+            fitting::open_loop_replay(&r, &env, &PaperModel, &driver)
+        );
+        assert_eq!(
+            series.closed_loop,
+            env.replay(&driver, &r.sample(0), r.times())
+                .expect("replays")
+        );
+        assert_eq!(
+            fit.result.closed_loop,
+            Some(fitting::closed_loop_statistics(&log, &env, &env, &driver).expect("statistics"))
+        );
+        assert_eq!(fit.logs, vec![log]);
     }
 }
