@@ -33,7 +33,7 @@ cat >"$dir/run.json" <<'JSON'
  "trace_step": 0.01,
  "driver": {"sensitivity_gain": 0.92, "min_difficulty": 0.05, "max_steering_wheel_rate": 2.4609}}
 JSON
-"$bin" scenario run "$dir/run.json" "$dir/run" >/dev/null
+"$bin" scenario run --out "$dir/run" "$dir/run.json" >/dev/null
 awk -F, -v rows="$rows" '
   NR == 1 {
     for (i = 1; i <= NF; i++) col[$i] = i

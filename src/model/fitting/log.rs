@@ -230,6 +230,35 @@ impl Log {
         LogSample::from_values(v)
     }
 
+    /// The log with its steering-wheel angles replaced by `angles` (one per row), the other
+    /// columns copied at their exact size; an error when the length differs or a value is not
+    /// finite.
+    pub fn with_steering_wheel_angles(&self, angles: Vec<f64>) -> Result<Log, LogError> {
+        if angles.len() != self.len() {
+            return Err(LogError::whole(format!(
+                "{} steering-wheel angles for {} rows",
+                angles.len(),
+                self.len()
+            )));
+        }
+        if let Some(i) = angles.iter().position(|a| !a.is_finite()) {
+            return Err(cell_error(
+                Origin::Csv,
+                i + 1,
+                Column::SteeringWheelAngle,
+                format!("value {} is not finite", angles[i]),
+            ));
+        }
+        let mut columns: [Vec<f64>; 8] = Default::default();
+        for (i, (out, col)) in columns.iter_mut().zip(&self.columns).enumerate() {
+            if i != Column::SteeringWheelAngle.index() {
+                *out = col.clone();
+            }
+        }
+        columns[Column::SteeringWheelAngle.index()] = angles;
+        Ok(Log { columns })
+    }
+
     /// Time span t_last − t_first, s.
     pub fn duration(&self) -> f64 {
         match (self.times().first(), self.times().last()) {
@@ -681,6 +710,27 @@ mod tests {
     use super::*;
 
     const HEADER: &str = "t,x,y,yaw,vx,vy,yaw_rate,steering_wheel_angle\n";
+
+    #[test]
+    fn replacing_the_angles_keeps_the_other_columns_and_checks_the_new_ones() {
+        let csv = format!("{HEADER}0,1,2,0.1,5,0,0.01,0.2\n0.5,3,2,0.1,5,0,0.01,-0.4\n");
+        let log = Log::from_csv(csv.as_bytes(), 10).expect("valid");
+        let moved = log
+            .with_steering_wheel_angles(vec![0.7, 0.8])
+            .expect("valid angles");
+        let expected = Log::from_samples((0..2).map(|i| LogSample {
+            steering_wheel_angle: [0.7, 0.8][i],
+            ..log.sample(i)
+        }))
+        .expect("valid");
+        assert_eq!(moved, expected);
+        assert!(log.with_steering_wheel_angles(vec![0.1]).is_err());
+        let e = log
+            .with_steering_wheel_angles(vec![0.1, f64::NAN])
+            .expect_err("NaN");
+        assert_eq!(e.row, Some(2));
+        assert_eq!(e.column.as_deref(), Some("steering_wheel_angle"));
+    }
 
     #[test]
     fn unwrap_crosses_pi() {

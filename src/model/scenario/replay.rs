@@ -14,7 +14,7 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::simulate::{build_plant, run};
+use super::simulate::{build_plant, run_keeping};
 use super::spec::{ResolvedScenario, ScenarioError};
 use super::trajectory::Trajectory;
 use crate::model::fitting::{
@@ -176,7 +176,13 @@ impl ClosedLoopReplay for ScenarioEnvironment {
         let duration = (last - initial.t).max(self.scenario.sample_time);
         let scenario = self.replay_scenario(driver, initial, duration);
         let mut plant = build_plant(&scenario).map_err(|e| FitError::Replay(e.to_string()))?;
-        let result = run(&scenario, plant.as_mut(), None);
+        // Only the two columns read below: a long replay's full trace is ~40 columns.
+        let result = run_keeping(
+            &scenario,
+            plant.as_mut(),
+            None,
+            Some(&["t", "steering_wheel_angle"]),
+        );
         let (Some(t), Some(swa)) = (
             result.trace.column("t"),
             result.trace.column("steering_wheel_angle"),
@@ -231,6 +237,8 @@ pub fn fit_scenario_logs(
         .map(|(l, e)| (command_aligned(l), *e as &dyn Environment))
         .collect();
     let estimated = fitting::estimate_parameters(&aligned, options, &PaperModel)?;
+    // Only the resampled logs are needed from here on (a full-rate copy is 64 bytes a row).
+    drop(aligned);
     let driver = estimated.parameters;
     // // Why one open-loop replay serves both the fit's statistics and the series: the
     // // replay reads the logged states and only the first row's steering angle, and the
@@ -247,7 +255,6 @@ pub fn fit_scenario_logs(
             )
         })
         .unzip();
-    drop(aligned);
     // The open-loop statistics come first, as in `fit`; then the closed-loop replays' errors.
     let mut result = estimated.finish(&open_loop)?;
     let series = open_loop
@@ -293,13 +300,10 @@ pub fn fit_scenario_logs(
 /// // exactly the fitting's form, so a trace fits back to its driver.
 pub fn command_aligned(log: &Log) -> Log {
     let swa = log.steering_wheel_angles();
-    let rows = (0..log.len()).map(|i| {
-        let mut s = log.sample(i);
-        s.steering_wheel_angle = swa[i.saturating_sub(1)];
-        s
-    });
-    // The times and values are the validated log's: still valid.
-    Log::from_samples(rows).expect("a validated log with its own values moved stays valid")
+    let shifted = (0..log.len()).map(|i| swa[i.saturating_sub(1)]).collect();
+    // The values are the validated log's own, one per row: still valid.
+    log.with_steering_wheel_angles(shifted)
+        .expect("a validated log with its own angles moved stays valid")
 }
 
 /// Linear interpolation of (`t`, `v`) at `x`, held constant outside (a run stopped by a

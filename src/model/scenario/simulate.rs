@@ -450,6 +450,18 @@ pub fn run(
     plant: &mut dyn Plant,
     progress: Option<&dyn Fn(f64)>,
 ) -> RunResult {
+    run_keeping(spec, plant, progress, None)
+}
+
+/// [`run`] with a trace of only the columns named in `keep` (in the run's column order;
+/// unknown names are ignored), or every column for `None`. Everything else (the summary, the
+/// run itself) is [`run`]'s. A replay that reads two columns of a long run keeps only those.
+pub fn run_keeping(
+    spec: &ResolvedScenario,
+    plant: &mut dyn Plant,
+    progress: Option<&dyn Fn(f64)>,
+    keep: Option<&[&str]>,
+) -> RunResult {
     let ts = spec.sample_time;
     let n_driver = ((spec.duration / ts) - 1e-9).ceil().max(1.0) as usize;
     let rows_per_step = spec
@@ -465,7 +477,17 @@ pub fn run(
     let ratio = bicycle.steering_ratio;
     let world = CollisionWorld::new(spec, footprint);
     let columns = Columns::new(spec);
-    let mut trace = Trace::new(columns.names.clone());
+    // The indices of the trace's columns in a full row.
+    let kept: Vec<usize> = (0..columns.names.len())
+        .filter(|&i| keep.is_none_or(|k| k.contains(&columns.names[i].as_str())))
+        .collect();
+    let mut trace = Trace::new(kept.iter().map(|&i| columns.names[i].clone()).collect());
+    let mut kept_row = Vec::with_capacity(kept.len());
+    let mut record = |trace: &mut Trace, row: &[f64]| {
+        kept_row.clear();
+        kept_row.extend(kept.iter().map(|&i| row[i]));
+        trace.push_row(&kept_row);
+    };
     let mut row = Vec::with_capacity(columns.names.len());
 
     let ids: Vec<String> = spec
@@ -554,7 +576,7 @@ pub fn run(
                 obstacles: &snap.obstacles,
             },
         );
-        trace.push_row(&row);
+        record(&mut trace, &row);
         if k == n_driver {
             break;
         }
@@ -612,7 +634,7 @@ pub fn run(
                         obstacles: &snap.obstacles,
                     },
                 );
-                trace.push_row(&row);
+                record(&mut trace, &row);
             }
             if let Some(i) = hit {
                 t = t_after;
