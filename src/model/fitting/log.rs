@@ -420,6 +420,20 @@ impl Log {
     /// differences at the driver's own step). Yaw is unwrapped first, so the result's yaw is
     /// continuous. A log shorter than T_s comes back with its first row only.
     pub fn resample(&self, sample_time: f64) -> Log {
+        self.resample_shifted(sample_time, false)
+    }
+
+    /// [`Log::resample`] of this log with each row's steering-wheel angle replaced by the
+    /// previous row's (the first row keeps its own), without building that log: the same
+    /// values bit for bit (the same times, hence the same interpolation weights, applied to
+    /// the same angles), for logs whose rows hold the command made from the angle before.
+    pub fn resample_command_aligned(&self, sample_time: f64) -> Log {
+        self.resample_shifted(sample_time, true)
+    }
+
+    /// [`Log::resample`], reading the steering-wheel angle of row i at row i − 1 when
+    /// `shift_angles`.
+    fn resample_shifted(&self, sample_time: f64, shift_angles: bool) -> Log {
         let n = self.len();
         let mut out = Log::default();
         if n == 0 || sample_time.is_nan() || sample_time <= 0.0 {
@@ -453,11 +467,12 @@ impl Log {
                 } else {
                     &self.columns[ci]
                 };
-                let value = if ci == 0 {
-                    tk
+                let (va, vb) = if shift_angles && ci == Column::SteeringWheelAngle.index() {
+                    (src[a.saturating_sub(1)], src[b.saturating_sub(1)])
                 } else {
-                    src[a] + w * (src[b] - src[a])
+                    (src[a], src[b])
                 };
+                let value = if ci == 0 { tk } else { va + w * (vb - va) };
                 col.push(value);
             }
         }
@@ -730,6 +745,36 @@ mod tests {
             .expect_err("NaN");
         assert_eq!(e.row, Some(2));
         assert_eq!(e.column.as_deref(), Some("steering_wheel_angle"));
+    }
+
+    #[test]
+    fn command_aligned_resampling_is_the_resampling_of_the_shifted_log() {
+        // Irregular times, angles that wrap in yaw, a grid that does not divide the span.
+        let rows: Vec<LogSample> = (0..200)
+            .map(|i| {
+                let f = i as f64;
+                LogSample {
+                    t: 0.013 * f + 0.002 * (f * 0.7).sin(),
+                    x: 2.0 * f,
+                    y: 0.3 * (f * 0.05).sin(),
+                    yaw: (3.0 + 0.01 * f).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI,
+                    vx: 10.0 + 0.01 * f,
+                    vy: 0.1 * (f * 0.2).cos(),
+                    yaw_rate: 0.01 * (f * 0.3).sin(),
+                    steering_wheel_angle: 0.5 * (f * 0.11).sin() + 0.01 * f,
+                }
+            })
+            .collect();
+        let log = Log::from_samples(rows).expect("valid");
+        let swa = log.steering_wheel_angles();
+        let shifted = log
+            .with_steering_wheel_angles((0..log.len()).map(|i| swa[i.saturating_sub(1)]).collect())
+            .expect("valid");
+        for ts in [1.0 / 24.0, 0.01, 0.013, 0.5, 1.0] {
+            let direct = log.resample_command_aligned(ts);
+            assert_eq!(direct, shifted.resample(ts), "T_s = {ts}");
+            assert_ne!(direct, log.resample(ts), "T_s = {ts}: the angles moved");
+        }
     }
 
     #[test]

@@ -343,6 +343,17 @@ pub(crate) fn estimate_parameters(
     options: &FitOptions,
     model: &dyn SnapshotModel,
 ) -> Result<Estimated, FitError> {
+    estimate_parameters_with(logs, options, model, Log::resample)
+}
+
+/// [`estimate_parameters`] with each log resampled to T_s by `resample` (the scenario fit
+/// resamples its logs command-aligned without copying them first).
+pub(crate) fn estimate_parameters_with(
+    logs: &[(Log, &dyn Environment)],
+    options: &FitOptions,
+    model: &dyn SnapshotModel,
+    resample: impl Fn(&Log, f64) -> Log,
+) -> Result<Estimated, FitError> {
     if logs.is_empty() {
         return Err(FitError::NoLogs);
     }
@@ -362,7 +373,7 @@ pub(crate) fn estimate_parameters(
                 message: format!("steering ratio {} is not positive", p.steering_ratio),
             });
         }
-        let r = log.resample(ts);
+        let r = resample(log, ts);
         if r.len() < options.min_samples.max(3) {
             return Err(FitError::Log {
                 index,

@@ -232,13 +232,19 @@ pub fn fit_scenario_logs(
     logs: Vec<(Log, &ScenarioEnvironment)>,
     options: &FitOptions,
 ) -> Result<ScenarioFit, FitError> {
-    let aligned: Vec<(Log, &dyn Environment)> = logs
-        .iter()
-        .map(|(l, e)| (command_aligned(l), *e as &dyn Environment))
+    let envs: Vec<&ScenarioEnvironment> = logs.iter().map(|(_, e)| *e).collect();
+    let pairs: Vec<(Log, &dyn Environment)> = logs
+        .into_iter()
+        .map(|(l, e)| (l, e as &dyn Environment))
         .collect();
-    let estimated = fitting::estimate_parameters(&aligned, options, &PaperModel)?;
-    // Only the resampled logs are needed from here on (a full-rate copy is 64 bytes a row).
-    drop(aligned);
+    // The fit reads the logs command-aligned (see `command_aligned`), resampled to T_s
+    // straight from the originals: no full-rate copy (64 bytes a row) is made.
+    let estimated = fitting::estimate_parameters_with(
+        &pairs,
+        options,
+        &PaperModel,
+        Log::resample_command_aligned,
+    )?;
     let driver = estimated.parameters;
     // // Why one open-loop replay serves both the fit's statistics and the series: the
     // // replay reads the logged states and only the first row's steering angle, and the
@@ -247,8 +253,8 @@ pub fn fit_scenario_logs(
     let (open_loop, closed_loop): (Vec<Vec<f64>>, Vec<Replayed>) = estimated
         .resampled
         .par_iter()
-        .zip(logs.par_iter())
-        .map(|(r, (_, env))| {
+        .zip(envs.par_iter())
+        .map(|(r, env)| {
             rayon::join(
                 || fitting::open_loop_replay(r, *env, &PaperModel, &driver),
                 || env.replay(&driver, &r.sample(0), r.times()),
@@ -260,7 +266,7 @@ pub fn fit_scenario_logs(
     let series = open_loop
         .into_iter()
         .zip(closed_loop)
-        .zip(&logs)
+        .zip(&pairs)
         .map(|((open_loop, closed_loop), (log, env))| {
             let r = log.resample(env.sample_time());
             Ok(SteeringSeries {
@@ -283,7 +289,7 @@ pub fn fit_scenario_logs(
     Ok(ScenarioFit {
         result,
         series,
-        logs: logs.into_iter().map(|(l, _)| l).collect(),
+        logs: pairs.into_iter().map(|(l, _)| l).collect(),
     })
 }
 
