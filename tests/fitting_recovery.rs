@@ -69,6 +69,7 @@ fn log_of(result: &RunResult, noise_deg: f64, seed: u64) -> Log {
         .map(|a| a + noise_deg.to_radians() * g.sample())
         .collect();
     log.with_steering_wheel_angles(noisy)
+        .expect("one finite angle per row")
 }
 
 fn fit(env: &ScenarioEnvironment, log: Log, replay: bool) -> FitResult {

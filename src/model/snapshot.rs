@@ -9,7 +9,8 @@ use serde::{Deserialize, Serialize};
 
 use super::bicycle::{self, BodyState};
 use super::geometry::{
-    self, Rectangle, RigidMotion, TIE_TOLERANCE, body_from_world, is_finite, perp, world_from_body,
+    self, IndexedPolyline, Rectangle, RigidMotion, TIE_TOLERANCE, body_from_world, is_finite, perp,
+    world_from_body,
 };
 use super::steering::{self, SideContribution};
 use super::task_difficulty::{self as td, RelativeKinematics};
@@ -359,8 +360,13 @@ pub fn evaluate_obstacle(
 /// R̈ = (a_P·t̂)t̂ + v_t²·κ·perp(t̂) − a_P. `None` when P lies beyond the edge's ends.
 /// R is unsigned: a vertex already across the edge sees the edge behind it, moving away
 /// (D = 0); the crossing itself is the closed loop's collision check, not the model's.
-fn perpendicular_candidate(points: &[Vec2], ego: &EgoKinematics, p: Vec2) -> Option<Candidate> {
-    let foot = geometry::nearest_on_polyline(points, p)?;
+fn perpendicular_candidate(
+    edge: &IndexedPolyline<'_>,
+    ego: &EgoKinematics,
+    p: Vec2,
+) -> Option<Candidate> {
+    let points = edge.points();
+    let foot = edge.nearest(p)?;
     if foot.beyond_end {
         return None;
     }
@@ -406,10 +412,25 @@ pub fn evaluate_road_edge(
     method: RoadEdgeMethod,
     driver: &DriverParameters,
 ) -> ObjectEvaluation {
+    let indexed = IndexedPolyline::new(&edge.points);
+    evaluate_indexed_road_edge(ego, ego_state, edge, &indexed, method, driver)
+}
+
+/// [`evaluate_road_edge`] with the edge's polyline already indexed (`indexed` must index
+/// `edge.points`).
+fn evaluate_indexed_road_edge(
+    ego: &EgoKinematics,
+    ego_state: &EgoState,
+    edge: &RoadEdge,
+    indexed: &IndexedPolyline<'_>,
+    method: RoadEdgeMethod,
+    driver: &DriverParameters,
+) -> ObjectEvaluation {
     let points = edge.points.as_slice();
     let finite = ego.is_finite() && points.iter().all(|p| is_finite(*p));
     let nearest_side = || {
-        geometry::nearest_on_polyline(points, ego.rectangle.centre)
+        indexed
+            .nearest(ego.rectangle.centre)
             .map_or(Side::Left, |f| side_of(&ego.rectangle, f.point))
     };
     let side = edge
@@ -419,7 +440,7 @@ pub fn evaluate_road_edge(
         return empty_evaluation(&edge.id, ObjectKind::RoadEdge, side, 0.0);
     }
     let candidate = |p: Vec2| match method {
-        RoadEdgeMethod::Perpendicular => perpendicular_candidate(points, ego, p),
+        RoadEdgeMethod::Perpendicular => perpendicular_candidate(indexed, ego, p),
         RoadEdgeMethod::Rays => ray_candidate(points, ego, p),
     };
     let vertices = ego.rectangle.vertices();
@@ -434,7 +455,7 @@ pub fn evaluate_road_edge(
         .fold(0.0_f64, f64::max);
     // `best` folds from 0 with f64::max, which skips NaN.
     if best <= 0.0 {
-        let distance = ego.rectangle.distance_to_polyline(points);
+        let distance = indexed.distance_to_rectangle(&ego.rectangle);
         return empty_evaluation(&edge.id, ObjectKind::RoadEdge, side, distance);
     }
     let tol = TIE_TOLERANCE * best;
@@ -449,7 +470,7 @@ pub fn evaluate_road_edge(
         (RoadEdgeMethod::Perpendicular, Some(second)) => {
             // Only a true contact segment: the midpoint must tie too (on a curved edge two
             // corners may tie while the middle of the side is farther away).
-            perpendicular_candidate(points, ego, (first.ego_point + second.ego_point) * 0.5)
+            perpendicular_candidate(indexed, ego, (first.ego_point + second.ego_point) * 0.5)
                 .filter(|c| (c.demand - best).abs() <= tol)
                 .unwrap_or(first)
         }
@@ -480,18 +501,53 @@ fn finite_or_zero(x: f64) -> f64 {
 /// road-wheel limit. Objects with non-finite inputs (or all of them, when the ego's are not
 /// finite) are reported with no demand and no steering.
 pub fn evaluate(snapshot: &Snapshot) -> Evaluation {
+    evaluate_with_edges(snapshot, &PreparedEdges::new(&snapshot.road_edges))
+}
+
+/// Road edges with their polylines indexed ([`IndexedPolyline`]) once, for many evaluations
+/// against the same edges (a replay, a fit): building the index is linear in the points,
+/// each query then about √n.
+#[derive(Debug, Clone)]
+pub struct PreparedEdges<'a> {
+    edges: &'a [RoadEdge],
+    indexes: Vec<IndexedPolyline<'a>>,
+}
+
+impl<'a> PreparedEdges<'a> {
+    /// Index `edges`.
+    pub fn new(edges: &'a [RoadEdge]) -> Self {
+        Self {
+            edges,
+            indexes: edges
+                .iter()
+                .map(|e| IndexedPolyline::new(&e.points))
+                .collect(),
+        }
+    }
+
+    /// The edges.
+    pub fn edges(&self) -> &'a [RoadEdge] {
+        self.edges
+    }
+}
+
+/// [`evaluate`] against prepared road edges: the snapshot's own `road_edges` are ignored and
+/// `edges` stand in for them (same result as [`evaluate`] on the snapshot with
+/// `road_edges` = `edges.edges()`).
+pub fn evaluate_with_edges(snapshot: &Snapshot, edges: &PreparedEdges<'_>) -> Evaluation {
     let ego_state = &snapshot.ego;
     let ego = EgoKinematics::new(ego_state);
     let driver = &snapshot.driver;
-    let mut objects = Vec::with_capacity(snapshot.obstacles.len() + snapshot.road_edges.len());
+    let mut objects = Vec::with_capacity(snapshot.obstacles.len() + edges.edges.len());
     for o in &snapshot.obstacles {
         objects.push(evaluate_obstacle(&ego, ego_state, o, driver));
     }
-    for e in &snapshot.road_edges {
-        objects.push(evaluate_road_edge(
+    for (e, indexed) in edges.edges.iter().zip(&edges.indexes) {
+        objects.push(evaluate_indexed_road_edge(
             &ego,
             ego_state,
             e,
+            indexed,
             snapshot.road_edge_method,
             driver,
         ));

@@ -266,20 +266,36 @@ impl Log {
             .map(|a| [a[0][i], a[1][i], a[2][i]])
     }
 
-    /// The same log with other steering-wheel angles (one per row), every other column kept,
-    /// the accelerations included.
-    ///
-    /// # Panics
-    /// If `angles` has not one value per row or holds a non-finite value.
-    pub fn with_steering_wheel_angles(&self, angles: Vec<f64>) -> Log {
-        assert_eq!(angles.len(), self.len(), "one steering-wheel angle per row");
-        assert!(
-            angles.iter().all(|a| a.is_finite()),
-            "finite steering-wheel angles"
-        );
-        let mut out = self.clone();
-        out.columns[Column::SteeringWheelAngle.index()] = angles;
-        out
+    /// The log with its steering-wheel angles replaced by `angles` (one per row), the other
+    /// columns (the accelerations included) copied at their exact size; an error when the
+    /// length differs or a value is not finite.
+    pub fn with_steering_wheel_angles(&self, angles: Vec<f64>) -> Result<Log, LogError> {
+        if angles.len() != self.len() {
+            return Err(LogError::whole(format!(
+                "{} steering-wheel angles for {} rows",
+                angles.len(),
+                self.len()
+            )));
+        }
+        if let Some(i) = angles.iter().position(|a| !a.is_finite()) {
+            return Err(cell_error(
+                Origin::Csv,
+                i + 1,
+                Column::SteeringWheelAngle,
+                format!("value {} is not finite", angles[i]),
+            ));
+        }
+        let mut columns: [Vec<f64>; 8] = Default::default();
+        for (i, (out, col)) in columns.iter_mut().zip(&self.columns).enumerate() {
+            if i != Column::SteeringWheelAngle.index() {
+                *out = col.clone();
+            }
+        }
+        columns[Column::SteeringWheelAngle.index()] = angles;
+        Ok(Log {
+            columns,
+            accelerations: self.accelerations.clone(),
+        })
     }
 
     /// Time span t_last − t_first, s.
@@ -535,6 +551,20 @@ impl Log {
     /// differences at the driver's own step). Yaw is unwrapped first, so the result's yaw is
     /// continuous. A log shorter than T_s comes back with its first row only.
     pub fn resample(&self, sample_time: f64) -> Log {
+        self.resample_shifted(sample_time, false)
+    }
+
+    /// [`Log::resample`] of this log with each row's steering-wheel angle replaced by the
+    /// previous row's (the first row keeps its own), without building that log: the same
+    /// values bit for bit (the same times, hence the same interpolation weights, applied to
+    /// the same angles), for logs whose rows hold the command made from the angle before.
+    pub fn resample_command_aligned(&self, sample_time: f64) -> Log {
+        self.resample_shifted(sample_time, true)
+    }
+
+    /// [`Log::resample`], reading the steering-wheel angle of row i at row i − 1 when
+    /// `shift_angles`.
+    fn resample_shifted(&self, sample_time: f64, shift_angles: bool) -> Log {
         let n = self.len();
         let mut out = Log::default();
         if n == 0 || sample_time.is_nan() || sample_time <= 0.0 {
@@ -575,11 +605,12 @@ impl Log {
                 } else {
                     &self.columns[ci]
                 };
-                let value = if ci == 0 {
-                    tk
+                let (va, vb) = if shift_angles && ci == Column::SteeringWheelAngle.index() {
+                    (src[a.saturating_sub(1)], src[b.saturating_sub(1)])
                 } else {
-                    src[a] + w * (src[b] - src[a])
+                    (src[a], src[b])
                 };
+                let value = if ci == 0 { tk } else { va + w * (vb - va) };
                 col.push(value);
             }
             if let (Some(src), Some(dst)) = (&self.accelerations, &mut out.accelerations) {
@@ -868,6 +899,57 @@ mod tests {
     const HEADER: &str = "t,x,y,yaw,vx,vy,yaw_rate,steering_wheel_angle\n";
 
     #[test]
+    fn replacing_the_angles_keeps_the_other_columns_and_checks_the_new_ones() {
+        let csv = format!("{HEADER}0,1,2,0.1,5,0,0.01,0.2\n0.5,3,2,0.1,5,0,0.01,-0.4\n");
+        let log = Log::from_csv(csv.as_bytes(), 10).expect("valid");
+        let moved = log
+            .with_steering_wheel_angles(vec![0.7, 0.8])
+            .expect("valid angles");
+        let expected = Log::from_samples((0..2).map(|i| LogSample {
+            steering_wheel_angle: [0.7, 0.8][i],
+            ..log.sample(i)
+        }))
+        .expect("valid");
+        assert_eq!(moved, expected);
+        assert!(log.with_steering_wheel_angles(vec![0.1]).is_err());
+        let e = log
+            .with_steering_wheel_angles(vec![0.1, f64::NAN])
+            .expect_err("NaN");
+        assert_eq!(e.row, Some(2));
+        assert_eq!(e.column.as_deref(), Some("steering_wheel_angle"));
+    }
+
+    #[test]
+    fn command_aligned_resampling_is_the_resampling_of_the_shifted_log() {
+        // Irregular times, angles that wrap in yaw, a grid that does not divide the span.
+        let rows: Vec<LogSample> = (0..200)
+            .map(|i| {
+                let f = i as f64;
+                LogSample {
+                    t: 0.013 * f + 0.002 * (f * 0.7).sin(),
+                    x: 2.0 * f,
+                    y: 0.3 * (f * 0.05).sin(),
+                    yaw: (3.0 + 0.01 * f).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI,
+                    vx: 10.0 + 0.01 * f,
+                    vy: 0.1 * (f * 0.2).cos(),
+                    yaw_rate: 0.01 * (f * 0.3).sin(),
+                    steering_wheel_angle: 0.5 * (f * 0.11).sin() + 0.01 * f,
+                }
+            })
+            .collect();
+        let log = Log::from_samples(rows).expect("valid");
+        let swa = log.steering_wheel_angles();
+        let shifted = log
+            .with_steering_wheel_angles((0..log.len()).map(|i| swa[i.saturating_sub(1)]).collect())
+            .expect("valid");
+        for ts in [1.0 / 24.0, 0.01, 0.013, 0.5, 1.0] {
+            let direct = log.resample_command_aligned(ts);
+            assert_eq!(direct, shifted.resample(ts), "T_s = {ts}");
+            assert_ne!(direct, log.resample(ts), "T_s = {ts}: the angles moved");
+        }
+    }
+
+    #[test]
     fn unwrap_crosses_pi() {
         let u = unwrap(&[3.0, -3.0, -2.9]);
         assert!((u[1] - (-3.0 + std::f64::consts::TAU)).abs() < 1e-12);
@@ -887,7 +969,9 @@ mod tests {
         let mid = r.acceleration(2).expect("kept by the resampling");
         assert!((mid[0] + 3.0).abs() < 1e-12 && (mid[1] - 2.0).abs() < 1e-12);
         assert!((mid[2] - 1.0).abs() < 1e-12);
-        let swapped = r.with_steering_wheel_angles(vec![0.1; 5]);
+        let swapped = r
+            .with_steering_wheel_angles(vec![0.1; 5])
+            .expect("one finite angle per row");
         assert_eq!(swapped.acceleration(2), r.acceleration(2));
         assert_eq!(swapped.steering_wheel_angles(), &[0.1; 5]);
         // Without the columns: none, and the plain header still parses.
