@@ -364,6 +364,27 @@ async fn a_multipart_csv_fit_matches_the_json_one() {
     let (status, fit) = post_multipart(&app, &id, environment().to_string(), csv).await;
     assert_eq!(status, StatusCode::CREATED, "{fit}");
     assert_near_truth(&fit["parameters"]);
+    // The stored log keeps every column the fit used, the trace's accelerations included:
+    // 11 little-endian f64 a row, row-major.
+    let row = sqlx::query("SELECT rows, columns, samples FROM driver_logs")
+        .fetch_one(app.state.store.pool())
+        .await
+        .expect("one stored log");
+    let (rows, columns): (i64, i64) = (row.get("rows"), row.get("columns"));
+    let bytes = tdsteer::service::store::evaluations::decompress(&row.get::<Vec<u8>, _>("samples"))
+        .expect("a deflated blob");
+    let tr = &trace().trace;
+    assert_eq!((rows as usize, columns), (tr.len(), 11));
+    assert_eq!(bytes.len(), tr.len() * 11 * 8);
+    let value = |r: usize, c: usize| {
+        let at = (r * 11 + c) * 8;
+        f64::from_le_bytes(bytes[at..at + 8].try_into().expect("8 bytes"))
+    };
+    let last = tr.len() - 1;
+    for (c, name) in COLUMNS.iter().enumerate() {
+        let col = tr.column(name).expect("a trace column");
+        assert_eq!(value(last, c), col[last], "{name}");
+    }
     let (_, json_fit) = post_fit(&app, &id, &json_log()).await;
     // The same samples up to the last digit of serde_json's float parsing (its default
     // parser is not correctly rounded), so the same fit to a few parts in 10⁸.

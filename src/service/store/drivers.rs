@@ -1,4 +1,4 @@
-//! Stored driver profiles, their fits and the logs behind the fits (migration 0003).
+//! Stored driver profiles, their fits and the logs behind the fits (migrations 0003, 0004).
 //!
 //! Writes here are rare (a profile, a fit) and go straight through the pool, each in its own
 //! transaction; SQLite's busy timeout orders them with the evaluations' writer. Deleting a
@@ -7,6 +7,8 @@
 
 use std::collections::HashMap;
 
+use flate2::Compression;
+use flate2::write::DeflateEncoder;
 use sqlx::Row;
 use sqlx::sqlite::{SqlitePool, SqliteRow};
 
@@ -190,16 +192,30 @@ pub async fn delete_driver(pool: &SqlitePool, id: &str) -> Result<bool, StoreErr
     Ok(done.rows_affected() > 0)
 }
 
-/// The samples as eight little-endian f64 per row, deflated.
-fn encode_log(log: &Log) -> Vec<u8> {
-    let mut bytes = Vec::with_capacity(log.len() * 64);
+/// The samples as little-endian f64, row-major, deflated as they are written (the
+/// uncompressed bytes never exist whole: a 1,000,000-row log is 64 MB of them): the eight
+/// columns of [`Column::ALL`], then `ax, ay, yaw_acceleration` when the log has them.
+/// Returns (f64 per row, blob); migration 0004.
+fn encode_log(log: &Log) -> (i64, Vec<u8>) {
+    use std::io::Write as _;
     let columns: Vec<&[f64]> = Column::ALL.iter().map(|c| log.column(*c)).collect();
+    let per_row = columns.len() + if log.has_accelerations() { 3 } else { 0 };
+    let mut encoder = DeflateEncoder::new(Vec::new(), Compression::fast());
+    let mut row = Vec::with_capacity(per_row * 8);
     for i in 0..log.len() {
+        row.clear();
         for c in &columns {
-            bytes.extend_from_slice(&c[i].to_le_bytes());
+            row.extend_from_slice(&c[i].to_le_bytes());
         }
+        for v in log.acceleration(i).into_iter().flatten() {
+            row.extend_from_slice(&v.to_le_bytes());
+        }
+        encoder
+            .write_all(&row)
+            .expect("deflating into memory cannot fail");
     }
-    compress(&bytes)
+    let blob = encoder.finish().expect("deflating into memory cannot fail");
+    (i64::try_from(per_row).unwrap_or(i64::MAX), blob)
 }
 
 /// Store a fit with its logs; when plausible, its parameters become the profile's. `false`
@@ -227,15 +243,17 @@ pub async fn insert_fit(pool: &SqlitePool, fit: &NewFit) -> Result<bool, StoreEr
     .execute(&mut *tx)
     .await?;
     for (position, log) in fit.logs.iter().enumerate() {
+        let (columns, samples) = encode_log(&log.samples);
         sqlx::query(
-            "INSERT INTO driver_logs (fit_id, position, rows, environment, samples) \
-             VALUES (?, ?, ?, ?, ?)",
+            "INSERT INTO driver_logs (fit_id, position, rows, environment, columns, samples) \
+             VALUES (?, ?, ?, ?, ?, ?)",
         )
         .bind(&fit.id)
         .bind(i64::try_from(position).unwrap_or(i64::MAX))
         .bind(i64::try_from(log.samples.len()).unwrap_or(i64::MAX))
         .bind(&log.environment)
-        .bind(encode_log(&log.samples))
+        .bind(columns)
+        .bind(samples)
         .execute(&mut *tx)
         .await?;
     }
