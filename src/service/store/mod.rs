@@ -75,12 +75,20 @@ impl Store {
             .run(&pool)
             .await
             .context("failed to apply the database migrations")?;
+        // The writer never checkpoints: an automatic checkpoint runs inside the commit that
+        // crosses the threshold (1000 pages), copying the WAL into the database and syncing
+        // it, and every evaluation queued behind that commit waits for it (the p99 tail at
+        // half rate). `checkpoint_task` does it beside the writer instead: a passive
+        // checkpoint takes no writer lock, so commits go on while it copies.
         let connection = options
+            .clone()
+            .pragma("wal_autocheckpoint", "0")
             .connect()
             .await
             .context("failed to open the writer's database connection")?;
         let (writer, jobs) = mpsc::channel(WRITE_QUEUE);
         tokio::spawn(evaluations::writer(connection, jobs));
+        tokio::spawn(checkpoint_task(pool.clone(), CHECKPOINT_INTERVAL));
         Ok(Self { pool, writer })
     }
 
@@ -98,6 +106,30 @@ impl Store {
     /// Delete what `retention` does not keep; returns how many evaluations were deleted.
     pub async fn apply_retention(&self, retention: Retention) -> Result<u64, StoreError> {
         evaluations::prune(&self.pool, retention).await
+    }
+}
+
+/// How often [`checkpoint_task`] copies the WAL into the database.
+const CHECKPOINT_INTERVAL: Duration = Duration::from_millis(500);
+
+/// `PRAGMA wal_checkpoint(PASSIVE)` every `interval` on a pool connection, until the pool
+/// closes (spawn it): the writer's connection has automatic checkpoints off. A passive
+/// checkpoint copies what no reader still needs and never blocks the writer; the WAL is
+/// rewound from its start by the first commit after a checkpoint that copied everything.
+pub async fn checkpoint_task(pool: SqlitePool, interval: Duration) {
+    let mut ticker = tokio::time::interval(interval);
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        ticker.tick().await;
+        if pool.is_closed() {
+            return;
+        }
+        if let Err(error) = sqlx::query("PRAGMA wal_checkpoint(PASSIVE)")
+            .execute(&pool)
+            .await
+        {
+            tracing::warn!(%error, "WAL checkpoint failed; retrying next interval");
+        }
     }
 }
 
