@@ -259,8 +259,9 @@ pub enum FitDomain {
     Changes,
     /// The angles along each run of informative steps (the refinement was accepted).
     Angles,
-    /// The changes: the angle refinement moved further than 3 standard errors of the change
-    /// fit, a sign that the model does not explain the log's angles, and was rejected.
+    /// The changes: the angle refinement moved K_sen or TD_min further than 3 standard
+    /// errors of the change fit, or δ̇_max more than 5% from its slope estimate, a sign that
+    /// the model does not explain the log's angles, and was rejected.
     ChangesAnglesRejected,
 }
 
@@ -811,11 +812,15 @@ fn censored_estimate(
         // does not explain) accumulates along a run in the angles but stays local in the
         // changes: a refinement further than 3 standard errors of the change fit is
         // rejected, and the change fit stands.
+        // The rate has no standard error from the change fit: the refinement may move it at
+        // most 5% from the slope estimate it started from (within about 2% under 0.3° of
+        // noise); a larger move is the cap absorbing a model error.
         let (se_k, se_td) = standard_errors(&raw, false);
         let within =
             |a: f64, b: f64, se: Option<f64>| se.is_some_and(|se| (a - b).abs() <= 3.0 * se);
         if within(refined.theta[0], raw.theta[0], se_k)
             && within(refined.theta[1], raw.theta[1], se_td)
+            && (r / max_rate - 1.0).abs() <= 0.05
         {
             raw = refined;
             rate = Some(r);
