@@ -522,6 +522,24 @@ async fn retention_by_age_keeps_recent_evaluations() {
 }
 
 #[tokio::test]
+async fn retention_by_age_prunes_what_is_older_than_the_age() {
+    let app = TestApp::spawn().await;
+    let old = post_in_session(&app, "old", Some(0.0)).await;
+    tokio::time::sleep(Duration::from_millis(20)).await;
+    let deleted = app
+        .state
+        .store
+        .apply_retention(Retention::MaxAge(Duration::from_millis(10)))
+        .await
+        .expect("retention runs");
+    assert_eq!(deleted, 1);
+    assert_eq!(
+        app.get(&format!("/v1/evaluations/{old}")).await.status(),
+        StatusCode::NOT_FOUND
+    );
+}
+
+#[tokio::test]
 async fn openapi_document_matches_the_committed_file() {
     let app = TestApp::spawn().await;
     let served: Value = app.get("/openapi.json").await.json().await.expect("json");

@@ -293,11 +293,12 @@ pub(crate) async fn prune(pool: &SqlitePool, retention: Retention) -> Result<u64
             let cutoff =
                 now_ms().saturating_sub(i64::try_from(age.as_millis()).unwrap_or(i64::MAX));
             loop {
+                let bound = v7_lower_bound(cutoff);
                 let n = sqlx::query(
                     "DELETE FROM evaluations WHERE seq IN \
-                     (SELECT seq FROM evaluations WHERE created_at < ? LIMIT ?)",
+                     (SELECT seq FROM evaluations WHERE id < ? LIMIT ?)",
                 )
-                .bind(cutoff)
+                .bind(bound.as_slice())
                 .bind(PRUNE_CHUNK)
                 .execute(pool)
                 .await?
@@ -312,6 +313,15 @@ pub(crate) async fn prune(pool: &SqlitePool, retention: Retention) -> Result<u64
     Ok(deleted)
 }
 
+/// The smallest UUID v7 created at `ms` (Unix milliseconds): its 48-bit big-endian time
+/// prefix, then zeros. Every id created before `ms` sorts below it (migration 0005).
+fn v7_lower_bound(ms: i64) -> [u8; 16] {
+    let ms = u64::try_from(ms.max(0)).unwrap_or(0).min((1 << 48) - 1);
+    let mut bytes = [0u8; 16];
+    bytes[..6].copy_from_slice(&ms.to_be_bytes()[2..]);
+    bytes
+}
+
 /// Milliseconds since the Unix epoch, UTC, now.
 pub fn now_ms() -> i64 {
     let nanos = time::OffsetDateTime::now_utc().unix_timestamp_nanos();
@@ -321,6 +331,23 @@ pub fn now_ms() -> i64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_v7_bound_orders_ids_by_their_creation_millisecond() {
+        let at = |ms: u64| {
+            let ts = uuid::Timestamp::from_unix(
+                uuid::NoContext,
+                ms / 1000,
+                (ms % 1000) as u32 * 1_000_000,
+            );
+            *Uuid::new_v7(ts).as_bytes()
+        };
+        let ms = 1_765_500_000_123u64;
+        let bound = v7_lower_bound(ms as i64);
+        assert!(at(ms - 1) < bound, "an id a millisecond older sorts below");
+        assert!(at(ms) >= bound && at(ms + 1) > bound);
+        assert_eq!(v7_lower_bound(-5), [0u8; 16]);
+    }
 
     #[test]
     fn compression_round_trips() {
