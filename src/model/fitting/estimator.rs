@@ -428,17 +428,13 @@ fn profile_rss(samples: &[RegressionSample], mask: &[bool], tau: f64) -> (f64, f
     }
 }
 
-/// Dead-zone least squares: minimise Σ (Δδ_d − K_sen·Σ K_s·(TD − TD_min)⁺)² over (K_sen,
-/// TD_min). K_sen is profiled out in closed form; RSS(τ) is scanned on a grid over
-/// [min(0, τ_linear), max TD] and refined by golden section in the best cell. The range
-/// covers τ < 0, where every sample is active and the model is the linear one, so an
-/// implausible negative threshold is found and reported, not clamped.
-fn dead_zone_raw(
+/// The used samples' count and the range of thresholds τ the dead-zone fits scan:
+/// [min(0, τ_linear), max TD] (bounded below at −10·max TD).
+fn threshold_range(
     samples: &[RegressionSample],
     mask: &[bool],
     tau_linear: Option<f64>,
-) -> Result<RawFit, EstimationError> {
-    const GRID: usize = 200;
+) -> Result<(f64, f64, usize), EstimationError> {
     let n = mask.iter().filter(|m| **m).count();
     if n < 3 {
         return Err(EstimationError::TooFewSamples(n));
@@ -456,45 +452,63 @@ fn dead_zone_raw(
         .filter(|t| t.is_finite())
         .map_or(0.0, |t| t.min(0.0))
         .max(-10.0 * td_max);
-    let hi = td_max;
+    Ok((lo, td_max, n))
+}
+
+/// The τ in [lo, hi] minimising `rss`: a 200-cell grid, then `iterations` of golden section
+/// on the best grid point's two neighbouring cells, kept if it improves on the grid point.
+fn minimise_threshold(lo: f64, hi: f64, iterations: usize, mut rss: impl FnMut(f64) -> f64) -> f64 {
+    const GRID: usize = 200;
     let h = (hi - lo) / GRID as f64;
     let mut best = (f64::INFINITY, lo);
     for i in 0..=GRID {
         let tau = lo + h * i as f64;
-        let (rss, _) = profile_rss(samples, mask, tau);
-        if rss < best.0 {
-            best = (rss, tau);
+        let f = rss(tau);
+        if f < best.0 {
+            best = (f, tau);
         }
     }
-    // Golden section on [τ* − h, τ* + h].
     let (mut a, mut b) = ((best.1 - h).max(lo), (best.1 + h).min(hi));
     let r = 0.5 * (5f64.sqrt() - 1.0);
     let mut x1 = b - r * (b - a);
     let mut x2 = a + r * (b - a);
-    let mut f1 = profile_rss(samples, mask, x1).0;
-    let mut f2 = profile_rss(samples, mask, x2).0;
-    for _ in 0..80 {
+    let mut f1 = rss(x1);
+    let mut f2 = rss(x2);
+    for _ in 0..iterations {
         if f1 <= f2 {
             b = x2;
             x2 = x1;
             f2 = f1;
             x1 = b - r * (b - a);
-            f1 = profile_rss(samples, mask, x1).0;
+            f1 = rss(x1);
         } else {
             a = x1;
             x1 = x2;
             f1 = f2;
             x2 = a + r * (b - a);
-            f2 = profile_rss(samples, mask, x2).0;
+            f2 = rss(x2);
         }
     }
-    let tau_refined = 0.5 * (a + b);
-    let (rss_refined, _) = profile_rss(samples, mask, tau_refined);
-    let tau = if rss_refined <= best.0 {
-        tau_refined
+    let refined = 0.5 * (a + b);
+    if rss(refined) <= best.0 {
+        refined
     } else {
         best.1
-    };
+    }
+}
+
+/// Dead-zone least squares: minimise Σ (Δδ_d − K_sen·Σ K_s·(TD − TD_min)⁺)² over (K_sen,
+/// TD_min). K_sen is profiled out in closed form; RSS(τ) is scanned on a grid over
+/// [min(0, τ_linear), max TD] and refined by golden section in the best cell. The range
+/// covers τ < 0, where every sample is active and the model is the linear one, so an
+/// implausible negative threshold is found and reported, not clamped.
+fn dead_zone_raw(
+    samples: &[RegressionSample],
+    mask: &[bool],
+    tau_linear: Option<f64>,
+) -> Result<RawFit, EstimationError> {
+    let (lo, hi, n) = threshold_range(samples, mask, tau_linear)?;
+    let tau = minimise_threshold(lo, hi, 80, |tau| profile_rss(samples, mask, tau).0);
     let (rss, k_sen) = profile_rss(samples, mask, tau);
     if k_sen == 0.0 || k_sen.is_nan() {
         return Err(EstimationError::Degenerate(
@@ -610,66 +624,13 @@ fn censored_raw(
     tau_linear: Option<f64>,
     max_rate: f64,
 ) -> Result<RawFit, EstimationError> {
-    const GRID: usize = 200;
-    let n = mask.iter().filter(|m| **m).count();
-    if n < 3 {
-        return Err(EstimationError::TooFewSamples(n));
-    }
-    let td_max = samples
-        .iter()
-        .zip(mask)
-        .filter(|(_, m)| **m)
-        .flat_map(|(s, _)| s.sides().map(|d| d.difficulty))
-        .fold(0.0f64, f64::max);
-    if td_max <= 0.0 {
-        return Err(EstimationError::Degenerate("no used sample has TD > 0"));
-    }
-    let lo = tau_linear
-        .filter(|t| t.is_finite())
-        .map_or(0.0, |t| t.min(0.0))
-        .max(-10.0 * td_max);
-    let hi = td_max;
+    let (lo, hi, n) = threshold_range(samples, mask, tau_linear)?;
     let (mut terms, mut order) = (Vec::with_capacity(n), Vec::with_capacity(n));
     let mut profile = |tau: f64| {
         censored_terms(samples, mask, tau, max_rate, &mut terms);
         censored_gain(&terms, &mut order)
     };
-    let h = (hi - lo) / GRID as f64;
-    let mut best = (f64::INFINITY, lo);
-    for i in 0..=GRID {
-        let tau = lo + h * i as f64;
-        let (rss, _) = profile(tau);
-        if rss < best.0 {
-            best = (rss, tau);
-        }
-    }
-    let (mut a, mut b) = ((best.1 - h).max(lo), (best.1 + h).min(hi));
-    let r = 0.5 * (5f64.sqrt() - 1.0);
-    let mut x1 = b - r * (b - a);
-    let mut x2 = a + r * (b - a);
-    let mut f1 = profile(x1).0;
-    let mut f2 = profile(x2).0;
-    for _ in 0..60 {
-        if f1 <= f2 {
-            b = x2;
-            x2 = x1;
-            f2 = f1;
-            x1 = b - r * (b - a);
-            f1 = profile(x1).0;
-        } else {
-            a = x1;
-            x1 = x2;
-            f1 = f2;
-            x2 = a + r * (b - a);
-            f2 = profile(x2).0;
-        }
-    }
-    let tau_refined = 0.5 * (a + b);
-    let tau = if profile(tau_refined).0 <= best.0 {
-        tau_refined
-    } else {
-        best.1
-    };
+    let tau = minimise_threshold(lo, hi, 60, |tau| profile(tau).0);
     let (rss, k_sen) = profile(tau);
     if k_sen == 0.0 || k_sen.is_nan() {
         return Err(EstimationError::Degenerate(
