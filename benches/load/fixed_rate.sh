@@ -15,14 +15,8 @@ bin="${1:-$here/../../target/release/tdsteer}"
 addr="${TDSTEER_BENCH_ADDR:-127.0.0.1:18081}"
 duration="${TDSTEER_BENCH_DURATION:-30s}"
 url="http://$addr/v1/snapshots/evaluate"
-dir="$(mktemp -d)"
-"$bin" serve --addr "$addr" --database "sqlite://$dir/bench.db" >"$dir/server.log" 2>&1 &
-server=$!
-trap 'kill "$server" 2>/dev/null || true; wait "$server" 2>/dev/null || true; rm -rf "$dir"' EXIT
-for _ in $(seq 100); do
-  curl -fsS "http://$addr/readyz" >/dev/null 2>&1 && break
-  sleep 0.1
-done
+. "$here/serve.sh"
+start_service "$bin" "$addr"
 # The body: evaluate.lua's template with a fixed session and time.
 sed -n '/^local template = \[\[/,/^\]\]/p' "$here/evaluate.lua" | sed '1d;$d' \
   | sed 's/bench-%d/bench-oha/; s/"time":%d/"time":1/; s/"store":%s/"store":true/' \

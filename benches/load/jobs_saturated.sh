@@ -15,14 +15,8 @@ here="$(cd "$(dirname "$0")" && pwd)"
 bin="${1:-$here/../../target/release/tdsteer}"
 addr="${TDSTEER_BENCH_ADDR:-127.0.0.1:18081}"
 duration="${TDSTEER_BENCH_DURATION:-20s}"
-dir="$(mktemp -d)"
-"$bin" serve --addr "$addr" --database "sqlite://$dir/bench.db" >"$dir/server.log" 2>&1 &
-server=$!
-trap 'kill "$server" 2>/dev/null || true; wait "$server" 2>/dev/null || true; rm -rf "$dir"' EXIT
-for _ in $(seq 100); do
-  curl -fsS "http://$addr/readyz" >/dev/null 2>&1 && break
-  sleep 0.1
-done
+. "$here/serve.sh"
+start_service "$bin" "$addr"
 echo "== machine: $(nproc) cores, $(lscpu | sed -n 's/^Model name: *//p'), load $(cut -d' ' -f1-3 /proc/loadavg)"
 echo "== baseline, no job: wrk -t1 -c30 -d$duration --latency -s evaluate.lua -- 25"
 wrk -t1 -c30 -d"$duration" --latency -s "$here/evaluate.lua" \

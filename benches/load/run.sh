@@ -15,14 +15,8 @@ bin="${1:-$here/../../target/release/tdsteer}"
 addr="${TDSTEER_BENCH_ADDR:-127.0.0.1:18080}"
 duration="${TDSTEER_BENCH_DURATION:-20s}"
 url="http://$addr/v1/snapshots/evaluate"
-dir="$(mktemp -d)"
-"$bin" serve --addr "$addr" --database "sqlite://$dir/bench.db" >"$dir/server.log" 2>&1 &
-server=$!
-trap 'kill "$server" 2>/dev/null || true; wait "$server" 2>/dev/null || true; rm -rf "$dir"' EXIT
-for _ in $(seq 100); do
-  curl -fsS "http://$addr/readyz" >/dev/null 2>&1 && break
-  sleep 0.1
-done
+. "$here/serve.sh"
+start_service "$bin" "$addr"
 echo "== machine: $(nproc) cores, $(lscpu | sed -n 's/^Model name: *//p')"
 echo "== warm-up"
 wrk -t1 -c16 -d3s -s "$here/evaluate.lua" "$url" >/dev/null
