@@ -20,6 +20,9 @@ use uuid::Uuid;
 use super::{Store, StoreError};
 use crate::service::config::Retention;
 
+/// Most times the writer yields to the handlers to let a batch grow before it commits
+/// (see [`writer`]).
+const GATHER_YIELDS: usize = 4;
 /// Most rows in one transaction.
 const MAX_BATCH: usize = 1024;
 /// Most rows deleted in one retention statement, so the writer never waits long.
@@ -129,9 +132,28 @@ pub(crate) struct WriteJob {
 
 /// The writer task: one transaction per batch of queued rows; each job is answered after
 /// its batch commits (or fails). Ends when every [`Store`] is dropped.
+///
+/// Before committing, the writer yields to the scheduler and takes whatever the handlers
+/// queued meanwhile, until a yield brings nothing new (at most [`GATHER_YIELDS`] times). A
+/// yield only lets tasks that are already runnable go first, so it never waits idle, and at
+/// 7,000 evaluations/s it doubled the rows a commit (3.4 → 6.5), halving the commits, their
+/// WAL pages and the thread hand-overs (docs/performance.md).
 pub(crate) async fn writer(mut connection: SqliteConnection, mut jobs: mpsc::Receiver<WriteJob>) {
     let mut batch = Vec::with_capacity(MAX_BATCH);
     while jobs.recv_many(&mut batch, MAX_BATCH).await > 0 {
+        for _ in 0..GATHER_YIELDS {
+            tokio::task::yield_now().await;
+            let before = batch.len();
+            while batch.len() < MAX_BATCH {
+                match jobs.try_recv() {
+                    Ok(job) => batch.push(job),
+                    Err(_) => break,
+                }
+            }
+            if batch.len() == before {
+                break;
+            }
+        }
         let result = write_batch(&mut connection, &batch)
             .await
             .map_err(|e| e.to_string());
@@ -148,41 +170,38 @@ pub(crate) async fn writer(mut connection: SqliteConnection, mut jobs: mpsc::Rec
     }
 }
 
-/// Rows per `INSERT` statement: seven parameters each, far below SQLite's limit of 32766.
-const ROWS_PER_INSERT: usize = 64;
-
-/// `INSERT ... VALUES (...), (...)` for `rows` rows.
+/// `INSERT ... VALUES (...), (...)` for `rows` rows: seven parameters a row, so a whole
+/// batch ([`MAX_BATCH`] rows, 7168 parameters) fits SQLite's limit of 32766.
 fn insert_sql(rows: usize) -> String {
-    let mut sql = String::from(INSERT);
+    let mut sql = String::with_capacity(INSERT.len() + rows * 24);
+    sql.push_str(INSERT);
     for _ in 1..rows {
         sql.push_str(", (?, ?, ?, ?, ?, ?, ?)");
     }
     sql
 }
 
+/// One statement for the whole batch, outside an explicit transaction: a single `INSERT` is
+/// atomic on its own (SQLite's autocommit), and every statement is a round trip to sqlx's
+/// SQLite worker thread, which at a few rows a commit cost more than SQLite's own work.
+/// `BEGIN` and `COMMIT` around it were two more round trips a batch.
 async fn write_batch(
     connection: &mut SqliteConnection,
     batch: &[WriteJob],
 ) -> Result<(), sqlx::Error> {
-    // Several rows per statement: each statement is a round trip to sqlx's SQLite worker
-    // thread, which costs more than SQLite's work for one small row.
-    let mut tx = connection.begin().await?;
-    for chunk in batch.chunks(ROWS_PER_INSERT) {
-        let sql = insert_sql(chunk.len());
-        let mut query = sqlx::query(sqlx::AssertSqlSafe(sql));
-        for WriteJob { row, .. } in chunk {
-            query = query
-                .bind(row.id.as_bytes().as_slice())
-                .bind(row.session.as_deref())
-                .bind(row.time.unwrap_or(f64::INFINITY))
-                .bind(row.created_at_ms)
-                .bind(row.model_version.as_str())
-                .bind(row.request.as_slice())
-                .bind(row.response.as_slice());
-        }
-        query.execute(&mut *tx).await?;
+    let sql = insert_sql(batch.len());
+    let mut query = sqlx::query(sqlx::AssertSqlSafe(sql));
+    for WriteJob { row, .. } in batch {
+        query = query
+            .bind(row.id.as_bytes().as_slice())
+            .bind(row.session.as_deref())
+            .bind(row.time.unwrap_or(f64::INFINITY))
+            .bind(row.created_at_ms)
+            .bind(row.model_version.as_str())
+            .bind(row.request.as_slice())
+            .bind(row.response.as_slice());
     }
-    tx.commit().await
+    query.execute(&mut *connection).await.map(drop)
 }
 
 fn decode_row(row: &SqliteRow) -> Result<EvaluationRow, StoreError> {
@@ -347,6 +366,44 @@ mod tests {
         assert!(at(ms - 1) < bound, "an id a millisecond older sorts below");
         assert!(at(ms) >= bound && at(ms + 1) > bound);
         assert_eq!(v7_lower_bound(-5), [0u8; 16]);
+    }
+
+    #[tokio::test]
+    async fn a_full_batch_is_one_statement_and_every_row_is_stored() {
+        // On the current-thread runtime the inserts below are queued in hundreds before the
+        // writer runs (640 and 896 rows a batch when this was written): thousands of
+        // parameters in one statement.
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        let url = format!("sqlite://{}", dir.path().join("batch.db").display());
+        let store = Store::open(&url).await.expect("the store opens");
+        let rows = MAX_BATCH + MAX_BATCH / 2;
+        let ids: Vec<Uuid> = (0..rows).map(|_| Uuid::now_v7()).collect();
+        let inserts = ids.iter().enumerate().map(|(i, &id)| {
+            store.insert(NewEvaluation {
+                id,
+                session: Some("batch".to_owned()),
+                time: Some(i as f64),
+                created_at_ms: now_ms(),
+                model_version: "test".to_owned(),
+                request: compress(format!("{{\"n\":{i}}}").as_bytes()),
+                response: compress(b"{}"),
+            })
+        });
+        for result in futures::future::join_all(inserts).await {
+            result.expect("every row commits");
+        }
+        let stored: i64 = sqlx::query_scalar("SELECT count(*) FROM evaluations")
+            .fetch_one(store.pool())
+            .await
+            .expect("a count");
+        assert_eq!(stored, rows as i64);
+        let last = store
+            .get(ids[rows - 1])
+            .await
+            .expect("a read")
+            .expect("stored");
+        assert_eq!(last.request, format!("{{\"n\":{}}}", rows - 1).into_bytes());
+        assert_eq!(last.time, Some((rows - 1) as f64));
     }
 
     #[test]
