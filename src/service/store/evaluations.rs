@@ -17,7 +17,7 @@ use sqlx::{Connection, Row};
 use tokio::sync::{mpsc, oneshot};
 use uuid::Uuid;
 
-use super::{Store, StoreError};
+use super::{Store, StoreError, TailCheckpoint};
 use crate::service::config::Retention;
 
 /// Most times the writer yields to the handlers to let a batch grow before it commits
@@ -138,7 +138,11 @@ pub(crate) struct WriteJob {
 /// yield only lets tasks that are already runnable go first, so it never waits idle, and at
 /// 7,000 evaluations/s it doubled the rows a commit (3.4 → 6.5), halving the commits, their
 /// WAL pages and the thread hand-overs (docs/performance.md).
-pub(crate) async fn writer(mut connection: SqliteConnection, mut jobs: mpsc::Receiver<WriteJob>) {
+pub(crate) async fn writer(
+    mut connection: SqliteConnection,
+    mut jobs: mpsc::Receiver<WriteJob>,
+    tail: TailCheckpoint,
+) {
     let mut batch = Vec::with_capacity(MAX_BATCH);
     while jobs.recv_many(&mut batch, MAX_BATCH).await > 0 {
         for _ in 0..GATHER_YIELDS {
@@ -163,6 +167,29 @@ pub(crate) async fn writer(mut connection: SqliteConnection, mut jobs: mpsc::Rec
         for job in batch.drain(..) {
             // The handler may have gone (client disconnected); nothing to tell then.
             let _ = job.done.send(result.clone());
+        }
+        if tail.take() {
+            let started = std::time::Instant::now();
+            match sqlx::query_as::<_, (i64, i64, i64)>("PRAGMA wal_checkpoint(PASSIVE)")
+                .fetch_one(&mut connection)
+                .await
+            {
+                Ok((busy, frames, copied)) => {
+                    // Busy: the background checkpoint was still running; it returns at once,
+                    // so try again after the next batch.
+                    if busy != 0 {
+                        tail.request();
+                    }
+                    tracing::debug!(
+                        busy,
+                        frames,
+                        copied,
+                        micros = started.elapsed().as_micros(),
+                        "tail checkpoint"
+                    );
+                }
+                Err(error) => tracing::warn!(%error, "tail checkpoint failed"),
+            }
         }
     }
     if let Err(error) = connection.close().await {
@@ -404,6 +431,67 @@ mod tests {
             .expect("stored");
         assert_eq!(last.request, format!("{{\"n\":{}}}", rows - 1).into_bytes());
         assert_eq!(last.time, Some((rows - 1) as f64));
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn the_wal_restarts_under_a_steady_stream_of_commits() {
+        // A background checkpoint never sees every frame while commits keep arriving, so
+        // without the writer's tail checkpoint the WAL holds every page ever written.
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        let path = dir.path().join("wal.db");
+        let url = format!("sqlite://{}", path.display());
+        let wal = super::super::WalTuning {
+            checkpoint_interval: std::time::Duration::from_millis(20),
+            tail_frames: 256,
+        };
+        let store = Store::open_with(&url, wal).await.expect("the store opens");
+        const TASKS: usize = 8;
+        const ROWS_PER_TASK: usize = 3000;
+        const BODY: usize = 3000;
+        let writers = (0..TASKS).map(|task| {
+            let store = store.clone();
+            tokio::spawn(async move {
+                // Incompressible bodies (xorshift bytes): each row takes its own WAL space.
+                let mut state = 0x9e37_79b9_7f4a_7c15u64 ^ task as u64;
+                for i in 0..ROWS_PER_TASK {
+                    let body: Vec<u8> = (0..BODY)
+                        .map(|_| {
+                            state ^= state << 13;
+                            state ^= state >> 7;
+                            state ^= state << 17;
+                            state as u8
+                        })
+                        .collect();
+                    store
+                        .insert(NewEvaluation {
+                            id: Uuid::now_v7(),
+                            session: Some(format!("drive-{task}")),
+                            time: Some(i as f64),
+                            created_at_ms: now_ms(),
+                            model_version: "test".to_owned(),
+                            request: body,
+                            response: Vec::new(),
+                        })
+                        .await
+                        .expect("every row commits");
+                }
+            })
+        });
+        for writer in futures::future::join_all(writers).await {
+            writer.expect("the writing task ends");
+        }
+        let written = (TASKS * ROWS_PER_TASK * BODY) as u64;
+
+        let wal_bytes = std::fs::metadata(dir.path().join("wal.db-wal"))
+            .expect("the WAL file")
+            .len();
+        // Without the tail checkpoint the WAL came to 3.5 times the rows' bytes (every page
+        // appended, the indexes' too). With it the WAL stays bounded whatever is written:
+        // 7.6 MB for these 72 MB of rows, 10–12 MB with both cores kept busy by others.
+        assert!(
+            wal_bytes < written / 2,
+            "the WAL grew to {wal_bytes} bytes for {written} bytes of rows: it never restarted"
+        );
     }
 
     #[test]

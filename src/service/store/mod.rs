@@ -7,6 +7,8 @@ pub mod evaluations;
 pub mod jobs;
 
 use std::str::FromStr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::Context;
@@ -65,6 +67,11 @@ impl Store {
     /// Open (creating if missing) the database at `url`, apply the migrations and start the
     /// writer task.
     pub async fn open(url: &str) -> anyhow::Result<Self> {
+        Self::open_with(url, WalTuning::default()).await
+    }
+
+    /// [`Store::open`] with other checkpoint settings (tests use small ones).
+    pub(crate) async fn open_with(url: &str, wal: WalTuning) -> anyhow::Result<Self> {
         let options = connect_options(url)?;
         let pool = SqlitePoolOptions::new()
             .max_connections(READ_CONNECTIONS)
@@ -75,20 +82,28 @@ impl Store {
             .run(&pool)
             .await
             .context("failed to apply the database migrations")?;
-        // The writer never checkpoints: an automatic checkpoint runs inside the commit that
-        // crosses the threshold (1000 pages), copying the WAL into the database and syncing
-        // it, and every evaluation queued behind that commit waits for it (the p99 tail at
-        // half rate). `checkpoint_task` does it beside the writer instead: a passive
-        // checkpoint takes no writer lock, so commits go on while it copies.
+        // The writer never checkpoints on its own: an automatic checkpoint runs inside the
+        // commit that crosses the threshold (1000 pages), copying the WAL into the database
+        // and syncing it, and every evaluation queued behind that commit waits for it (the
+        // p99 tail at half rate). `checkpoint_task` does the bulk beside the writer instead,
+        // and the writer finishes only the tail (see `TailCheckpoint`). The WAL file is cut
+        // back to `WAL_SIZE_LIMIT` when it restarts after a burst.
         let connection = options
             .clone()
             .pragma("wal_autocheckpoint", "0")
+            .pragma("journal_size_limit", WAL_SIZE_LIMIT.to_string())
             .connect()
             .await
             .context("failed to open the writer's database connection")?;
         let (writer, jobs) = mpsc::channel(WRITE_QUEUE);
-        tokio::spawn(evaluations::writer(connection, jobs));
-        tokio::spawn(checkpoint_task(pool.clone(), CHECKPOINT_INTERVAL));
+        let tail = TailCheckpoint::default();
+        tokio::spawn(evaluations::writer(connection, jobs, tail.clone()));
+        tokio::spawn(checkpoint_task(
+            pool.clone(),
+            wal.checkpoint_interval,
+            tail,
+            wal.tail_frames,
+        ));
         Ok(Self { pool, writer })
     }
 
@@ -111,12 +126,69 @@ impl Store {
 
 /// How often [`checkpoint_task`] copies the WAL into the database.
 const CHECKPOINT_INTERVAL: Duration = Duration::from_millis(500);
+/// WAL frames (4 kB pages: 64 MB) a background checkpoint must find before it asks the
+/// writer for the tail. The tail checkpoint holds the writer for its two syncs, 12–30 ms on
+/// this machine's disk, once every 2–3 s at 7,000 evaluations/s (about 6,000 frames/s).
+/// Measured against 1,000 frames (a tail every 500 ms) and 65,536 (every 10 s, but p99.9
+/// 43–90 ms: longer stalls), the least bad of the three (docs/performance.md).
+const TAIL_CHECKPOINT_FRAMES: i64 = 16384;
+/// Bytes the WAL file is cut back to when it restarts (SQLite's `journal_size_limit`).
+const WAL_SIZE_LIMIT: i64 = 128 << 20;
+
+/// Checkpoint settings of [`Store::open_with`].
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct WalTuning {
+    /// How often the background checkpoint runs.
+    pub checkpoint_interval: Duration,
+    /// WAL frames past which the writer checkpoints the tail.
+    pub tail_frames: i64,
+}
+
+impl Default for WalTuning {
+    fn default() -> Self {
+        Self {
+            checkpoint_interval: CHECKPOINT_INTERVAL,
+            tail_frames: TAIL_CHECKPOINT_FRAMES,
+        }
+    }
+}
+
+/// A request from [`checkpoint_task`] to the writer: checkpoint what the background
+/// checkpoint could not reach, so that the WAL restarts from its beginning.
+///
+/// SQLite rewinds the WAL only when a write transaction starts and every frame in it has
+/// been copied into the database. A passive checkpoint copies the frames that were committed
+/// when it began; under a steady stream of commits new ones always arrive while it copies
+/// (20–40 ms at 7,000 evaluations/s), so the condition never held and the WAL grew without
+/// bound: 1.1 GB after 33 s at 7,000/s, every commit extending the file (block allocation,
+/// journal updates) instead of overwriting blocks already allocated. The writer is the only
+/// connection that writes, so a checkpoint on its own connection between two batches copies
+/// the tail, a few hundred frames, and its next commit restarts the log. A tail checkpoint
+/// that finds the background one still running is asked for again after the next batch.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct TailCheckpoint(Arc<AtomicBool>);
+
+impl TailCheckpoint {
+    pub(crate) fn request(&self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+
+    /// Whether a tail checkpoint is due; clears the request.
+    pub(crate) fn take(&self) -> bool {
+        self.0.swap(false, Ordering::Relaxed)
+    }
+}
 
 /// `PRAGMA wal_checkpoint(PASSIVE)` every `interval` on a pool connection, until the pool
 /// closes (spawn it): the writer's connection has automatic checkpoints off. A passive
-/// checkpoint copies what no reader still needs and never blocks the writer; the WAL is
-/// rewound from its start by the first commit after a checkpoint that copied everything.
-pub async fn checkpoint_task(pool: SqlitePool, interval: Duration) {
+/// checkpoint copies what no reader still needs and never blocks the writer. When it finds
+/// a large WAL, it asks the writer for the tail ([`TailCheckpoint`]).
+pub(crate) async fn checkpoint_task(
+    pool: SqlitePool,
+    interval: Duration,
+    tail: TailCheckpoint,
+    tail_frames: i64,
+) {
     let mut ticker = tokio::time::interval(interval);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
@@ -124,11 +196,21 @@ pub async fn checkpoint_task(pool: SqlitePool, interval: Duration) {
         if pool.is_closed() {
             return;
         }
-        if let Err(error) = sqlx::query("PRAGMA wal_checkpoint(PASSIVE)")
-            .execute(&pool)
+        // (busy, frames in the WAL, frames checkpointed), both counted up to the last commit
+        // this checkpoint saw; -1 when not in WAL mode. Frames committed since are not
+        // counted, so a large WAL is the sign that it has not restarted for a while.
+        match sqlx::query_as::<_, (i64, i64, i64)>("PRAGMA wal_checkpoint(PASSIVE)")
+            .fetch_one(&pool)
             .await
         {
-            tracing::warn!(%error, "WAL checkpoint failed; retrying next interval");
+            Ok((_, frames, _)) => {
+                if frames >= tail_frames {
+                    tail.request();
+                }
+            }
+            Err(error) => {
+                tracing::warn!(%error, "WAL checkpoint failed; retrying next interval");
+            }
         }
     }
 }
