@@ -7,6 +7,9 @@
 #   benches/load/fixed_rate.sh [binary] [rate]   defaults: target/release/tdsteer, half of
 #                                                 the saturated rate measured first with wrk
 #
+# With a rate, the saturation run is skipped unless TDSTEER_BENCH_SATURATE=1 (the fixed rate
+# then runs on the database and disk the saturation left behind).
+#
 # Starts the service on a fresh database in a temporary directory; the body is the
 # benchmark snapshot of evaluate.lua (four obstacles, two road edges, stored), one session.
 set -euo pipefail
@@ -24,11 +27,12 @@ sed -n '/^local template = \[\[/,/^\]\]/p' "$here/evaluate.lua" | sed '1d;$d' \
 echo "== machine: $(nproc) cores, $(lscpu | sed -n 's/^Model name: *//p'), load: $(cut -d' ' -f1-3 /proc/loadavg)"
 wrk -t1 -c16 -d3s -s "$here/evaluate.lua" "$url" >/dev/null
 rate="${2:-}"
-if [ -z "$rate" ]; then
+if [ -z "$rate" ] || [ "${TDSTEER_BENCH_SATURATE:-0}" = 1 ]; then
   echo "== saturation: wrk -t1 -c64 -d$duration --latency -s evaluate.lua"
   saturated="$(wrk -t1 -c64 -d"$duration" --latency -s "$here/evaluate.lua" "$url")"
   echo "$saturated"
-  rate="$(echo "$saturated" | sed -n 's/^Requests\/sec: *\([0-9.]*\).*/\1/p' | awk '{ print int($1 / 2) }')"
+  half="$(echo "$saturated" | sed -n 's/^Requests\/sec: *\([0-9.]*\).*/\1/p' | awk '{ print int($1 / 2) }')"
+  rate="${rate:-$half}"
 fi
 echo "== fixed rate $rate/s: oha -z $duration -q $rate -c 50 --latency-correction"
 oha --no-tui -z "$duration" -q "$rate" -c 50 --latency-correction -m POST \
