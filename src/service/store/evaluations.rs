@@ -396,7 +396,7 @@ mod tests {
     }
 
     #[tokio::test]
-    async fn a_full_batch_is_one_statement_and_every_row_is_stored() {
+    async fn hundreds_of_queued_rows_go_in_as_one_statement_a_batch() {
         // On the current-thread runtime the inserts below are queued in hundreds before the
         // writer runs (640 and 896 rows a batch when this was written): thousands of
         // parameters in one statement.
