@@ -193,7 +193,35 @@ fn check_content_type(req: &Request) -> Result<(), ApiError> {
 
 /// Parse `raw` as `T`: 400 when it is not JSON, 422 with the field's pointer when it is JSON
 /// of the wrong shape.
+///
+/// A well-formed body takes one plain typed pass. Only a body that fails it is parsed again
+/// to say why: the syntax alone, then the typed pass with its path tracked. On the load
+/// benchmark's snapshot the plain pass takes 2.3 µs and the careful two 7.0–8.0 µs
+/// (benches/request.rs), which every well-formed body used to pay. A body the plain pass
+/// accepts is one the careful passes accept with the same value (both are serde_json on the
+/// same bytes, and the plain pass also rejects trailing characters), so the fast path
+/// changes no answer.
 pub fn parse<T: DeserializeOwned>(raw: &[u8]) -> Result<T, ApiError> {
+    match serde_json::from_slice(raw) {
+        Ok(value) => Ok(value),
+        Err(_) => Err(parse_failure::<T>(raw)),
+    }
+}
+
+/// Why `raw` does not parse as `T`: a 400 when it is not JSON, else a 422 at the field.
+#[cold]
+fn parse_failure<T: DeserializeOwned>(raw: &[u8]) -> ApiError {
+    match parse_tracked::<T>(raw) {
+        Err(error) => error,
+        // serde_json is deterministic: the tracked pass cannot accept what the plain one
+        // refused. Should it ever, the body is still not one this service can take.
+        Ok(_) => ApiError::MalformedJson("the body could not be parsed".to_owned()),
+    }
+}
+
+/// The careful parse: syntax first, then the typed pass with the failing field's path; what
+/// [`parse`] falls back to for a body its plain pass refused.
+pub fn parse_tracked<T: DeserializeOwned>(raw: &[u8]) -> Result<T, ApiError> {
     // First the syntax alone, so a body broken after a wrongly typed field is still a 400.
     // `IgnoredAny` does not convert numbers, so a number out of range (1e999) is caught by
     // the typed pass below, which classifies it as syntax too.
@@ -262,14 +290,12 @@ mod tests {
 
     #[derive(Debug, Deserialize)]
     #[serde(deny_unknown_fields)]
-    #[allow(dead_code)]
     struct Inner {
         x: f64,
     }
 
     #[derive(Debug, Deserialize)]
     #[serde(deny_unknown_fields)]
-    #[allow(dead_code)]
     struct Outer {
         items: Vec<Inner>,
     }
@@ -295,6 +321,38 @@ mod tests {
         assert_eq!(p(r#"{"items":[{"x":"a"}"#).0, 400);
         assert_eq!(p(r#"{"items":[]} x"#).0, 400);
         assert!(parse::<Outer>(br#"{"items":[{"x":2.5}]}"#).is_ok());
+    }
+
+    /// The plain pass and the tracked passes agree: the same value for a body both accept,
+    /// and a body the plain pass refuses is refused by the tracked ones too (which is what
+    /// makes the fast path safe).
+    #[test]
+    fn the_plain_and_the_tracked_parse_agree() {
+        let bodies = [
+            r#"{"items":[{"x":2.5},{"x":-1e-3}]}"#,
+            r#" {"items":[]} "#,
+            r#"{"items":[{"x":1}],"items":[{"x":2}]}"#,
+            r#"{"items":[{"x":1},{}]}"#,
+            r#"{"items":[{"x":1e999}]}"#,
+            r#"{"items":[{"x":1}]} x"#,
+            r#"{"items":[{"x":1}"#,
+            "",
+        ];
+        for body in bodies {
+            let plain = serde_json::from_slice::<Outer>(body.as_bytes());
+            let tracked = parse_tracked::<Outer>(body.as_bytes());
+            match (&plain, &tracked) {
+                (Ok(a), Ok(b)) => {
+                    let xs = |o: &Outer| o.items.iter().map(|i| i.x).collect::<Vec<_>>();
+                    assert_eq!(xs(a), xs(b), "{body}");
+                }
+                (Err(_), Err(_)) => {}
+                _ => panic!("the passes disagree on {body:?}: {plain:?} / {tracked:?}"),
+            }
+        }
+        let value: serde_json::Value =
+            parse(br#"{"a":[1,2.5,"b",null,{"c":true}]}"#).expect("valid JSON");
+        assert_eq!(value["a"][4]["c"], serde_json::Value::Bool(true));
     }
 
     #[derive(Debug, Deserialize, PartialEq)]
