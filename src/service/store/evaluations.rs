@@ -170,10 +170,7 @@ pub(crate) async fn writer(
         }
         if tail.take() {
             let started = std::time::Instant::now();
-            match sqlx::query_as::<_, (i64, i64, i64)>("PRAGMA wal_checkpoint(PASSIVE)")
-                .fetch_one(&mut connection)
-                .await
-            {
+            match super::passive_checkpoint(&mut connection).await {
                 Ok((busy, frames, copied)) => {
                     // Busy: the background checkpoint was still running; it returns at once,
                     // so try again after the next batch.

@@ -179,6 +179,18 @@ impl TailCheckpoint {
     }
 }
 
+/// `PRAGMA wal_checkpoint(PASSIVE)` on `executor`: (busy, frames in the WAL, frames
+/// checkpointed), as SQLite reports them. Used by [`checkpoint_task`] on a pool connection and
+/// by the writer for the tail ([`TailCheckpoint`]).
+pub(crate) async fn passive_checkpoint<'c, E>(executor: E) -> Result<(i64, i64, i64), sqlx::Error>
+where
+    E: sqlx::SqliteExecutor<'c>,
+{
+    sqlx::query_as("PRAGMA wal_checkpoint(PASSIVE)")
+        .fetch_one(executor)
+        .await
+}
+
 /// `PRAGMA wal_checkpoint(PASSIVE)` every `interval` on a pool connection, until the pool
 /// closes (spawn it): the writer's connection has automatic checkpoints off. A passive
 /// checkpoint copies what no reader still needs and never blocks the writer. When it finds
@@ -199,10 +211,7 @@ pub(crate) async fn checkpoint_task(
         // (busy, frames in the WAL, frames checkpointed), both counted up to the last commit
         // this checkpoint saw; -1 when not in WAL mode. Frames committed since are not
         // counted, so a large WAL is the sign that it has not restarted for a while.
-        match sqlx::query_as::<_, (i64, i64, i64)>("PRAGMA wal_checkpoint(PASSIVE)")
-            .fetch_one(&pool)
-            .await
-        {
+        match passive_checkpoint(&pool).await {
             Ok((_, frames, _)) => {
                 if frames >= tail_frames {
                     tail.request();
