@@ -100,6 +100,7 @@ impl Store {
         tokio::spawn(evaluations::writer(connection, jobs, tail.clone()));
         tokio::spawn(checkpoint_task(
             pool.clone(),
+            database_file(&options),
             wal.checkpoint_interval,
             tail,
             wal.tail_frames,
@@ -191,18 +192,36 @@ where
         .await
 }
 
+/// The database file itself, opened read-only for [`checkpoint_task`] to flush; `None` for
+/// an in-memory database or one that cannot be opened (nothing is flushed then).
+fn database_file(options: &SqliteConnectOptions) -> Option<Arc<std::fs::File>> {
+    std::fs::File::open(options.get_filename())
+        .ok()
+        .map(Arc::new)
+}
+
 /// `PRAGMA wal_checkpoint(PASSIVE)` every `interval` on a pool connection, until the pool
 /// closes (spawn it): the writer's connection has automatic checkpoints off. A passive
 /// checkpoint copies what no reader still needs and never blocks the writer. When it finds
 /// a large WAL, it asks the writer for the tail ([`TailCheckpoint`]).
+///
+/// After each pass that copied frames, the task flushes the database file (`fdatasync`).
+/// SQLite syncs the database only when a checkpoint reaches the end of the WAL, which under
+/// a stream of commits only the writer's tail checkpoint does, so that one sync carried
+/// every page the passes had copied since the previous tail: 26–72 ms every 2.5 s at
+/// 5,000 evaluations/s, with every evaluation queued behind it (docs/performance.md, fifth
+/// stop). Flushed here, beside the writer, the tail's sync finds only its own pages. An extra
+/// sync changes nothing about what survives a crash; SQLite still makes its own.
 pub(crate) async fn checkpoint_task(
     pool: SqlitePool,
+    database: Option<Arc<std::fs::File>>,
     interval: Duration,
     tail: TailCheckpoint,
     tail_frames: i64,
 ) {
     let mut ticker = tokio::time::interval(interval);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut copied_before = 0;
     loop {
         ticker.tick().await;
         if pool.is_closed() {
@@ -212,7 +231,14 @@ pub(crate) async fn checkpoint_task(
         // this checkpoint saw; -1 when not in WAL mode. Frames committed since are not
         // counted, so a large WAL is the sign that it has not restarted for a while.
         match passive_checkpoint(&pool).await {
-            Ok((_, frames, _)) => {
+            Ok((_, frames, copied)) => {
+                // `copied` counts from the WAL's start; a change (up, or down after the WAL
+                // restarted) means this pass wrote pages into the database.
+                let new_pages = copied != copied_before;
+                copied_before = copied;
+                if let Some(file) = database.as_ref().filter(|_| new_pages) {
+                    flush(Arc::clone(file)).await;
+                }
                 if frames >= tail_frames {
                     tail.request();
                 }
@@ -221,6 +247,16 @@ pub(crate) async fn checkpoint_task(
                 tracing::warn!(%error, "WAL checkpoint failed; retrying next interval");
             }
         }
+    }
+}
+
+/// `fdatasync` of `file` on the blocking pool; a failure is logged (SQLite's own syncs still
+/// run).
+async fn flush(file: Arc<std::fs::File>) {
+    match tokio::task::spawn_blocking(move || file.sync_data()).await {
+        Ok(Ok(())) => {}
+        Ok(Err(error)) => tracing::warn!(%error, "flushing the database file failed"),
+        Err(error) => tracing::warn!(%error, "the database flush task failed"),
     }
 }
 
