@@ -174,6 +174,18 @@ impl JobQueue for SqliteJobQueue {
 
     fn claim_next(&self) -> QueueFuture<'_, Option<ClaimedRun>> {
         Box::pin(async move {
+            // An idle worker asks every 250 ms. A read answers "nothing queued" without the
+            // write lock; `BEGIN IMMEDIATE` took it on every poll, and the evaluation writer,
+            // finding it held, slept in SQLite's busy handler (1, 2, 5 ms and longer): batches
+            // of 10–40 ms and the p99 at 5,000 evaluations/s (docs/performance.md, fifth
+            // stop). The claim below still decides, under the lock, which run is taken.
+            let queued: Option<i64> =
+                sqlx::query_scalar("SELECT 1 FROM job_runs WHERE status = 'queued' LIMIT 1")
+                    .fetch_optional(&self.pool)
+                    .await?;
+            if queued.is_none() {
+                return Ok(None);
+            }
             let now = now_ms();
             let mut tx = self.write().await?;
             let row = sqlx::query(
@@ -473,6 +485,16 @@ impl JobQueue for SqliteJobQueue {
 
     fn prune_finished(&self, before_ms: i64) -> QueueFuture<'_, u64> {
         Box::pin(async move {
+            // As in `claim_next`: look before taking the write lock.
+            let due: Option<i64> = sqlx::query_scalar(
+                "SELECT 1 FROM jobs WHERE finished_at IS NOT NULL AND finished_at < ? LIMIT 1",
+            )
+            .bind(before_ms)
+            .fetch_optional(&self.pool)
+            .await?;
+            if due.is_none() {
+                return Ok(0);
+            }
             let mut tx = self.write().await?;
             let n = sqlx::query(
                 "DELETE FROM jobs WHERE finished_at IS NOT NULL AND finished_at < ? \
@@ -487,5 +509,42 @@ impl JobQueue for SqliteJobQueue {
             tx.commit().await?;
             Ok(n)
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use sqlx::Connection;
+
+    use super::*;
+    use crate::service::store::Store;
+
+    #[tokio::test]
+    async fn an_idle_poll_does_not_wait_for_the_write_lock() {
+        // Another connection holds SQLite's write lock, as the evaluation writer does for
+        // every batch. Taking the lock to find an empty queue would wait out the busy
+        // timeout and fail "database is locked"; the read answers at once.
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        let url = format!("sqlite://{}", dir.path().join("jobs.db").display());
+        let store = Store::open(&url).await.expect("the store opens");
+        let queue = SqliteJobQueue::new(store.pool().clone());
+        let mut holder = sqlx::SqliteConnection::connect(&url)
+            .await
+            .expect("a second connection");
+        sqlx::query("BEGIN IMMEDIATE")
+            .execute(&mut holder)
+            .await
+            .expect("the write lock");
+        let claim = queue.claim_next().await.expect("no lock is needed");
+        assert!(claim.is_none(), "nothing is queued");
+        let pruned = queue
+            .prune_finished(now_ms())
+            .await
+            .expect("no lock is needed");
+        assert_eq!(pruned, 0);
+        sqlx::query("ROLLBACK")
+            .execute(&mut holder)
+            .await
+            .expect("the lock released");
     }
 }
