@@ -125,8 +125,13 @@ impl Store {
     }
 }
 
-/// How often [`checkpoint_task`] copies the WAL into the database.
-const CHECKPOINT_INTERVAL: Duration = Duration::from_millis(500);
+/// How often [`checkpoint_task`] copies the WAL into the database. A pass copies what was
+/// committed since the last one; at 500 ms that was about 4,000 frames (16 MB) at 5,000
+/// evaluations/s, 30–50 ms of reading, writing and syncing during which the writer's
+/// batches slowed to 10–18 ms. At 200 ms, after a saturation run, p99 at 5,000/s was 2.4–3.1 ms
+/// and p99.9 6.2–9.9 ms, against 3.3–16.0 and 15–34 ms at 500 ms (100 ms: 2.1–2.3 and
+/// 6.0–35 ms; three interleaved runs each, docs/performance.md, fifth stop).
+const CHECKPOINT_INTERVAL: Duration = Duration::from_millis(200);
 /// WAL frames (4 kB pages: 64 MB) a background checkpoint must find before it asks the
 /// writer for the tail. The tail checkpoint holds the writer for its two syncs, 12–30 ms on
 /// this machine's disk, once every 2–3 s at 7,000 evaluations/s (about 6,000 frames/s).
