@@ -133,10 +133,11 @@ impl Store {
 /// 6.0–35 ms; three interleaved runs each, docs/performance.md, fifth stop).
 const CHECKPOINT_INTERVAL: Duration = Duration::from_millis(200);
 /// WAL frames (4 kB pages: 64 MB) a background checkpoint must find before it asks the
-/// writer for the tail. The tail checkpoint holds the writer for its two syncs, 12–30 ms on
-/// this machine's disk, once every 2–3 s at 7,000 evaluations/s (about 6,000 frames/s).
-/// Measured against 1,000 frames (a tail every 500 ms) and 65,536 (every 10 s, but p99.9
-/// 43–90 ms: longer stalls), the least bad of the three (docs/performance.md).
+/// writer for the tail, about every 2.5 s at 5,000 evaluations/s (7,500 frames/s). The tail
+/// holds the writer for its two syncs: 12–72 ms when the database's sync carried every page
+/// the background passes had copied, 3–6 ms since [`checkpoint_task`] flushes the file after
+/// each pass. Chosen (third stop, before that flush) against 1,000 frames (a tail every
+/// 500 ms) and 65,536 (every 10 s, but p99.9 43–90 ms: longer stalls) (docs/performance.md).
 const TAIL_CHECKPOINT_FRAMES: i64 = 16384;
 /// Bytes the WAL file is cut back to when it restarts (SQLite's `journal_size_limit`).
 const WAL_SIZE_LIMIT: i64 = 128 << 20;
