@@ -6,9 +6,11 @@ pub mod drivers;
 pub mod evaluations;
 pub mod jobs;
 
+use std::collections::HashMap;
+use std::path::PathBuf;
 use std::str::FromStr;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, OnceLock, PoisonError};
 use std::time::Duration;
 
 use anyhow::Context;
@@ -200,10 +202,25 @@ where
 
 /// The database file itself, opened read-only for [`checkpoint_task`] to flush; `None` for
 /// an in-memory database or one that cannot be opened (nothing is flushed then).
+///
+/// The descriptor is never closed before the process exits: SQLite holds POSIX advisory
+/// locks on the database file, and closing any descriptor of a file drops every such lock
+/// the process holds on it, so another process could then take the database for unused
+/// (and, closing its last connection, checkpoint and delete the WAL). One descriptor per
+/// database path is kept in a process-wide table.
 fn database_file(options: &SqliteConnectOptions) -> Option<Arc<std::fs::File>> {
-    std::fs::File::open(options.get_filename())
-        .ok()
-        .map(Arc::new)
+    static FILES: OnceLock<Mutex<HashMap<PathBuf, Arc<std::fs::File>>>> = OnceLock::new();
+    let path = std::fs::canonicalize(options.get_filename()).ok()?;
+    let mut files = FILES
+        .get_or_init(Mutex::default)
+        .lock()
+        .unwrap_or_else(PoisonError::into_inner);
+    if let Some(file) = files.get(&path) {
+        return Some(Arc::clone(file));
+    }
+    let file = Arc::new(std::fs::File::open(&path).ok()?);
+    files.insert(path, Arc::clone(&file));
+    Some(file)
 }
 
 /// `PRAGMA wal_checkpoint(PASSIVE)` every `interval` on a pool connection, until the pool
@@ -277,5 +294,31 @@ pub async fn retention_task(store: Store, retention: Retention, interval: Durati
             Ok(deleted) => tracing::info!(deleted, ?retention, "retention pruned evaluations"),
             Err(error) => tracing::warn!(%error, "retention failed; retrying next interval"),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_flush_descriptor_per_database_kept_for_the_process() {
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        let path = dir.path().join("flush.db");
+        std::fs::write(&path, b"").expect("the file");
+        let url = format!("sqlite://{}", path.display());
+        let options = connect_options(&url).expect("options");
+        let first = database_file(&options).expect("the file opens");
+        // The same file by another spelling of its path: the same descriptor.
+        let other = format!("sqlite://{}/./flush.db", dir.path().display());
+        let second =
+            database_file(&connect_options(&other).expect("options")).expect("the file opens");
+        assert!(Arc::ptr_eq(&first, &second));
+        // Dropping every handle given out leaves the table's: the descriptor stays open.
+        drop((first, second));
+        let again = database_file(&options).expect("the file opens");
+        assert!(Arc::strong_count(&again) >= 2);
+        let missing = connect_options("sqlite://no/such/dir/x.db").expect("options");
+        assert!(database_file(&missing).is_none());
     }
 }
