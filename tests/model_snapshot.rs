@@ -532,3 +532,41 @@ proptest! {
         }
     }
 }
+
+/// Table 2's bus at 80 km/h in one snapshot (docs/fidelity.md, §3.2): the ego, turned 3°
+/// to the right and moving left at 1 m/s, sweeps the rear of its left side up to a bus's
+/// rear corner. The ray from that corner wins (0.27 m against 0.46 m from the front-left
+/// corner), and its foot on the ego's side lies behind the centre of percussion
+/// x_s = −J/(m·l_f): there steering left moves the point right, so the gain asks for a left
+/// steer, which eq. 45 drops for a left object. The driver does nothing while TD > 0.
+#[test]
+fn a_left_contact_behind_the_centre_of_percussion_asks_for_a_dropped_left_steer() {
+    let mut e = ego(20.0);
+    e.yaw = -0.05;
+    e.velocity = v(20.0, 1.0);
+    // 8.6 × 2.5 m, rear end at x = −1.6, lower side at y = 1.2.
+    let mut bus = obstacle("bus", v(2.7, 2.45), v(20.0, 0.0));
+    bus.length = 8.6;
+    bus.width = 2.5;
+    let ev = evaluate(&snapshot(e.clone(), vec![bus], vec![]));
+    let o = only(&ev);
+    assert_eq!(o.side, Side::Left);
+    let cp = o
+        .collision_point
+        .expect("the bus's corner ray enters the ego");
+    assert_relative_eq!(cp.target.x, -1.6, epsilon = 1e-12);
+    assert_relative_eq!(cp.target.y, 1.2, epsilon = 1e-12);
+    let body_x = (cp.ego - e.position).dot(&v(e.yaw.cos(), e.yaw.sin()));
+    let x_s = -e.vehicle.yaw_inertia / (e.vehicle.mass * e.vehicle.cg_to_front);
+    assert!(
+        body_x < x_s,
+        "foot at {body_x} m, centre of percussion {x_s} m"
+    );
+    // Translating: D = 1/TTC along the centres' relative velocity (0, 1) m/s, C = 0.
+    assert_relative_eq!(o.demand, 1.0 / o.distance, max_relative = 1e-9);
+    assert!(o.task_difficulty > 3.0, "{o:?}");
+    assert!(o.gain.expect("regular gain") > 0.0, "{o:?}");
+    assert!(o.steering_change > 0.0, "{o:?}");
+    assert_eq!(ev.steering_change, 0.0);
+    assert_eq!(ev.most_demanding_left.as_deref(), Some("bus"));
+}

@@ -736,7 +736,7 @@ fn multi_obstacle(speed_kmh: f64, plant: &str, motion: &str) -> RunResult {
 #[test]
 fn multi_obstacle_passes_at_60kmh_and_the_14_dof_hits_the_bus_at_80kmh() {
     // The issue asks for 80 km/h; the highest passing speed is 64 km/h on the 14-DOF and
-    // 77 km/h on the single track (docs/fidelity.md). At 60 km/h both pass with Table 2's
+    // 76 km/h on the single track (docs/fidelity.md, with why the bus is hit above). At 60 km/h both pass with Table 2's
     // tight clearances: the ego ends between the bus and the motorcycle, in front of the
     // van and the sedan.
     for plant in ["fourteen_dof", "single_track"] {
