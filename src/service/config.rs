@@ -36,6 +36,10 @@ pub struct Config {
     #[arg(long, env = "TDSTEER_MAX_BODY_BYTES", default_value_t = DEFAULT_MAX_BODY_BYTES)]
     pub max_body_bytes: usize,
 
+    /// A WebSocket stream that receives no message for this long is closed (`30s`, `5m`).
+    #[arg(long, env = "TDSTEER_STREAM_IDLE_TIMEOUT", default_value = "60s", value_parser = parse_duration)]
+    pub stream_idle_timeout: Duration,
+
     /// Worker threads for the jobs engine; default: cores − 1, at least 1.
     #[arg(long, env = "TDSTEER_WORKERS", default_value_t = default_workers())]
     pub workers: usize,
@@ -54,6 +58,7 @@ impl Config {
             retain_evaluations: None,
             retention_interval: Duration::from_secs(60),
             max_body_bytes: DEFAULT_MAX_BODY_BYTES,
+            stream_idle_timeout: Duration::from_secs(60),
             workers: default_workers(),
             jobs: crate::service::jobs::JobsConfig::default(),
         }

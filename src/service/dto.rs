@@ -711,9 +711,13 @@ pub struct StoredEvaluation {
     pub created_at: String,
     /// Version of the model that evaluated it.
     pub model_version: String,
-    /// The request body exactly as posted.
+    /// The request body exactly as posted; for a body posted in another encoding (an OSI
+    /// GroundTruth, a stream's message), the JSON snapshot it was mapped to and evaluated as.
     #[schema(value_type = Object)]
     pub request: Box<RawValue>,
+    /// The media type of the body as posted when `request` is a mapping of it (null for a
+    /// JSON snapshot posted as such); `?original=true` returns those bytes.
+    pub original_media_type: Option<String>,
     /// The response exactly as returned.
     #[schema(value_type = EvaluateResponse)]
     pub response: Box<RawValue>,

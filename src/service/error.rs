@@ -52,6 +52,10 @@ pub enum ApiError {
     /// The body is not JSON (syntax error, truncated, a number out of range).
     #[error("the body is not valid JSON: {0}")]
     MalformedJson(String),
+    /// The body is not the protobuf message its `Content-Type` names; the detail carries
+    /// the message and field where decoding stopped.
+    #[error("{0}")]
+    MalformedProtobuf(String),
     /// The request's `Content-Type` is not JSON.
     #[error("expected Content-Type application/json, found {0}")]
     UnsupportedMediaType(String),
@@ -85,6 +89,10 @@ pub enum ApiError {
         /// Runs the refused job had.
         adding: u64,
     },
+    /// The resource is a WebSocket: the request did not ask for the upgrade (426 with
+    /// `Upgrade: websocket`).
+    #[error("this resource is a WebSocket: {0}")]
+    UpgradeRequired(String),
     /// A dependency (the database) is not available.
     #[error("{0}")]
     Unavailable(String),
@@ -114,7 +122,7 @@ impl ApiError {
     /// The status code of this error.
     pub fn status(&self) -> StatusCode {
         match self {
-            Self::MalformedJson(_) => StatusCode::BAD_REQUEST,
+            Self::MalformedJson(_) | Self::MalformedProtobuf(_) => StatusCode::BAD_REQUEST,
             Self::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             Self::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
             Self::Validation(_) => StatusCode::UNPROCESSABLE_ENTITY,
@@ -123,6 +131,7 @@ impl ApiError {
             Self::NotReady(_) => StatusCode::CONFLICT,
             Self::IdempotencyKeyReused(_) => StatusCode::UNPROCESSABLE_ENTITY,
             Self::QueueFull { .. } => StatusCode::TOO_MANY_REQUESTS,
+            Self::UpgradeRequired(_) => StatusCode::UPGRADE_REQUIRED,
             Self::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
@@ -131,6 +140,7 @@ impl ApiError {
     fn slug_and_title(&self) -> (&'static str, &'static str) {
         match self {
             Self::MalformedJson(_) => ("malformed-json", "Malformed JSON"),
+            Self::MalformedProtobuf(_) => ("malformed-protobuf", "Malformed protobuf"),
             Self::UnsupportedMediaType(_) => ("unsupported-media-type", "Unsupported media type"),
             Self::PayloadTooLarge(_) => ("payload-too-large", "Payload too large"),
             Self::Validation(_) => ("validation", "Invalid request"),
@@ -139,6 +149,7 @@ impl ApiError {
             Self::NotReady(_) => ("not-ready", "No result yet"),
             Self::IdempotencyKeyReused(_) => ("idempotency-key-reused", "Idempotency key reused"),
             Self::QueueFull { .. } => ("queue-full", "Too many queued runs"),
+            Self::UpgradeRequired(_) => ("upgrade-required", "Upgrade required"),
             Self::Unavailable(_) => ("unavailable", "Service unavailable"),
             Self::Internal(_) => ("internal", "Internal server error"),
         }
@@ -154,6 +165,8 @@ impl ApiError {
                 "",
                 "the body differs from the one first sent with this key",
             )],
+            // Decoding stopped inside the body; the detail names where.
+            Self::MalformedProtobuf(detail) => vec![FieldError::new("", detail.clone())],
             _ => Vec::new(),
         };
         Problem {
@@ -193,6 +206,11 @@ impl IntoResponse for ApiError {
             response
                 .headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECONDS));
+        }
+        if let Self::UpgradeRequired(_) = self {
+            let headers = response.headers_mut();
+            headers.insert(header::UPGRADE, HeaderValue::from_static("websocket"));
+            headers.insert(header::CONNECTION, HeaderValue::from_static("upgrade"));
         }
         response
     }

@@ -7,6 +7,7 @@ pub mod error;
 pub mod extract;
 pub mod jobs;
 pub mod openapi;
+pub mod osi;
 pub mod paging;
 pub mod routes;
 pub mod state;
@@ -49,11 +50,26 @@ pub async fn serve(config: Config) -> anyhow::Result<()> {
         database = %state.config.database,
         "tdsteer listening"
     );
+    let streams = state.shutdown.clone();
+    let stopping = streams.clone();
     axum::serve(listener, router(state))
-        .with_graceful_shutdown(shutdown_signal())
+        .with_graceful_shutdown(async move {
+            shutdown_signal().await;
+            // Upgraded connections are not the server's to drain: the streams send their
+            // close frames themselves.
+            stopping.trigger();
+        })
         .await
-        .context("the server failed")
+        .context("the server failed")?;
+    if !streams.drained(STREAM_DRAIN).await {
+        tracing::warn!("some streams did not close within {STREAM_DRAIN:?}");
+    }
+    Ok(())
 }
+
+/// How long `serve` waits, after the last request, for the WebSocket streams to finish the
+/// message in hand and send their close frames.
+const STREAM_DRAIN: std::time::Duration = std::time::Duration::from_secs(5);
 
 async fn shutdown_signal() {
     let ctrl_c = async {

@@ -5,7 +5,7 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::error::{FieldError, Problem};
-use super::routes::{drivers, evaluations, health, jobs, scenarios, snapshots};
+use super::routes::{drivers, evaluations, health, jobs, scenarios, snapshots, stream};
 use super::state::AppState;
 
 /// Where the document is served.
@@ -43,6 +43,7 @@ pub fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(snapshots::evaluate))
         .routes(routes!(evaluations::get_evaluation))
         .routes(routes!(evaluations::list_session))
+        .routes(routes!(stream::stream))
         .routes(routes!(jobs::submit, jobs::list_jobs))
         .routes(routes!(jobs::get_job, jobs::delete_job))
         .routes(routes!(jobs::list_runs))

@@ -1,6 +1,9 @@
 //! The one application state, shared by every handler through axum's `State`.
 
 use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::sync::watch;
 
 use super::config::Config;
 use super::store::{self, Store};
@@ -14,6 +17,37 @@ pub struct AppState {
     pub store: Store,
     /// The jobs engine (queue, workers, limits).
     pub jobs: crate::service::jobs::Jobs,
+    /// Tells long-lived connections (WebSocket streams) that the service is stopping.
+    pub shutdown: Shutdown,
+}
+
+/// The shutdown signal of the long-lived connections: each WebSocket stream holds a
+/// [`Shutdown::subscribe`]d receiver, closes with a close frame when [`Shutdown::trigger`]
+/// fires, and drops the receiver as it ends, which [`Shutdown::drained`] waits for.
+#[derive(Debug, Clone)]
+pub struct Shutdown(Arc<watch::Sender<bool>>);
+
+impl Default for Shutdown {
+    fn default() -> Self {
+        Self(Arc::new(watch::channel(false).0))
+    }
+}
+
+impl Shutdown {
+    /// A receiver that sees the trigger (at once, if it already fired).
+    pub fn subscribe(&self) -> watch::Receiver<bool> {
+        self.0.subscribe()
+    }
+
+    /// Tell every stream to close.
+    pub fn trigger(&self) {
+        self.0.send_replace(true);
+    }
+
+    /// Wait until every subscribed stream has ended, at most `limit`; whether they all did.
+    pub async fn drained(&self, limit: Duration) -> bool {
+        tokio::time::timeout(limit, self.0.closed()).await.is_ok()
+    }
 }
 
 impl AppState {
@@ -33,6 +67,7 @@ impl AppState {
             config: Arc::new(config),
             store,
             jobs,
+            shutdown: Shutdown::default(),
         })
     }
 }

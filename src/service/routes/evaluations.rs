@@ -44,29 +44,56 @@ fn stored(row: EvaluationRow) -> Result<StoredEvaluation, ApiError> {
         created_at: rfc3339(row.created_at_ms),
         model_version: row.model_version,
         request: raw(row.request)?,
+        original_media_type: row.original_media_type,
         response: raw(row.response)?,
     })
 }
 
+/// Query of `GET /v1/evaluations/{id}`.
+#[derive(Debug, Deserialize)]
+pub struct GetQuery {
+    original: Option<bool>,
+}
+
 /// Read a stored evaluation: the request as posted, the response as returned.
+///
+/// For a snapshot posted in an OSI encoding (or sent on a stream), `request` is the JSON
+/// snapshot it was mapped to and `original_media_type` names the encoding; with
+/// `original=true` the answer is the body exactly as posted, with that media type
+/// (`application/json` and the request for a JSON snapshot posted as such).
 #[utoipa::path(get, path = "/v1/evaluations/{id}", tag = "evaluations",
-    params(("id" = String, Path, description = "The evaluation's id (a UUID)")),
+    params(
+        ("id" = String, Path, description = "The evaluation's id (a UUID)"),
+        ("original" = Option<bool>, Query, description = "`true`: the body as posted, in its media type"),
+    ),
     responses(
-        (status = 200, description = "The stored evaluation", body = StoredEvaluation),
+        (status = 200, description = "The stored evaluation, or with `original=true` the body as posted", content(
+            (StoredEvaluation = "application/json"),
+            (Vec<u8> = "application/x-protobuf; proto=osi3.GroundTruth"),
+            (Object = "application/vnd.asam.osi.groundtruth+json"),
+        )),
         (status = 404, description = "No such evaluation", body = Problem,
             content_type = "application/problem+json"),
-        (status = 422, description = "Invalid path parameter", body = Problem,
+        (status = 422, description = "Invalid path or query parameter", body = Problem,
             content_type = "application/problem+json"),
     ))]
 pub async fn get_evaluation(
     State(state): State<AppState>,
     Path(id): Path<String>,
-) -> Result<Json<StoredEvaluation>, ApiError> {
+    Query(query): Query<GetQuery>,
+) -> Result<Response, ApiError> {
     let not_found = || ApiError::NotFound(format!("no evaluation {id:?}"));
     // An id that is not a UUID cannot name a stored evaluation.
     let uuid = Uuid::parse_str(&id).map_err(|_| not_found())?;
+    if query.original == Some(true) {
+        let original = state.store.get_original(uuid).await.map_err(store_error)?;
+        let original = original.ok_or_else(not_found)?;
+        let media_type = HeaderValue::from_str(&original.media_type)
+            .context("a stored media type is not a header value")?;
+        return Ok(([(header::CONTENT_TYPE, media_type)], original.bytes).into_response());
+    }
     let row = state.store.get(uuid).await.map_err(store_error)?;
-    Ok(Json(stored(row.ok_or_else(not_found)?)?))
+    Ok(Json(stored(row.ok_or_else(not_found)?)?).into_response())
 }
 
 /// Query of a session listing; parsed by hand so every mistake is a 422 with a pointer.

@@ -6,6 +6,7 @@ pub mod health;
 pub mod jobs;
 pub mod scenarios;
 pub mod snapshots;
+pub mod stream;
 
 use axum::http::Uri;
 

@@ -1,38 +1,116 @@
-//! `POST /v1/snapshots/evaluate`: the model on one posted snapshot, stored before answering.
+//! `POST /v1/snapshots/evaluate`: the model on one posted snapshot (tdsteer's JSON or an OSI
+//! GroundTruth), stored before answering.
 
 use anyhow::Context;
-use axum::extract::State;
-use axum::http::{HeaderValue, header};
+use axum::body::Bytes;
+use axum::extract::{FromRequest, Request, State};
+use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use uuid::Uuid;
 
 use crate::model::snapshot::{self, Evaluation, Snapshot};
-use crate::service::dto::{EvaluateRequest, EvaluateResponse};
+use crate::service::dto::{EvaluateRequest, EvaluateResponse, ValidRequest};
 use crate::service::error::{ApiError, Problem};
-use crate::service::extract::JsonBody;
+use crate::service::extract::{JsonBody, parse_query};
+use crate::service::osi;
 use crate::service::state::AppState;
 use crate::service::store::evaluations::{compress, now_ms};
-use crate::service::store::{NewEvaluation, StoreError};
+use crate::service::store::{NewEvaluation, Original, StoreError};
 
 /// Snapshots larger than this (obstacles plus road-edge points) are evaluated on the
 /// blocking pool so they do not stall the runtime's workers.
 const INLINE_WORK_LIMIT: usize = 256;
+
+/// A snapshot body in any accepted encoding: tdsteer's JSON (`application/json`,
+/// `application/*+json`), or an OSI GroundTruth ([`osi::OSI_PROTOBUF`], [`osi::OSI_JSON`],
+/// matched first) mapped to it, with its query parameters.
+#[derive(Debug)]
+pub struct SnapshotBody {
+    /// The snapshot (mapped, for OSI).
+    pub request: EvaluateRequest,
+    /// The JSON to store as the request: the body as received, or the mapped snapshot.
+    pub stored_request: Bytes,
+    /// For OSI: the encoding, the body as received and where the objects came from.
+    pub osi: Option<(osi::Encoding, Bytes, osi::Origins)>,
+}
+
+impl FromRequest<AppState> for SnapshotBody {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
+        let encoding = req
+            .headers()
+            .get(header::CONTENT_TYPE)
+            .and_then(|v| v.to_str().ok())
+            .and_then(osi::Encoding::of_content_type);
+        let Some(encoding) = encoding else {
+            let body = JsonBody::<EvaluateRequest>::from_request(req, state)
+                .await
+                .map_err(|e| match e {
+                    ApiError::UnsupportedMediaType(found) => ApiError::UnsupportedMediaType(
+                        format!("{found} (or an OSI GroundTruth as {} or {})", osi::OSI_PROTOBUF, osi::OSI_JSON),
+                    ),
+                    other => other,
+                })?;
+            return Ok(Self {
+                request: body.value,
+                stored_request: body.raw,
+                osi: None,
+            });
+        };
+        let query: osi::OsiQuery = parse_query(req.uri().query().unwrap_or_default())?;
+        let body = Bytes::from_request(req, state).await.map_err(|rejection| {
+            if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                ApiError::PayloadTooLarge(state.config.max_body_bytes)
+            } else {
+                ApiError::MalformedProtobuf(rejection.body_text())
+            }
+        })?;
+        let mapped = osi::read(encoding, body, &query)?;
+        let stored_request = serde_json::to_vec(&mapped.request)
+            .context("failed to serialize a mapped snapshot")?;
+        Ok(Self {
+            request: mapped.request,
+            stored_request: stored_request.into(),
+            osi: Some((encoding, mapped.original, mapped.origins)),
+        })
+    }
+}
 
 /// Evaluate task difficulty and steering for a snapshot.
 ///
 /// Runs the collision avoidance algorithm of the paper (§2.4) on the posted scene. Unless
 /// `store` is false, the request and response are committed to the database before the
 /// response is sent and can be read back at `/v1/evaluations/{id}`.
+///
+/// The body is tdsteer's JSON snapshot, or an ASAM OSI 3.x `osi3.GroundTruth` as protobuf
+/// binary (`application/x-protobuf; proto=osi3.GroundTruth`) or in the protobuf JSON
+/// mapping (`application/vnd.asam.osi.groundtruth+json`), the two matched exactly and
+/// before the JSON rules. An OSI body's `host_vehicle_id` names the ego; the other moving
+/// objects and the stationary objects with a base are obstacles, lane boundaries of the
+/// physical-edge types road edges (ids in decimal); the query parameters `session`,
+/// `driver_id`, `store` and `sample_time` stand for the JSON form's fields. Pointers of an
+/// OSI body's errors name OSI fields by their .proto names.
 #[utoipa::path(post, path = "/v1/snapshots/evaluate", tag = "snapshots",
-    request_body = EvaluateRequest,
+    params(
+        ("session" = Option<String>, Query, description = "OSI bodies only: the drive"),
+        ("driver_id" = Option<String>, Query, description = "OSI bodies only: a stored driver profile"),
+        ("store" = Option<bool>, Query, description = "OSI bodies only: `false` evaluates without storing"),
+        ("sample_time" = Option<f64>, Query, description = "OSI bodies only: driver sample time, s (default 1/24)"),
+    ),
+    request_body(content(
+        (EvaluateRequest = "application/json"),
+        (Vec<u8> = "application/x-protobuf; proto=osi3.GroundTruth"),
+        (Object = "application/vnd.asam.osi.groundtruth+json"),
+    )),
     responses(
         (status = 200, description = "The evaluation", body = EvaluateResponse,
             headers(("location" = String, description = "The stored evaluation, when stored"))),
-        (status = 400, description = "The body is not JSON", body = Problem,
+        (status = 400, description = "The body is not JSON, or not the protobuf its type names", body = Problem,
             content_type = "application/problem+json"),
         (status = 413, description = "The body is over the limit", body = Problem,
             content_type = "application/problem+json"),
-        (status = 415, description = "The body is not declared as JSON", body = Problem,
+        (status = 415, description = "The body is not declared as JSON or OSI", body = Problem,
             content_type = "application/problem+json"),
         (status = 422, description = "Invalid fields, with JSON pointers", body = Problem,
             content_type = "application/problem+json"),
@@ -41,11 +119,39 @@ const INLINE_WORK_LIMIT: usize = 256;
     ))]
 pub async fn evaluate(
     State(state): State<AppState>,
-    body: JsonBody<EvaluateRequest>,
+    body: SnapshotBody,
 ) -> Result<Response, ApiError> {
-    let mut valid = body.value.validate().map_err(ApiError::Validation)?;
-    if let Some(driver_id) = &body.value.driver_id {
-        if body.value.driver.is_some() {
+    let origins = body.osi.as_ref().map(|(_, _, origins)| origins);
+    let valid = prepare(&state, &body.request, origins).await?;
+    let original = body.osi.as_ref().map(|(encoding, bytes, _)| Original {
+        media_type: encoding.media_type().to_owned(),
+        bytes: compress(bytes),
+    });
+    let done = evaluate_and_store(&state, valid, &body.stored_request, original, |_| {}).await?;
+    let mut http = ([(header::CONTENT_TYPE, "application/json")], done.body).into_response();
+    if let Some(id) = done.id
+        && let Ok(location) = HeaderValue::from_str(&format!("/v1/evaluations/{id}"))
+    {
+        http.headers_mut().insert(header::LOCATION, location);
+    }
+    Ok(http)
+}
+
+/// Validate `request` (pointers translated to OSI fields when it was mapped from OSI) and
+/// resolve its `driver_id`.
+pub(crate) async fn prepare(
+    state: &AppState,
+    request: &EvaluateRequest,
+    origins: Option<&osi::Origins>,
+) -> Result<ValidRequest, ApiError> {
+    let mut valid = request.validate().map_err(|errors| {
+        ApiError::Validation(match origins {
+            Some(origins) => origins.translate(errors),
+            None => errors,
+        })
+    })?;
+    if let Some(driver_id) = &request.driver_id {
+        if request.driver.is_some() {
             return Err(ApiError::field(
                 "/driver_id",
                 "give either `driver` or `driver_id`, not both",
@@ -54,7 +160,32 @@ pub async fn evaluate(
         valid.snapshot.driver =
             super::drivers::snapshot_driver(state.store.pool(), driver_id).await?;
     }
-    let evaluation = run_model(valid.snapshot).await?;
+    Ok(valid)
+}
+
+/// An evaluation answered: its id when stored, the response body, the steering angle.
+#[derive(Debug)]
+pub(crate) struct Answered {
+    /// The stored evaluation's id.
+    pub id: Option<Uuid>,
+    /// The response JSON.
+    pub body: Vec<u8>,
+    /// The response's `steering_angle`, rad.
+    pub steering_angle: f64,
+}
+
+/// Run the model on `valid`, let `adjust` amend the evaluation (a stream's driver hold),
+/// and store it with `request` (the JSON the snapshot was read from) and `original`
+/// unless the request said not to; the store has committed when this returns.
+pub(crate) async fn evaluate_and_store(
+    state: &AppState,
+    valid: ValidRequest,
+    request: &[u8],
+    original: Option<Original>,
+    adjust: impl FnOnce(&mut Evaluation),
+) -> Result<Answered, ApiError> {
+    let mut evaluation = run_model(valid.snapshot).await?;
+    adjust(&mut evaluation);
 
     // Time-ordered (v7) ids: the unique index on `id` grows at its end instead of taking a
     // random page per insert, which keeps the single writer's per-row cost flat.
@@ -71,8 +202,9 @@ pub async fn evaluate(
                 time: valid.time,
                 created_at_ms: now_ms(),
                 model_version: response.model_version,
-                request: compress(&body.raw),
+                request: compress(request),
                 response: compress(&bytes),
+                original,
             })
             .await
             .map_err(|e| match e {
@@ -80,13 +212,11 @@ pub async fn evaluate(
                 _ => ApiError::Unavailable(format!("the evaluation could not be stored: {e}")),
             })?;
     }
-    let mut http = ([(header::CONTENT_TYPE, "application/json")], bytes).into_response();
-    if let Some(id) = id
-        && let Ok(location) = HeaderValue::from_str(&format!("/v1/evaluations/{id}"))
-    {
-        http.headers_mut().insert(header::LOCATION, location);
-    }
-    Ok(http)
+    Ok(Answered {
+        id,
+        body: bytes,
+        steering_angle: evaluation.steering_angle,
+    })
 }
 
 async fn run_model(snapshot: Snapshot) -> Result<Evaluation, ApiError> {

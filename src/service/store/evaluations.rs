@@ -29,11 +29,14 @@ const MAX_BATCH: usize = 1024;
 const PRUNE_CHUNK: i64 = 5000;
 
 const INSERT: &str = "INSERT INTO evaluations \
-     (id, session, time, created_at, model_version, request, response) \
-     VALUES (?, ?, ?, ?, ?, ?, ?)";
+     (id, session, time, created_at, model_version, request, response, original, \
+     original_media_type) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)";
+/// Parameters of one row of [`INSERT`].
+const ROW_PARAMETERS: &str = ", (?, ?, ?, ?, ?, ?, ?, ?, ?)";
 macro_rules! columns {
     () => {
-        "seq, id, session, time, created_at, model_version, request, response"
+        "seq, id, session, time, created_at, model_version, request, response, \
+         original_media_type"
     };
 }
 
@@ -54,6 +57,18 @@ pub struct NewEvaluation {
     pub request: Vec<u8>,
     /// Compressed response JSON.
     pub response: Vec<u8>,
+    /// The body as received when it was not tdsteer's JSON (then `request` is the JSON it
+    /// was mapped to): its compressed bytes and media type (migration 0008).
+    pub original: Option<Original>,
+}
+
+/// A body as received, beside the JSON snapshot it was mapped to.
+#[derive(Debug, Clone)]
+pub struct Original {
+    /// Its media type, e.g. `application/x-protobuf; proto=osi3.GroundTruth`.
+    pub media_type: String,
+    /// Compressed ([`compress`]) when stored; decompressed when read.
+    pub bytes: Vec<u8>,
 }
 
 /// A stored evaluation, bodies decompressed.
@@ -73,6 +88,8 @@ pub struct EvaluationRow {
     pub request: Vec<u8>,
     /// The response JSON as sent.
     pub response: Vec<u8>,
+    /// The media type of the body as received, when it was not tdsteer's JSON.
+    pub original_media_type: Option<String>,
     /// Position in its session's order.
     pub cursor: Cursor,
 }
@@ -194,13 +211,13 @@ pub(crate) async fn writer(
     }
 }
 
-/// `INSERT ... VALUES (...), (...)` for `rows` rows: seven parameters a row, so a whole
-/// batch ([`MAX_BATCH`] rows, 7168 parameters) fits SQLite's limit of 32766.
+/// `INSERT ... VALUES (...), (...)` for `rows` rows: nine parameters a row, so a whole
+/// batch ([`MAX_BATCH`] rows, 9216 parameters) fits SQLite's limit of 32766.
 fn insert_sql(rows: usize) -> String {
-    let mut sql = String::with_capacity(INSERT.len() + rows * 24);
+    let mut sql = String::with_capacity(INSERT.len() + rows * ROW_PARAMETERS.len());
     sql.push_str(INSERT);
     for _ in 1..rows {
-        sql.push_str(", (?, ?, ?, ?, ?, ?, ?)");
+        sql.push_str(ROW_PARAMETERS);
     }
     sql
 }
@@ -223,7 +240,9 @@ async fn write_batch(
             .bind(row.created_at_ms)
             .bind(row.model_version.as_str())
             .bind(row.request.as_slice())
-            .bind(row.response.as_slice());
+            .bind(row.response.as_slice())
+            .bind(row.original.as_ref().map(|o| o.bytes.as_slice()))
+            .bind(row.original.as_ref().map(|o| o.media_type.as_str()));
     }
     query.execute(&mut *connection).await.map(drop)
 }
@@ -243,6 +262,7 @@ fn decode_row(row: &SqliteRow) -> Result<EvaluationRow, StoreError> {
         model_version: row.try_get("model_version")?,
         request: decompress(&request)?,
         response: decompress(&response)?,
+        original_media_type: row.try_get("original_media_type")?,
         cursor: Cursor { time, seq },
     })
 }
@@ -269,6 +289,28 @@ impl Store {
             .fetch_optional(&self.pool)
             .await?;
         row.as_ref().map(decode_row).transpose()
+    }
+
+    /// The body of evaluation `id` as received: its original (media type and bytes,
+    /// decompressed) when it was not tdsteer's JSON, else the request JSON as posted.
+    /// `None` when no such evaluation is stored.
+    pub async fn get_original(&self, id: Uuid) -> Result<Option<Original>, StoreError> {
+        let row = sqlx::query(
+            "SELECT original_media_type, coalesce(original, request) AS body \
+             FROM evaluations WHERE id = ?",
+        )
+        .bind(id.as_bytes().as_slice())
+        .fetch_optional(&self.pool)
+        .await?;
+        let Some(row) = row else {
+            return Ok(None);
+        };
+        let media_type: Option<String> = row.try_get("original_media_type")?;
+        let body: Vec<u8> = row.try_get("body")?;
+        Ok(Some(Original {
+            media_type: media_type.unwrap_or_else(|| "application/json".to_owned()),
+            bytes: decompress(&body)?,
+        }))
     }
 
     /// Up to `limit` evaluations of `session` after `after`, in time order (ties by
@@ -411,6 +453,10 @@ mod tests {
                 model_version: "test".to_owned(),
                 request: compress(format!("{{\"n\":{i}}}").as_bytes()),
                 response: compress(b"{}"),
+                original: (i % 2 == 1).then(|| Original {
+                    media_type: "application/x-test".to_owned(),
+                    bytes: compress(&[i as u8, 0, 255]),
+                }),
             })
         });
         for result in futures::future::join_all(inserts).await {
@@ -428,6 +474,16 @@ mod tests {
             .expect("stored");
         assert_eq!(last.request, format!("{{\"n\":{}}}", rows - 1).into_bytes());
         assert_eq!(last.time, Some((rows - 1) as f64));
+        // Odd rows carry an original body, even ones answer with their request.
+        let odd = rows - 1;
+        assert_eq!(odd % 2, 1);
+        assert_eq!(last.original_media_type.as_deref(), Some("application/x-test"));
+        let original = store.get_original(ids[odd]).await.expect("a read").expect("stored");
+        assert_eq!((original.media_type.as_str(), original.bytes), ("application/x-test", vec![odd as u8, 0, 255]));
+        let even = store.get_original(ids[odd - 1]).await.expect("a read").expect("stored");
+        assert_eq!(even.media_type, "application/json");
+        assert_eq!(even.bytes, format!("{{\"n\":{}}}", odd - 1).into_bytes());
+        assert!(store.get_original(Uuid::now_v7()).await.expect("a read").is_none());
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -468,6 +524,7 @@ mod tests {
                             model_version: "test".to_owned(),
                             request: body,
                             response: Vec::new(),
+                            original: None,
                         })
                         .await
                         .expect("every row commits");

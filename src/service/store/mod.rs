@@ -20,7 +20,7 @@ use sqlx::sqlite::{
 };
 use tokio::sync::mpsc;
 
-pub use evaluations::{Cursor, EvaluationRow, NewEvaluation};
+pub use evaluations::{Cursor, EvaluationRow, NewEvaluation, Original};
 
 use super::config::Retention;
 

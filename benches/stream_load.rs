@@ -1,0 +1,271 @@
+//! Load client of `GET /v1/sessions/{session}/stream`: N WebSocket streams, each sending
+//! the benchmark snapshot (four obstacles, two road edges; tdsteer JSON, or with `--osi`
+//! the OSI GroundTruth fixture as protobuf binary) at a fixed rate, its `time` advancing by
+//! 1/rate. Latency is measured from each message's scheduled send time to its reply (a
+//! stalled service is charged for the messages it delayed), after a warm-up. At the end
+//! every stream's session is paged back and each reply's id must be there (no message
+//! lost); the client's own CPU time (getrusage) is reported beside the wall time.
+//!
+//! Run against a service on a fresh database (benches/load/stream.sh does both):
+//!
+//! ```sh
+//! cargo bench --bench stream_load -- --addr 127.0.0.1:18082 --streams 50 --rate 100 --seconds 30
+//! ```
+
+use std::collections::{HashSet, VecDeque};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use futures::{SinkExt, StreamExt};
+use prost::Message as _;
+use serde_json::{Value, json};
+use tdsteer::service::osi::proto::{GroundTruth, Timestamp};
+use tokio_tungstenite::tungstenite::Message;
+
+#[derive(Debug, Clone)]
+struct Options {
+    addr: String,
+    streams: usize,
+    rate: f64,
+    seconds: f64,
+    warmup: f64,
+    osi: bool,
+    store: bool,
+    run: String,
+}
+
+fn options() -> Options {
+    let mut o = Options {
+        addr: "127.0.0.1:18082".to_owned(),
+        streams: 1,
+        rate: 100.0,
+        seconds: 30.0,
+        warmup: 2.0,
+        osi: false,
+        store: true,
+        run: format!("load-{}", std::process::id()),
+    };
+    let mut args = std::env::args().skip(1);
+    while let Some(arg) = args.next() {
+        let mut value = || args.next().unwrap_or_default();
+        match arg.as_str() {
+            "--addr" => o.addr = value(),
+            "--streams" => o.streams = value().parse().unwrap_or(o.streams),
+            "--rate" => o.rate = value().parse().unwrap_or(o.rate),
+            "--seconds" => o.seconds = value().parse().unwrap_or(o.seconds),
+            "--warmup" => o.warmup = value().parse().unwrap_or(o.warmup),
+            "--run" => o.run = value(),
+            "--osi" => o.osi = true,
+            "--no-store" => o.store = false,
+            // `cargo bench` appends `--bench`.
+            _ => {}
+        }
+    }
+    o
+}
+
+const FIXTURE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/fixtures/osi/four_obstacles_two_edges"
+);
+
+/// The k-th message of a stream.
+fn message(o: &Options, json_template: &Value, osi_template: &GroundTruth, k: u64) -> Message {
+    let time = k as f64 / o.rate;
+    if o.osi {
+        let mut gt = osi_template.clone();
+        gt.timestamp = Some(Timestamp {
+            seconds: Some(time.floor() as i64),
+            nanos: Some(((time - time.floor()) * 1e9).round().min(999_999_999.0) as u32),
+        });
+        Message::binary(gt.encode_to_vec())
+    } else {
+        let mut body = json_template.clone();
+        body["time"] = json!(time);
+        Message::text(body.to_string())
+    }
+}
+
+/// (user + system) CPU seconds of this process.
+fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage writes the struct it is given.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: RUSAGE_SELF and a valid pointer.
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(usage.ru_utime) + t(usage.ru_stime)
+}
+
+struct StreamResult {
+    session: String,
+    latencies: Vec<Duration>,
+    ids: Vec<String>,
+    errors: usize,
+    sent: u64,
+}
+
+async fn run_stream(o: Arc<Options>, index: usize, start: Instant) -> anyhow::Result<StreamResult> {
+    let session = format!("{}-{index}", o.run);
+    let store = if o.store { "" } else { "?store=false" };
+    let url = format!("ws://{}/v1/sessions/{session}/stream{store}", o.addr);
+    let (socket, _) = tokio_tungstenite::connect_async(url).await?;
+    let (mut sink, mut replies) = socket.split();
+    let mut json_template: Value =
+        serde_json::from_slice(&std::fs::read(format!("{FIXTURE}.expected.json"))?)?;
+    json_template
+        .as_object_mut()
+        .map(|m| m.remove("session"));
+    let osi_template = GroundTruth::decode(std::fs::read(format!("{FIXTURE}.osi.pb"))?.as_slice())?;
+    let period = Duration::from_secs_f64(1.0 / o.rate);
+    let total = (o.seconds * o.rate).round() as u64;
+    // Streams start spread over one period, as independent vehicles would.
+    let offset = period.mul_f64(index as f64 / o.streams as f64);
+    let scheduled: Arc<Mutex<VecDeque<Instant>>> = Arc::default();
+
+    let sender = {
+        let scheduled = Arc::clone(&scheduled);
+        let o = Arc::clone(&o);
+        tokio::spawn(async move {
+            let mut ticker = tokio::time::interval_at((start + offset).into(), period);
+            ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+            for k in 0..total {
+                let at = ticker.tick().await.into_std();
+                let m = message(&o, &json_template, &osi_template, k);
+                scheduled.lock().map_err(|_| anyhow::anyhow!("poisoned"))?.push_back(at);
+                sink.send(m).await?;
+            }
+            anyhow::Ok(sink)
+        })
+    };
+    let warm = start + Duration::from_secs_f64(o.warmup);
+    let mut latencies = Vec::with_capacity(total as usize);
+    let mut ids = Vec::with_capacity(total as usize);
+    let mut errors = 0;
+    for _ in 0..total {
+        let reply = tokio::time::timeout(Duration::from_secs(30), replies.next())
+            .await?
+            .ok_or_else(|| anyhow::anyhow!("stream {index} closed"))??;
+        let now = Instant::now();
+        let at = scheduled
+            .lock()
+            .map_err(|_| anyhow::anyhow!("poisoned"))?
+            .pop_front()
+            .ok_or_else(|| anyhow::anyhow!("a reply before its message"))?;
+        if at >= warm {
+            latencies.push(now - at);
+        }
+        let body: Value = serde_json::from_str(reply.to_text()?)?;
+        match body["id"].as_str() {
+            Some(id) => ids.push(id.to_owned()),
+            None if !o.store && body["steering_angle"].is_number() => {}
+            None => errors += 1,
+        }
+    }
+    let mut sink = sender.await??;
+    sink.close().await.ok();
+    Ok(StreamResult {
+        session,
+        latencies,
+        ids,
+        errors,
+        sent: total,
+    })
+}
+
+/// Every stored id of `session`, paged.
+async fn stored_ids(client: &reqwest::Client, addr: &str, session: &str) -> anyhow::Result<HashSet<String>> {
+    let mut ids = HashSet::new();
+    let mut token: Option<String> = None;
+    loop {
+        let mut url = format!("http://{addr}/v1/sessions/{session}/evaluations?page_size=1000");
+        if let Some(t) = &token {
+            url.push_str(&format!("&page_token={t}"));
+        }
+        let page: Value = client.get(url).send().await?.json().await?;
+        for e in page["evaluations"].as_array().into_iter().flatten() {
+            if let Some(id) = e["id"].as_str() {
+                ids.insert(id.to_owned());
+            }
+        }
+        match page["next_page_token"].as_str() {
+            Some(t) => token = Some(t.to_owned()),
+            None => return Ok(ids),
+        }
+    }
+}
+
+fn percentile(sorted: &[Duration], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() as f64 * p).ceil() as usize).clamp(1, sorted.len()) - 1;
+    sorted[i].as_secs_f64() * 1e3
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    let o = Arc::new(options());
+    println!(
+        "== {} stream(s) at {} Hz for {} s ({} s warm-up), {}, {}, service {}",
+        o.streams,
+        o.rate,
+        o.seconds,
+        o.warmup,
+        if o.osi { "OSI protobuf" } else { "tdsteer JSON" },
+        if o.store { "stored" } else { "not stored" },
+        o.addr
+    );
+    let cpu_before = cpu_seconds();
+    let wall = Instant::now();
+    let start = Instant::now() + Duration::from_millis(200);
+    let tasks: Vec<_> = (0..o.streams)
+        .map(|i| tokio::spawn(run_stream(Arc::clone(&o), i, start)))
+        .collect();
+    let mut results = Vec::new();
+    for task in tasks {
+        results.push(task.await??);
+    }
+    let wall = wall.elapsed().as_secs_f64();
+    let cpu = cpu_seconds() - cpu_before;
+
+    let mut latencies: Vec<Duration> = results.iter().flat_map(|r| r.latencies.iter().copied()).collect();
+    latencies.sort();
+    let sent: u64 = results.iter().map(|r| r.sent).sum();
+    let replied: usize = results.iter().map(|r| r.ids.len()).sum();
+    let errors: usize = results.iter().map(|r| r.errors).sum();
+    println!(
+        "messages {sent}, stored replies {replied}, error replies {errors}; measured {} after warm-up",
+        latencies.len()
+    );
+    println!(
+        "round trip ms: p50 {:.3}  p90 {:.3}  p99 {:.3}  p99.9 {:.3}  max {:.3}",
+        percentile(&latencies, 0.50),
+        percentile(&latencies, 0.90),
+        percentile(&latencies, 0.99),
+        percentile(&latencies, 0.999),
+        latencies.last().map_or(f64::NAN, |d| d.as_secs_f64() * 1e3)
+    );
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    println!(
+        "client CPU {cpu:.2} s over {wall:.2} s wall: {:.1} % of one core, {:.1} % of the machine's {cores}",
+        100.0 * cpu / wall,
+        100.0 * cpu / wall / cores as f64
+    );
+
+    if o.store {
+        let client = reqwest::Client::new();
+        let mut lost = 0;
+        for r in &results {
+            let stored = stored_ids(&client, &o.addr, &r.session).await?;
+            lost += r.ids.iter().filter(|id| !stored.contains(*id)).count();
+            if stored.len() != r.ids.len() {
+                println!("{}: {} stored, {} replies", r.session, stored.len(), r.ids.len());
+            }
+        }
+        println!("replies whose id is not readable afterwards: {lost}");
+        if lost > 0 || errors > 0 {
+            anyhow::bail!("{lost} lost, {errors} error replies");
+        }
+    }
+    Ok(())
+}
