@@ -112,9 +112,7 @@ async fn run_stream(o: Arc<Options>, index: usize, start: Instant) -> anyhow::Re
     let (mut sink, mut replies) = socket.split();
     let mut json_template: Value =
         serde_json::from_slice(&std::fs::read(format!("{FIXTURE}.expected.json"))?)?;
-    json_template
-        .as_object_mut()
-        .map(|m| m.remove("session"));
+    json_template.as_object_mut().map(|m| m.remove("session"));
     let osi_template = GroundTruth::decode(std::fs::read(format!("{FIXTURE}.osi.pb"))?.as_slice())?;
     let period = Duration::from_secs_f64(1.0 / o.rate);
     let total = (o.seconds * o.rate).round() as u64;
@@ -131,7 +129,10 @@ async fn run_stream(o: Arc<Options>, index: usize, start: Instant) -> anyhow::Re
             for k in 0..total {
                 let at = ticker.tick().await.into_std();
                 let m = message(&o, &json_template, &osi_template, k);
-                scheduled.lock().map_err(|_| anyhow::anyhow!("poisoned"))?.push_back(at);
+                scheduled
+                    .lock()
+                    .map_err(|_| anyhow::anyhow!("poisoned"))?
+                    .push_back(at);
                 sink.send(m).await?;
             }
             anyhow::Ok(sink)
@@ -173,7 +174,11 @@ async fn run_stream(o: Arc<Options>, index: usize, start: Instant) -> anyhow::Re
 }
 
 /// Every stored id of `session`, paged.
-async fn stored_ids(client: &reqwest::Client, addr: &str, session: &str) -> anyhow::Result<HashSet<String>> {
+async fn stored_ids(
+    client: &reqwest::Client,
+    addr: &str,
+    session: &str,
+) -> anyhow::Result<HashSet<String>> {
     let mut ids = HashSet::new();
     let mut token: Option<String> = None;
     loop {
@@ -211,7 +216,11 @@ async fn main() -> anyhow::Result<()> {
         o.rate,
         o.seconds,
         o.warmup,
-        if o.osi { "OSI protobuf" } else { "tdsteer JSON" },
+        if o.osi {
+            "OSI protobuf"
+        } else {
+            "tdsteer JSON"
+        },
         if o.store { "stored" } else { "not stored" },
         o.addr
     );
@@ -228,7 +237,10 @@ async fn main() -> anyhow::Result<()> {
     let wall = wall.elapsed().as_secs_f64();
     let cpu = cpu_seconds() - cpu_before;
 
-    let mut latencies: Vec<Duration> = results.iter().flat_map(|r| r.latencies.iter().copied()).collect();
+    let mut latencies: Vec<Duration> = results
+        .iter()
+        .flat_map(|r| r.latencies.iter().copied())
+        .collect();
     latencies.sort();
     let sent: u64 = results.iter().map(|r| r.sent).sum();
     let replied: usize = results.iter().map(|r| r.ids.len()).sum();
@@ -259,7 +271,12 @@ async fn main() -> anyhow::Result<()> {
             let stored = stored_ids(&client, &o.addr, &r.session).await?;
             lost += r.ids.iter().filter(|id| !stored.contains(*id)).count();
             if stored.len() != r.ids.len() {
-                println!("{}: {} stored, {} replies", r.session, stored.len(), r.ids.len());
+                println!(
+                    "{}: {} stored, {} replies",
+                    r.session,
+                    stored.len(),
+                    r.ids.len()
+                );
             }
         }
         println!("replies whose id is not readable afterwards: {lost}");

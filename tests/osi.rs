@@ -49,12 +49,25 @@ async fn every_osi_form_gives_exactly_the_json_answer() {
     for entry in fixtures {
         let name = entry["name"].as_str().expect("a name");
         let query = entry["query"].as_str().expect("a query");
-        let json_form = answer(app.evaluate_raw(fixture(&format!("{name}.expected.json")), "application/json").await).await;
+        let json_form = answer(
+            app.evaluate_raw(
+                fixture(&format!("{name}.expected.json")),
+                "application/json",
+            )
+            .await,
+        )
+        .await;
         let forms = [
             (format!("{name}.osi.pb"), OSI_PROTOBUF.to_owned()),
             (format!("{name}.osi.json"), OSI_JSON.to_owned()),
-            (format!("{name}.osi_names.json"), format!("{OSI_JSON}; charset=utf-8")),
-            (format!("{name}.osi.pb"), "application/x-protobuf;proto=osi3.GroundTruth".to_owned()),
+            (
+                format!("{name}.osi_names.json"),
+                format!("{OSI_JSON}; charset=utf-8"),
+            ),
+            (
+                format!("{name}.osi.pb"),
+                "application/x-protobuf;proto=osi3.GroundTruth".to_owned(),
+            ),
         ];
         for (file, content_type) in forms {
             let osi_form = answer(post(&app, query, fixture(&file), &content_type).await).await;
@@ -76,7 +89,10 @@ async fn every_osi_form_gives_exactly_the_json_answer() {
         given.sort();
         let mut found: Vec<String> = ids.iter().map(|s| (*s).to_owned()).collect();
         found.sort();
-        assert_eq!(found, given, "{name}: painted lines and base-less objects are ignored");
+        assert_eq!(
+            found, given,
+            "{name}: painted lines and base-less objects are ignored"
+        );
     }
 }
 
@@ -84,9 +100,18 @@ async fn every_osi_form_gives_exactly_the_json_answer() {
 async fn the_mapped_snapshot_is_stored_with_the_original_bytes() {
     let app = TestApp::spawn().await;
     let bytes = fixture("four_obstacles_two_edges.osi.pb");
-    let response = post(&app, "session=osi-drive&sample_time=0.02", bytes.clone(), OSI_PROTOBUF).await;
+    let response = post(
+        &app,
+        "session=osi-drive&sample_time=0.02",
+        bytes.clone(),
+        OSI_PROTOBUF,
+    )
+    .await;
     assert_eq!(response.status(), StatusCode::OK);
-    let location = response.headers()["location"].to_str().expect("text").to_owned();
+    let location = response.headers()["location"]
+        .to_str()
+        .expect("text")
+        .to_owned();
     let stored: Value = app.get(&location).await.json().await.expect("JSON");
     assert_eq!(stored["original_media_type"], json!(OSI_PROTOBUF));
     assert_eq!(stored["session"], json!("osi-drive"));
@@ -95,7 +120,10 @@ async fn the_mapped_snapshot_is_stored_with_the_original_bytes() {
     assert_eq!(request["sample_time"], json!(0.02));
     assert_eq!(request["ego"]["steering_angle"], json!(0.01));
     assert_eq!(request["obstacles"][0]["id"], json!("101"));
-    assert_eq!(request["road_edges"][1]["points"][1], json!({"x": 200.0, "y": -5.25}));
+    assert_eq!(
+        request["road_edges"][1]["points"][1],
+        json!({"x": 200.0, "y": -5.25})
+    );
     // The stored request is a JSON snapshot: posting it answers the same.
     let again = answer(app.evaluate(request).await).await;
     let mut first = stored["response"].clone();
@@ -110,7 +138,10 @@ async fn the_mapped_snapshot_is_stored_with_the_original_bytes() {
     // The JSON mapping is kept byte for byte too.
     let text = fixture("readme_example.osi.json");
     let response = post(&app, "session=osi-drive", text.clone(), OSI_JSON).await;
-    let location = response.headers()["location"].to_str().expect("text").to_owned();
+    let location = response.headers()["location"]
+        .to_str()
+        .expect("text")
+        .to_owned();
     let original = app.get(&format!("{location}?original=true")).await;
     assert_eq!(common::content_type(&original), OSI_JSON);
     assert_eq!(original.bytes().await.expect("a body").to_vec(), text);
@@ -118,16 +149,29 @@ async fn the_mapped_snapshot_is_stored_with_the_original_bytes() {
     // A JSON snapshot has no original beside its request: the request is returned.
     let body = fixture("readme_example.expected.json");
     let response = app.evaluate_raw(body.clone(), "application/json").await;
-    let location = response.headers()["location"].to_str().expect("text").to_owned();
+    let location = response.headers()["location"]
+        .to_str()
+        .expect("text")
+        .to_owned();
     let stored: Value = app.get(&location).await.json().await.expect("JSON");
     assert_eq!(stored["original_media_type"], Value::Null);
     let original = app.get(&format!("{location}?original=true")).await;
     assert_eq!(common::content_type(&original), "application/json");
     assert_eq!(original.bytes().await.expect("a body").to_vec(), body);
 
-    let page: Value = app.get("/v1/sessions/osi-drive/evaluations").await.json().await.expect("JSON");
+    let page: Value = app
+        .get("/v1/sessions/osi-drive/evaluations")
+        .await
+        .json()
+        .await
+        .expect("JSON");
     assert_eq!(page["evaluations"].as_array().expect("a list").len(), 2);
-    let bad = common::parameter_problem(&app.client, reqwest::Method::GET, app.url(&format!("{location}?original=maybe"))).await;
+    let bad = common::parameter_problem(
+        &app.client,
+        reqwest::Method::GET,
+        app.url(&format!("{location}?original=maybe")),
+    )
+    .await;
     assert_eq!(bad, ["/original"]);
 }
 
@@ -138,11 +182,23 @@ async fn query_parameters_stand_for_the_json_fields() {
     let response = post(&app, "store=false", bytes.clone(), OSI_PROTOBUF).await;
     let body: Value = response.json().await.expect("JSON");
     assert_eq!(body["id"], Value::Null);
-    let response = post(&app, "driver_id=nobody", bytes.clone(), OSI_PROTOBUF).await;
-    assert_eq!(response.status(), StatusCode::NOT_FOUND);
-    let body = problem(post(&app, "sample_time=0&session=", bytes.clone(), OSI_PROTOBUF).await, StatusCode::UNPROCESSABLE_ENTITY).await;
+    let body = problem(
+        post(&app, "driver_id=nobody", bytes.clone(), OSI_PROTOBUF).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert_eq!(pointers(&body), ["/driver_id"]);
+    let body = problem(
+        post(&app, "sample_time=0&session=", bytes.clone(), OSI_PROTOBUF).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
     assert_eq!(pointers(&body), ["/session", "/sample_time"]);
-    let body = problem(post(&app, "store=perhaps", bytes, OSI_PROTOBUF).await, StatusCode::UNPROCESSABLE_ENTITY).await;
+    let body = problem(
+        post(&app, "store=perhaps", bytes, OSI_PROTOBUF).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
     assert_eq!(pointers(&body), ["/store"]);
 }
 
@@ -164,7 +220,11 @@ async fn bad_osi_input_names_the_field() {
     gt.host_vehicle_id = Some(Identifier { value: Some(201) });
     let body = problem(send(gt).await, StatusCode::UNPROCESSABLE_ENTITY).await;
     assert_eq!(pointers(&body), ["/host_vehicle_id/value"]);
-    assert!(body["errors"][0]["detail"].as_str().is_some_and(|d| d.contains("201")));
+    assert!(
+        body["errors"][0]["detail"]
+            .as_str()
+            .is_some_and(|d| d.contains("201"))
+    );
 
     // A road edge of one point; the lane boundaries are the two edges, then painted lines.
     let mut gt = ground_truth("four_obstacles_two_edges.osi.pb");
@@ -172,7 +232,11 @@ async fn bad_osi_input_names_the_field() {
     // A painted line of one point is ignored, as painted lines are.
     gt.lane_boundary[2].boundary_line.truncate(1);
     // A non-positive width of an obstacle, and a duplicate id.
-    if let Some(dimension) = gt.moving_object[2].base.as_mut().and_then(|b| b.dimension.as_mut()) {
+    if let Some(dimension) = gt.moving_object[2]
+        .base
+        .as_mut()
+        .and_then(|b| b.dimension.as_mut())
+    {
         dimension.width = Some(-1.0);
     }
     gt.moving_object[3].id = Some(Identifier { value: Some(101) });
@@ -189,37 +253,81 @@ async fn bad_osi_input_names_the_field() {
     let mut gt = ground_truth("four_obstacles_two_edges.osi.pb");
     gt.lane_boundary[0].boundary_line[1] = BoundaryPoint { position: None };
     let body = problem(send(gt).await, StatusCode::UNPROCESSABLE_ENTITY).await;
-    assert_eq!(pointers(&body), ["/lane_boundary/0/boundary_line/1/position"]);
+    assert_eq!(
+        pointers(&body),
+        ["/lane_boundary/0/boundary_line/1/position"]
+    );
 
     // Malformed protobuf: cut inside a message, or a wrong wire type for a known field.
     let bytes = fixture("four_obstacles_two_edges.osi.pb");
-    let body = problem(post(&app, "", bytes[..bytes.len() - 7].to_vec(), OSI_PROTOBUF).await, StatusCode::BAD_REQUEST).await;
-    assert_eq!(body["type"], json!("https://tdsteer.invalid/problems/malformed-protobuf"));
+    let body = problem(
+        post(&app, "", bytes[..bytes.len() - 7].to_vec(), OSI_PROTOBUF).await,
+        StatusCode::BAD_REQUEST,
+    )
+    .await;
+    assert_eq!(
+        body["type"],
+        json!("https://tdsteer.invalid/problems/malformed-protobuf")
+    );
     assert_eq!(pointers(&body), [""]);
     let detail = body["detail"].as_str().expect("a detail");
     assert!(detail.contains("GroundTruth"), "{detail}");
     // Field 3 (host_vehicle_id) as a varint instead of a message.
-    let body = problem(post(&app, "", vec![3 << 3, 1], OSI_PROTOBUF).await, StatusCode::BAD_REQUEST).await;
+    let body = problem(
+        post(&app, "", vec![3 << 3, 1], OSI_PROTOBUF).await,
+        StatusCode::BAD_REQUEST,
+    )
+    .await;
     let detail = body["detail"].as_str().expect("a detail");
     assert!(detail.contains("host_vehicle_id"), "{detail}");
 
     // The JSON mapping: a pointer in the body's own spelling for a wrong shape.
-    let mut text: Value = serde_json::from_slice(&fixture("readme_example.osi.json")).expect("JSON");
+    let mut text: Value =
+        serde_json::from_slice(&fixture("readme_example.osi.json")).expect("JSON");
     text["laneBoundary"][0]["classification"]["type"] = json!("TYPE_KERB");
     text["hostVehicleId"]["value"] = json!("-3");
-    let body = problem(post(&app, "", text.to_string().into_bytes(), OSI_JSON).await, StatusCode::UNPROCESSABLE_ENTITY).await;
+    let body = problem(
+        post(&app, "", text.to_string().into_bytes(), OSI_JSON).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
     assert_eq!(pointers(&body), ["/hostVehicleId/value"]);
     text["hostVehicleId"]["value"] = json!(9007199254740993u64);
-    let body = problem(post(&app, "", text.to_string().into_bytes(), OSI_JSON).await, StatusCode::UNPROCESSABLE_ENTITY).await;
+    let body = problem(
+        post(&app, "", text.to_string().into_bytes(), OSI_JSON).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
     assert_eq!(pointers(&body), ["/laneBoundary/0/classification/type"]);
-    let body = problem(post(&app, "", b"{\"movingObject\": [".to_vec(), OSI_JSON).await, StatusCode::BAD_REQUEST).await;
-    assert_eq!(body["type"], json!("https://tdsteer.invalid/problems/malformed-json"));
+    let body = problem(
+        post(&app, "", b"{\"movingObject\": [".to_vec(), OSI_JSON).await,
+        StatusCode::BAD_REQUEST,
+    )
+    .await;
+    assert_eq!(
+        body["type"],
+        json!("https://tdsteer.invalid/problems/malformed-json")
+    );
 
     // Not the GroundTruth: the generic rules apply, and protobuf is not JSON.
     let bytes = fixture("readme_example.osi.pb");
-    let body = problem(post(&app, "", bytes.clone(), "application/x-protobuf").await, StatusCode::UNSUPPORTED_MEDIA_TYPE).await;
-    assert!(body["detail"].as_str().is_some_and(|d| d.contains(OSI_PROTOBUF)));
-    let response = post(&app, "", bytes, "application/x-protobuf; proto=osi3.SensorView").await;
+    let body = problem(
+        post(&app, "", bytes.clone(), "application/x-protobuf").await,
+        StatusCode::UNSUPPORTED_MEDIA_TYPE,
+    )
+    .await;
+    assert!(
+        body["detail"]
+            .as_str()
+            .is_some_and(|d| d.contains(OSI_PROTOBUF))
+    );
+    let response = post(
+        &app,
+        "",
+        bytes,
+        "application/x-protobuf; proto=osi3.SensorView",
+    )
+    .await;
     assert_eq!(response.status(), StatusCode::UNSUPPORTED_MEDIA_TYPE);
 }
 
@@ -257,7 +365,11 @@ async fn enum_names_and_numbers_choose_the_road_edges() {
             continue;
         }
         let answer = answer(response).await;
-        let expected: Vec<String> = if edge { vec!["201".to_owned()] } else { Vec::new() };
+        let expected: Vec<String> = if edge {
+            vec!["201".to_owned()]
+        } else {
+            Vec::new()
+        };
         assert_eq!(kinds(&answer), expected, "{kind}");
     }
 }

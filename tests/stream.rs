@@ -21,7 +21,9 @@ type Socket =
 
 async fn open(app: &TestApp, path_and_query: &str) -> Socket {
     let url = format!("ws://{}{path_and_query}", app.addr);
-    let (socket, response) = tokio_tungstenite::connect_async(url).await.expect("the stream opens");
+    let (socket, response) = tokio_tungstenite::connect_async(url)
+        .await
+        .expect("the stream opens");
     assert_eq!(response.status(), 101);
     socket
 }
@@ -82,7 +84,10 @@ async fn the_driver_steps_each_sample_time_and_holds_in_between() {
             posted["sample_time"] = json!(0.05);
             posted["store"] = json!(false);
             let expected: Value = app.evaluate(&posted).await.json().await.expect("JSON");
-            assert_eq!(reply["steering_change"], expected["steering_change"], "message {i}");
+            assert_eq!(
+                reply["steering_change"], expected["steering_change"],
+                "message {i}"
+            );
             assert_eq!(reply["obstacles"], expected["obstacles"], "message {i}");
             assert!((now - (angle + change)).abs() < 1e-15);
         } else {
@@ -93,10 +98,17 @@ async fn the_driver_steps_each_sample_time_and_holds_in_between() {
     }
     // The rate cap acts per step: 2 rad/s of steering wheel over 0.05 s, road wheel.
     let cap = 2.0 * 0.05 / 16.0;
-    assert!(replies[5]["steering_change"].as_f64().is_some_and(|c| c <= cap + 1e-15));
+    assert!(
+        replies[5]["steering_change"]
+            .as_f64()
+            .is_some_and(|c| c <= cap + 1e-15)
+    );
 
     // Stored in order, paged back per session, each with its message's time.
-    let ids: Vec<&str> = replies.iter().map(|r| r["id"].as_str().expect("stored")).collect();
+    let ids: Vec<&str> = replies
+        .iter()
+        .map(|r| r["id"].as_str().expect("stored"))
+        .collect();
     let page: Value = app
         .get("/v1/sessions/drive-ws/evaluations?page_size=5")
         .await
@@ -104,26 +116,46 @@ async fn the_driver_steps_each_sample_time_and_holds_in_between() {
         .await
         .expect("JSON");
     let mut paged: Vec<Value> = page["evaluations"].as_array().expect("a list").clone();
-    let token = page["next_page_token"].as_str().expect("more pages").to_owned();
+    let token = page["next_page_token"]
+        .as_str()
+        .expect("more pages")
+        .to_owned();
     let rest: Value = app
-        .get(&format!("/v1/sessions/drive-ws/evaluations?page_size=100&page_token={token}"))
+        .get(&format!(
+            "/v1/sessions/drive-ws/evaluations?page_size=100&page_token={token}"
+        ))
         .await
         .json()
         .await
         .expect("JSON");
-    paged.extend(rest["evaluations"].as_array().expect("a list").iter().cloned());
-    let paged_ids: Vec<&str> = paged.iter().map(|e| e["id"].as_str().expect("an id")).collect();
+    paged.extend(
+        rest["evaluations"]
+            .as_array()
+            .expect("a list")
+            .iter()
+            .cloned(),
+    );
+    let paged_ids: Vec<&str> = paged
+        .iter()
+        .map(|e| e["id"].as_str().expect("an id"))
+        .collect();
     assert_eq!(paged_ids, ids);
     for (i, stored) in paged.iter().enumerate() {
         assert_eq!(stored["time"], json!(i as f64 * 0.01));
         assert_eq!(stored["original_media_type"], json!("application/json"));
         assert_eq!(stored["request"]["session"], json!("drive-ws"));
         // The stored request is the snapshot as evaluated: with the held angle.
-        let held = if i == 0 { Value::Null } else { replies[i - 1]["steering_angle"].clone() };
+        let held = if i == 0 {
+            Value::Null
+        } else {
+            replies[i - 1]["steering_angle"].clone()
+        };
         assert_eq!(stored["request"]["ego"]["steering_angle"], held);
         assert_eq!(stored["response"], replies[i]);
     }
-    let original = app.get(&format!("/v1/evaluations/{}?original=true", ids[3])).await;
+    let original = app
+        .get(&format!("/v1/evaluations/{}?original=true", ids[3]))
+        .await;
     let sent: Value = original.json().await.expect("JSON");
     assert_eq!(sent, drifting_car(0.03));
 }
@@ -137,7 +169,10 @@ async fn bad_messages_get_problem_replies_and_the_stream_goes_on() {
 
     let reply = exchange(&mut socket, Message::text("{\"ego\": ")).await;
     assert_eq!(reply["status"], json!(400));
-    assert_eq!(reply["type"], json!("https://tdsteer.invalid/problems/malformed-json"));
+    assert_eq!(
+        reply["type"],
+        json!("https://tdsteer.invalid/problems/malformed-json")
+    );
 
     let mut wrong = drifting_car(1.1);
     wrong["obstacles"][0]["length"] = json!(-1.0);
@@ -157,24 +192,42 @@ async fn bad_messages_get_problem_replies_and_the_stream_goes_on() {
     assert_eq!(common::pointers(&reply), ["/time"]);
 
     let reply = exchange(&mut socket, Message::binary(vec![0x1a, 0x05, 0x01])).await;
-    assert_eq!(reply["type"], json!("https://tdsteer.invalid/problems/malformed-protobuf"));
+    assert_eq!(
+        reply["type"],
+        json!("https://tdsteer.invalid/problems/malformed-protobuf")
+    );
 
     // An OSI GroundTruth as binary, with its errors pointing at OSI fields.
-    let osi = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/osi/readme_example.osi.pb"))
-        .expect("a fixture");
+    let osi = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/osi/readme_example.osi.pb"
+    ))
+    .expect("a fixture");
     let reply = exchange(&mut socket, Message::binary(osi.clone())).await;
     // Its timestamp (12.5 s) is after 1.0: a step, stored with its original.
     let id = reply["id"].as_str().expect("stored").to_owned();
-    let stored: Value = app.get(&format!("/v1/evaluations/{id}")).await.json().await.expect("JSON");
+    let stored: Value = app
+        .get(&format!("/v1/evaluations/{id}"))
+        .await
+        .json()
+        .await
+        .expect("JSON");
     assert_eq!(stored["original_media_type"], json!(OSI_PROTOBUF));
     assert_eq!(stored["session"], json!("drive-bad"));
-    let original = app.get(&format!("/v1/evaluations/{id}?original=true")).await;
+    let original = app
+        .get(&format!("/v1/evaluations/{id}?original=true"))
+        .await;
     assert_eq!(original.bytes().await.expect("bytes").to_vec(), osi);
 
     // Still going: two stored evaluations in the session.
     let last = exchange(&mut socket, text(&drifting_car(13.0))).await;
     assert!(last["id"].is_string(), "{last}");
-    let page: Value = app.get("/v1/sessions/drive-bad/evaluations").await.json().await.expect("JSON");
+    let page: Value = app
+        .get("/v1/sessions/drive-bad/evaluations")
+        .await
+        .json()
+        .await
+        .expect("JSON");
     assert_eq!(page["evaluations"].as_array().expect("a list").len(), 3);
 }
 
@@ -182,15 +235,23 @@ async fn bad_messages_get_problem_replies_and_the_stream_goes_on() {
 async fn osi_text_messages_and_unstored_streams() {
     let app = TestApp::spawn().await;
     let mut socket = open(&app, "/v1/sessions/drive-osi/stream?text=osi&store=false").await;
-    let osi = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/osi/curve_parked_car.osi.json"))
-        .expect("a fixture");
+    let osi = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/osi/curve_parked_car.osi.json"
+    ))
+    .expect("a fixture");
     let reply = exchange(&mut socket, Message::text(osi)).await;
     assert_eq!(reply["id"], Value::Null);
     assert_eq!(reply["obstacles"][0]["id"], json!("102"));
     // A tdsteer snapshot is not an OSI GroundTruth: no host vehicle.
     let reply = exchange(&mut socket, text(&drifting_car(4.0))).await;
     assert_eq!(common::pointers(&reply), ["/host_vehicle_id"]);
-    let page: Value = app.get("/v1/sessions/drive-osi/evaluations").await.json().await.expect("JSON");
+    let page: Value = app
+        .get("/v1/sessions/drive-osi/evaluations")
+        .await
+        .json()
+        .await
+        .expect("JSON");
     assert_eq!(page["evaluations"], json!([]));
 }
 
@@ -220,7 +281,10 @@ async fn a_plain_get_is_told_to_upgrade_and_bad_parameters_are_named() {
 async fn oversized_messages_close_the_stream_and_shutdown_sends_a_close_frame() {
     let app = TestApp::builder().max_body_bytes(4096).spawn().await;
     let mut socket = open(&app, "/v1/sessions/drive-big/stream").await;
-    socket.send(Message::text("x".repeat(5000))).await.expect("sent");
+    socket
+        .send(Message::text("x".repeat(5000)))
+        .await
+        .expect("sent");
     let close = socket.next().await.expect("a frame").expect("a message");
     match close {
         Message::Close(Some(frame)) => assert_eq!(frame.code, CloseCode::Size),
@@ -242,15 +306,19 @@ async fn oversized_messages_close_the_stream_and_shutdown_sends_a_close_frame() 
 #[tokio::test]
 async fn an_idle_stream_is_closed() {
     let dir = tempfile::tempdir().expect("a temporary directory");
-    let mut config = Config::with_database(format!("sqlite://{}", dir.path().join("idle.db").display()));
+    let mut config =
+        Config::with_database(format!("sqlite://{}", dir.path().join("idle.db").display()));
     config.stream_idle_timeout = Duration::from_millis(300);
     let state = AppState::start(config).await.expect("the service starts");
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.expect("a port");
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .expect("a port");
     let addr = listener.local_addr().expect("an address");
     tokio::spawn(async move { axum::serve(listener, router(state)).await });
-    let (mut socket, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/v1/sessions/idle/stream"))
-        .await
-        .expect("the stream opens");
+    let (mut socket, _) =
+        tokio_tungstenite::connect_async(format!("ws://{addr}/v1/sessions/idle/stream"))
+            .await
+            .expect("the stream opens");
     let started = std::time::Instant::now();
     let close = tokio::time::timeout(Duration::from_secs(10), socket.next())
         .await

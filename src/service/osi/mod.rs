@@ -114,9 +114,8 @@ pub struct OsiQuery {
 /// Decode a GroundTruth in `encoding`.
 pub fn decode(encoding: Encoding, body: &[u8]) -> Result<GroundTruth, ApiError> {
     match encoding {
-        Encoding::Protobuf => GroundTruth::decode(body).map_err(|e| {
-            ApiError::MalformedProtobuf(format!("not an osi3.GroundTruth: {e}"))
-        }),
+        Encoding::Protobuf => GroundTruth::decode(body)
+            .map_err(|e| ApiError::MalformedProtobuf(format!("not an osi3.GroundTruth: {e}"))),
         Encoding::Json => extract::parse::<GroundTruth>(body),
     }
 }
@@ -372,9 +371,9 @@ pub fn to_request(
         });
     }
 
-    let time = gt.timestamp.map(|t| {
-        t.seconds.unwrap_or(0) as f64 + f64::from(t.nanos.unwrap_or(0)) / 1e9
-    });
+    let time = gt
+        .timestamp
+        .map(|t| t.seconds.unwrap_or(0) as f64 + f64::from(t.nanos.unwrap_or(0)) / 1e9);
     if let Some(t) = gt.timestamp
         && t.nanos.is_some_and(|n| n >= 1_000_000_000)
     {
@@ -438,7 +437,10 @@ mod tests {
         use Encoding::*;
         let of = Encoding::of_content_type;
         assert_eq!(of(OSI_PROTOBUF), Some(Protobuf));
-        assert_eq!(of("Application/X-Protobuf;proto=osi3.GroundTruth"), Some(Protobuf));
+        assert_eq!(
+            of("Application/X-Protobuf;proto=osi3.GroundTruth"),
+            Some(Protobuf)
+        );
         assert_eq!(of("application/x-protobuf; proto=osi3.SensorView"), None);
         assert_eq!(of("application/x-protobuf"), None);
         assert_eq!(of("application/x-protobuf; proto=osi3.groundtruth"), None);
@@ -496,7 +498,9 @@ mod tests {
                 seconds: Some(7),
                 nanos: Some(250_000_000),
             }),
-            host_vehicle_id: Some(Identifier { value: Some(u64::MAX) }),
+            host_vehicle_id: Some(Identifier {
+                value: Some(u64::MAX),
+            }),
             stationary_object: vec![StationaryObject {
                 id: Some(Identifier { value: Some(5) }),
                 base: None,
@@ -526,7 +530,11 @@ mod tests {
         assert_eq!(ego.yaw_acceleration, Some(-0.01));
         assert_eq!(ego.steering_angle, Some(0.02), "0.32 rad of wheel / 16");
         assert_eq!((ego.length, ego.width), (Some(4.0), Some(2.0)));
-        assert_eq!(request.obstacles.len(), 1, "the stationary object has no base");
+        assert_eq!(
+            request.obstacles.len(),
+            1,
+            "the stationary object has no base"
+        );
         let o = &request.obstacles[0];
         assert_eq!(o.id, "3");
         assert_eq!(o.position, Point { x: 20.0, y: 1.0 });
@@ -536,9 +544,18 @@ mod tests {
         assert_eq!(origins.ego, "/moving_object/1");
         assert_eq!(origins.obstacles, ["/moving_object/0"]);
         assert_eq!(origins.road_edges, ["/lane_boundary/1"]);
-        assert_eq!(origins.pointer("/ego/steering_angle"), "/moving_object/1/vehicle_attributes/steering_wheel_angle");
-        assert_eq!(origins.pointer("/obstacles/0/length"), "/moving_object/0/base/dimension/length");
-        assert_eq!(origins.pointer("/road_edges/0/points/1/x"), "/lane_boundary/1/boundary_line/1/position/x");
+        assert_eq!(
+            origins.pointer("/ego/steering_angle"),
+            "/moving_object/1/vehicle_attributes/steering_wheel_angle"
+        );
+        assert_eq!(
+            origins.pointer("/obstacles/0/length"),
+            "/moving_object/0/base/dimension/length"
+        );
+        assert_eq!(
+            origins.pointer("/road_edges/0/points/1/x"),
+            "/lane_boundary/1/boundary_line/1/position/x"
+        );
         assert_eq!(origins.pointer("/session"), "/session");
         assert_eq!(origins.pointer("/time"), "/timestamp");
     }
@@ -579,7 +596,9 @@ mod tests {
         assert_eq!(decoded, gt);
         let truncated = &bytes[..bytes.len() / 2];
         match decode(Encoding::Protobuf, truncated) {
-            Err(ApiError::MalformedProtobuf(detail)) => assert!(detail.contains("GroundTruth"), "{detail}"),
+            Err(ApiError::MalformedProtobuf(detail)) => {
+                assert!(detail.contains("GroundTruth"), "{detail}")
+            }
             other => panic!("not a malformed protobuf: {other:?}"),
         }
     }
@@ -600,15 +619,28 @@ mod tests {
         let m = &gt.moving_object[0];
         let base = m.base.expect("a base");
         assert_eq!(base.position.and_then(|p| p.x), Some(1.5));
-        assert!(base.orientation_rate.and_then(|o| o.yaw).is_some_and(f64::is_nan));
-        assert_eq!(m.vehicle_attributes.and_then(|v| v.steering_wheel_angle), Some(0.16));
-        assert_eq!(gt.lane_boundary[0].classification.and_then(|c| c.kind), Some(12));
+        assert!(
+            base.orientation_rate
+                .and_then(|o| o.yaw)
+                .is_some_and(f64::is_nan)
+        );
+        assert_eq!(
+            m.vehicle_attributes.and_then(|v| v.steering_wheel_angle),
+            Some(0.16)
+        );
+        assert_eq!(
+            gt.lane_boundary[0].classification.and_then(|c| c.kind),
+            Some(12)
+        );
         assert_eq!(gt.lane_boundary[0].boundary_line.len(), 2);
 
         let snake = br#"{"host_vehicle_id": {"value": 1}, "lane_boundary": [{"classification": {"type": 12}}]}"#;
         let gt = decode(Encoding::Json, snake).expect("valid");
         assert_eq!(gt.host_vehicle_id.and_then(|i| i.value), Some(1));
-        assert_eq!(gt.lane_boundary[0].classification.and_then(|c| c.kind), Some(12));
+        assert_eq!(
+            gt.lane_boundary[0].classification.and_then(|c| c.kind),
+            Some(12)
+        );
 
         let wrong = |body: &[u8]| match decode(Encoding::Json, body) {
             Err(ApiError::Validation(errors)) => errors[0].pointer.clone(),
@@ -618,8 +650,14 @@ mod tests {
             wrong(br#"{"laneBoundary": [{"classification": {"type": "TYPE_KERB"}}]}"#),
             "/laneBoundary/0/classification/type"
         );
-        assert_eq!(wrong(br#"{"host_vehicle_id": {"value": -1}}"#), "/host_vehicle_id/value");
-        assert_eq!(wrong(br#"{"timestamp": {"seconds": 1.5}}"#), "/timestamp/seconds");
+        assert_eq!(
+            wrong(br#"{"host_vehicle_id": {"value": -1}}"#),
+            "/host_vehicle_id/value"
+        );
+        assert_eq!(
+            wrong(br#"{"timestamp": {"seconds": 1.5}}"#),
+            "/timestamp/seconds"
+        );
         assert!(matches!(
             decode(Encoding::Json, b"{\"a\": "),
             Err(ApiError::MalformedJson(_))
@@ -642,7 +680,10 @@ mod tests {
         let mut gt = scene();
         gt.moving_object[0].base = None;
         gt.lane_boundary[1].boundary_line[0].position = None;
-        gt.timestamp = Some(Timestamp { seconds: Some(1), nanos: Some(1_000_000_000) });
+        gt.timestamp = Some(Timestamp {
+            seconds: Some(1),
+            nanos: Some(1_000_000_000),
+        });
         assert_eq!(
             pointers(&gt),
             [

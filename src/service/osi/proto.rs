@@ -342,7 +342,8 @@ pub mod json {
     {
         integer(d)?
             .map(|v| {
-                T::try_from(v).map_err(|_| D::Error::custom(format!("{v} is out of range for {what}")))
+                T::try_from(v)
+                    .map_err(|_| D::Error::custom(format!("{v} is out of range for {what}")))
             })
             .transpose()
     }

@@ -47,9 +47,13 @@ impl FromRequest<AppState> for SnapshotBody {
             let body = JsonBody::<EvaluateRequest>::from_request(req, state)
                 .await
                 .map_err(|e| match e {
-                    ApiError::UnsupportedMediaType(found) => ApiError::UnsupportedMediaType(
-                        format!("{found} (or an OSI GroundTruth as {} or {})", osi::OSI_PROTOBUF, osi::OSI_JSON),
-                    ),
+                    ApiError::UnsupportedMediaType(found) => {
+                        ApiError::UnsupportedMediaType(format!(
+                            "{found} (or an OSI GroundTruth as {} or {})",
+                            osi::OSI_PROTOBUF,
+                            osi::OSI_JSON
+                        ))
+                    }
                     other => other,
                 })?;
             return Ok(Self {
@@ -67,8 +71,8 @@ impl FromRequest<AppState> for SnapshotBody {
             }
         })?;
         let mapped = osi::read(encoding, body, &query)?;
-        let stored_request = serde_json::to_vec(&mapped.request)
-            .context("failed to serialize a mapped snapshot")?;
+        let stored_request =
+            serde_json::to_vec(&mapped.request).context("failed to serialize a mapped snapshot")?;
         Ok(Self {
             request: mapped.request,
             stored_request: stored_request.into(),

@@ -108,9 +108,7 @@ pub struct StreamQuery {
     ),
     responses(
         (status = 101, description = "Switching to the WebSocket protocol"),
-        (status = 404, description = "No such driver profile", body = Problem,
-            content_type = "application/problem+json"),
-        (status = 422, description = "Invalid path or query parameter", body = Problem,
+        (status = 422, description = "Invalid path or query parameter, or an unknown driver profile", body = Problem,
             content_type = "application/problem+json"),
         (status = 426, description = "Not a WebSocket upgrade request", body = Problem,
             content_type = "application/problem+json"),
@@ -214,7 +212,9 @@ impl Stream {
                 received = tokio::time::timeout(idle, socket.recv()) => Some(received),
             };
             let Some(received) = received else {
-                let _ = socket.send(close(GOING_AWAY, "the service is shutting down")).await;
+                let _ = socket
+                    .send(close(GOING_AWAY, "the service is shutting down"))
+                    .await;
                 break;
             };
             let message = match received {
@@ -261,7 +261,11 @@ impl Stream {
     }
 
     /// The reply to one message: the evaluation's JSON, or the error.
-    async fn answer(&mut self, encoding: Option<Encoding>, body: Bytes) -> Result<String, ApiError> {
+    async fn answer(
+        &mut self,
+        encoding: Option<Encoding>,
+        body: Bytes,
+    ) -> Result<String, ApiError> {
         let incoming = self.read(encoding, body)?;
         let Incoming {
             mut request,
@@ -274,7 +278,10 @@ impl Stream {
         };
 
         let Some(time) = request.time else {
-            return Err(ApiError::field(at("/time"), "a stream's snapshots need their time"));
+            return Err(ApiError::field(
+                at("/time"),
+                "a stream's snapshots need their time",
+            ));
         };
         if let Some(last) = self.driver_state.last_time
             && time < last
@@ -360,7 +367,8 @@ impl Stream {
                     _ => request.session = Some(self.session.clone()),
                 }
                 if request.sample_time.is_none() {
-                    request.sample_time = Some(self.query.sample_time.unwrap_or(DEFAULT_SAMPLE_TIME));
+                    request.sample_time =
+                        Some(self.query.sample_time.unwrap_or(DEFAULT_SAMPLE_TIME));
                 }
                 request.store = Some(store && request.store.unwrap_or(true));
                 Ok(Incoming {
@@ -379,7 +387,9 @@ impl Stream {
 /// A problem+json body as a reply text; internal errors are logged, as over HTTP.
 fn problem_text(error: &ApiError) -> String {
     match error {
-        ApiError::Internal(e) => tracing::error!(error = format!("{e:#}"), "internal error on a stream"),
+        ApiError::Internal(e) => {
+            tracing::error!(error = format!("{e:#}"), "internal error on a stream")
+        }
         ApiError::Unavailable(detail) => tracing::warn!(detail, "service unavailable on a stream"),
         _ => {}
     }

@@ -477,13 +477,33 @@ mod tests {
         // Odd rows carry an original body, even ones answer with their request.
         let odd = rows - 1;
         assert_eq!(odd % 2, 1);
-        assert_eq!(last.original_media_type.as_deref(), Some("application/x-test"));
-        let original = store.get_original(ids[odd]).await.expect("a read").expect("stored");
-        assert_eq!((original.media_type.as_str(), original.bytes), ("application/x-test", vec![odd as u8, 0, 255]));
-        let even = store.get_original(ids[odd - 1]).await.expect("a read").expect("stored");
+        assert_eq!(
+            last.original_media_type.as_deref(),
+            Some("application/x-test")
+        );
+        let original = store
+            .get_original(ids[odd])
+            .await
+            .expect("a read")
+            .expect("stored");
+        assert_eq!(
+            (original.media_type.as_str(), original.bytes),
+            ("application/x-test", vec![odd as u8, 0, 255])
+        );
+        let even = store
+            .get_original(ids[odd - 1])
+            .await
+            .expect("a read")
+            .expect("stored");
         assert_eq!(even.media_type, "application/json");
         assert_eq!(even.bytes, format!("{{\"n\":{}}}", odd - 1).into_bytes());
-        assert!(store.get_original(Uuid::now_v7()).await.expect("a read").is_none());
+        assert!(
+            store
+                .get_original(Uuid::now_v7())
+                .await
+                .expect("a read")
+                .is_none()
+        );
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
