@@ -165,7 +165,8 @@ async fn the_mapped_snapshot_is_stored_with_the_original_bytes() {
         .json()
         .await
         .expect("JSON");
-    assert_eq!(page["evaluations"].as_array().expect("a list").len(), 2);
+    // The protobuf post, its stored request posted again as JSON, the OSI JSON post.
+    assert_eq!(page["evaluations"].as_array().expect("a list").len(), 3);
     let bad = common::parameter_problem(
         &app.client,
         reqwest::Method::GET,
