@@ -112,7 +112,10 @@ async fn run_stream(o: Arc<Options>, index: usize, start: Instant) -> anyhow::Re
     let (mut sink, mut replies) = socket.split();
     let mut json_template: Value =
         serde_json::from_slice(&std::fs::read(format!("{FIXTURE}.expected.json"))?)?;
-    json_template.as_object_mut().map(|m| m.remove("session"));
+    if let Some(fields) = json_template.as_object_mut() {
+        // The stream's session is the path's.
+        fields.remove("session");
+    }
     let osi_template = GroundTruth::decode(std::fs::read(format!("{FIXTURE}.osi.pb"))?.as_slice())?;
     let period = Duration::from_secs_f64(1.0 / o.rate);
     let total = (o.seconds * o.rate).round() as u64;
