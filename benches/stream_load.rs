@@ -108,7 +108,9 @@ async fn run_stream(o: Arc<Options>, index: usize, start: Instant) -> anyhow::Re
     let session = format!("{}-{index}", o.run);
     let store = if o.store { "" } else { "?store=false" };
     let url = format!("ws://{}/v1/sessions/{session}/stream{store}", o.addr);
-    let (socket, _) = tokio_tungstenite::connect_async(url).await?;
+    // TCP_NODELAY: a message is one small write, sent at once rather than held by Nagle's
+    // algorithm until the previous reply's ACK.
+    let (socket, _) = tokio_tungstenite::connect_async_with_config(url, None, true).await?;
     let (mut sink, mut replies) = socket.split();
     let mut json_template: Value =
         serde_json::from_slice(&std::fs::read(format!("{FIXTURE}.expected.json"))?)?;
