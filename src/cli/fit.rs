@@ -6,11 +6,8 @@ use std::path::PathBuf;
 use anyhow::Context;
 use serde_json::Value;
 
+use crate::fit::{self, FitInputError, MAX_LOG_ROWS};
 use crate::model::fitting::{FitOptions, Log};
-use crate::service::error::ApiError;
-use crate::service::routes::drivers::{
-    MAX_LOG_ROWS, ParsedLog, fit_logs, parse_environment, parse_json_logs,
-};
 
 /// Arguments of `tdsteer fit`.
 #[derive(Debug, Clone, clap::Args)]
@@ -30,15 +27,19 @@ pub struct FitArgs {
 /// A log that cannot be fitted: the CLI prints the problem and exits with code 2.
 #[derive(Debug, thiserror::Error)]
 #[error("{}", problem_text(.0))]
-pub struct BadLog(pub ApiError);
+pub struct BadLog(pub FitInputError);
 
-fn problem_text(e: &ApiError) -> String {
-    let p = e.problem();
-    let mut out = p.detail;
-    for f in p.errors {
-        out.push_str(&format!("\n  {}: {}", f.pointer, f.detail));
+fn problem_text(e: &FitInputError) -> String {
+    match e {
+        FitInputError::Syntax(m) => format!("the log is not valid JSON: {m}"),
+        FitInputError::Fields(fields) => {
+            let mut out = format!("the log has {} invalid field(s)", fields.len());
+            for f in fields {
+                out.push_str(&format!("\n  {}: {}", f.pointer, f.message));
+            }
+            out
+        }
     }
-    out
 }
 
 /// The fit's result JSON for the files named by `args`.
@@ -47,36 +48,21 @@ pub fn fit_files(args: &FitArgs) -> anyhow::Result<Value> {
         (Some(path), _, _) => {
             let raw =
                 std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-            parse_json_logs(&raw).map_err(BadLog)?
+            fit::parse_json_logs(&raw).map_err(BadLog)?
         }
         (None, Some(env), Some(samples)) => {
             let text = std::fs::read_to_string(env)
                 .with_context(|| format!("cannot read {}", env.display()))?;
-            let value: Value = serde_json::from_str(&text).map_err(|e| {
-                BadLog(ApiError::field(
-                    "/environment",
-                    format!("not valid JSON: {e}"),
-                ))
-            })?;
-            let (environment_json, environment) =
-                parse_environment(value, "").map_err(|e| BadLog(ApiError::Validation(e)))?;
             let file = std::fs::File::open(samples)
                 .with_context(|| format!("cannot read {}", samples.display()))?;
-            let log = Log::from_csv(std::io::BufReader::new(file), MAX_LOG_ROWS)
-                .map_err(|e| BadLog(ApiError::field("/samples", e.to_string())))?;
-            (
-                vec![ParsedLog {
-                    environment_json,
-                    environment,
-                    log,
-                    prefix: String::new(),
-                }],
-                FitOptions::default(),
-            )
+            let log = Log::from_csv(std::io::BufReader::new(file), MAX_LOG_ROWS);
+            let logs = fit::parts_log(Some(fit::parse_environment_text(&text)), Some(log))
+                .map_err(BadLog)?;
+            (logs, FitOptions::default())
         }
         _ => anyhow::bail!("give LOG.json, or --environment ENV.json --samples LOG.csv"),
     };
-    let fitted = fit_logs(logs, &options).map_err(BadLog)?;
+    let fitted = fit::fit_logs(logs, &options).map_err(BadLog)?;
     Ok(serde_json::to_value(&fitted.report)?)
 }
 

@@ -3,7 +3,10 @@
 //! [`trajectory_svg`] draws the scene as in the paper's Fig. 7 (road edges, the ego solid and
 //! the obstacles hollow at regular times), [`steering_svg`] the steering-wheel angle and its
 //! change per driver step (Figs. 11–13), [`task_difficulty_svg`] demand, capability and task
-//! difficulty per side (Figs. 8–10).
+//! difficulty per side (Figs. 8–10); [`fit::fit_steering_svg`] a fit's driver against model
+//! steering (Figs. 24–26).
+
+pub mod fit;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;

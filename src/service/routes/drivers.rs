@@ -24,12 +24,17 @@ use sqlx::sqlite::SqlitePool;
 use utoipa::{IntoParams, ToSchema};
 use uuid::Uuid;
 
-use crate::model::fitting::{FitError, FitOptions, FitStatistics, FitStatus, Log, LogError};
-use crate::model::scenario::ScenarioSpec;
-use crate::model::scenario::replay::{ScenarioEnvironment, SteeringSeries, fit_scenario_logs};
+use crate::fit::{self, FitInputError, FittedLogs, ParsedLog};
+pub use crate::fit::{
+    FitReport, FitStatisticsDto, FitStatusDto, LogSummary, MAX_LOG_ROWS, MAX_LOGS, ParametersDto,
+    StatisticsDto,
+};
+use crate::model::fitting::{FitOptions, Log, LogError};
+use crate::model::scenario::FieldError as ScenarioFieldError;
+use crate::model::scenario::replay::{ScenarioEnvironment, SteeringSeries};
 use crate::model::types::DriverParameters;
 use crate::service::error::{ApiError, FieldError, Problem};
-use crate::service::extract::{JsonBody, Path, Query, parse};
+use crate::service::extract::{JsonBody, Path, Query};
 use crate::service::paging::{DriverToken, Paging};
 use crate::service::state::AppState;
 use crate::service::store::StoreError;
@@ -38,10 +43,6 @@ use crate::service::store::evaluations::now_ms;
 
 /// Body limit of the fit route, bytes: a 100 Hz log of about three hours as CSV.
 pub const FIT_BODY_LIMIT: usize = 128 * 1024 * 1024;
-/// Most rows of one log.
-pub const MAX_LOG_ROWS: usize = 2_000_000;
-/// Most logs pooled in one fit.
-pub const MAX_LOGS: usize = 64;
 /// Longest name, bytes.
 const MAX_NAME_BYTES: usize = 200;
 /// Longest notes, bytes.
@@ -56,128 +57,6 @@ pub struct CreateDriver {
     /// Free text, at most 10 000 bytes.
     #[serde(default)]
     pub notes: Option<String>,
-}
-
-/// The human parameters of eqs. 48–49.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct ParametersDto {
-    /// Sensitivity gain K_sen, dimensionless.
-    pub sensitivity_gain: f64,
-    /// Minimum noticeable difficulty TD_min, 1/s.
-    pub min_difficulty: f64,
-    /// Maximum steering-wheel rate δ̇_max, rad/s of steering wheel; null for no cap.
-    pub max_steering_wheel_rate: Option<f64>,
-}
-
-impl From<DriverParameters> for ParametersDto {
-    fn from(p: DriverParameters) -> Self {
-        Self {
-            sensitivity_gain: p.sensitivity_gain,
-            min_difficulty: p.min_difficulty,
-            max_steering_wheel_rate: p.max_steering_wheel_rate,
-        }
-    }
-}
-
-/// Table 3's figures for one comparison of steering-wheel angles.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct StatisticsDto {
-    /// Mean |model − driver|, degrees of steering wheel.
-    pub mean_abs_error_deg: f64,
-    /// Standard deviation of model − driver, degrees of steering wheel.
-    pub std_error_deg: f64,
-    /// Mean absolute error over the largest |driver angle|.
-    pub normalized_mean_abs_error: Option<f64>,
-    /// Error standard deviation over the largest |driver angle|.
-    pub normalized_std_error: Option<f64>,
-    /// Pearson correlation of model and driver.
-    pub correlation: Option<f64>,
-    /// Samples compared.
-    pub samples: usize,
-}
-
-impl From<FitStatistics> for StatisticsDto {
-    fn from(s: FitStatistics) -> Self {
-        Self {
-            mean_abs_error_deg: s.mean_abs_error_deg,
-            std_error_deg: s.std_error_deg,
-            normalized_mean_abs_error: s.normalized_mean_abs_error,
-            normalized_std_error: s.normalized_std_error,
-            correlation: s.correlation,
-            samples: s.samples,
-        }
-    }
-}
-
-/// Goodness of fit: the closed-loop replay on the scenario's plant (the 14-DOF vehicle by
-/// default) from each log's initial state, and under `open_loop` the replay along the
-/// logged trajectory.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct FitStatisticsDto {
-    /// Closed loop: mean |model − driver|, degrees of steering wheel.
-    pub mean_abs_error_deg: f64,
-    /// Closed loop: error standard deviation, degrees of steering wheel.
-    pub std_error_deg: f64,
-    /// Closed loop: mean absolute error over the largest |driver angle|.
-    pub normalized_mean_abs_error: Option<f64>,
-    /// Closed loop: error standard deviation over the largest |driver angle|.
-    pub normalized_std_error: Option<f64>,
-    /// Closed loop: correlation of model and driver.
-    pub correlation: Option<f64>,
-    /// Closed loop: samples compared.
-    pub samples: usize,
-    /// The open-loop replay's figures.
-    pub open_loop: StatisticsDto,
-}
-
-/// Whether a fit satisfies §4.1's bounding conditions (K_sen > 0, TD_min ≥ 0).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum FitStatusDto {
-    /// Both hold: the profile's parameters follow this fit.
-    Plausible,
-    /// One fails: the values are reported unclamped, the profile keeps its parameters.
-    Implausible,
-}
-
-/// One fitted log.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct LogSummary {
-    /// Rows as posted.
-    pub rows: usize,
-    /// Time span, s.
-    pub duration: f64,
-    /// The environment's scenario name (a built-in's, or `custom`).
-    pub environment: String,
-}
-
-/// The result of a fit, as stored and returned (and printed by `tdsteer fit`, without the
-/// ids).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct FitReport {
-    /// The fit's id (absent from the CLI's output).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub id: Option<String>,
-    /// The profile (absent from the CLI's output).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub driver_id: Option<String>,
-    /// When it was computed, RFC 3339 UTC (absent from the CLI's output).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub created_at: Option<String>,
-    /// The fitted parameters (δ̇_max in rad/s of steering wheel).
-    pub parameters: ParametersDto,
-    /// Table 3, closed and open loop.
-    pub statistics: FitStatisticsDto,
-    /// §4.1's bounding conditions.
-    pub status: FitStatusDto,
-    /// Why the fit is implausible (empty when plausible).
-    pub explanations: Vec<String>,
-    /// The estimator's details: the selected estimator, both estimators' values with
-    /// standard errors, the δ̇_max estimates and the step counts.
-    #[schema(value_type = Object)]
-    pub estimator: Value,
-    /// The logs fitted, in order.
-    pub logs: Vec<LogSummary>,
 }
 
 /// A fit in a profile's history.
@@ -430,251 +309,16 @@ pub async fn delete_driver(
     }
 }
 
-/// A parsed, validated log with its environment.
-#[derive(Debug)]
-pub struct ParsedLog {
-    /// The environment spec as posted.
-    pub environment_json: String,
-    /// The resolved environment.
-    pub environment: ScenarioEnvironment,
-    /// The samples.
-    pub log: Log,
-    /// JSON pointer of the log in the request (`""`, or `/logs/3`).
-    pub prefix: String,
-}
-
-/// Parse and resolve an environment spec; errors point into it under `prefix`.
-pub fn parse_environment(
-    value: Value,
-    prefix: &str,
-) -> Result<(String, ScenarioEnvironment), Vec<FieldError>> {
-    let text = value.to_string();
-    let at = |pointer: &str| format!("{prefix}/environment{pointer}");
-    let fields = |e: crate::model::scenario::ScenarioError| -> Vec<FieldError> {
-        e.field_errors()
-            .into_iter()
-            .map(|f| FieldError::new(at(&f.pointer), f.message))
-            .collect()
-    };
-    let spec = ScenarioSpec::from_value(value).map_err(fields)?;
-    // The environment's own driver plays no part in a fit: any profile it names is
-    // accepted as the ideal driver.
-    let resolved = spec
-        .resolve_with(&|_| Some(DriverParameters::ideal()))
-        .map_err(fields)?;
-    let env = ScenarioEnvironment::new(resolved).map_err(fields)?;
-    Ok((text, env))
-}
-
-fn log_field_error(prefix: &str, e: &LogError) -> FieldError {
-    match (&e.pointer, e.row, &e.column) {
-        (Some(p), _, _) => FieldError::new(format!("{prefix}{p}"), e.to_string()),
-        (None, Some(_), _) | (None, _, Some(_)) => {
-            FieldError::new(format!("{prefix}/samples"), e.to_string())
+impl From<FitInputError> for ApiError {
+    fn from(e: FitInputError) -> Self {
+        match e {
+            FitInputError::Syntax(m) => ApiError::MalformedJson(m),
+            FitInputError::Fields(v) => ApiError::Validation(
+                v.into_iter()
+                    .map(|f| FieldError::new(f.pointer, f.message))
+                    .collect(),
+            ),
         }
-        (None, None, None) => FieldError::new(format!("{prefix}/samples"), e.message.clone()),
-    }
-}
-
-#[derive(Deserialize)]
-struct OneLog<'a> {
-    #[serde(borrow)]
-    environment: Option<&'a RawValue>,
-}
-
-#[derive(Deserialize)]
-struct FitBody<'a> {
-    #[serde(borrow, default)]
-    logs: Option<Vec<&'a RawValue>>,
-    #[serde(default)]
-    options: Option<FitOptions>,
-}
-
-/// Parse a JSON fit body: one log `{"environment", "samples"}` or `{"logs": [...]}`, and
-/// optional `options` (the fitting's options). 400 when it is not JSON; 422 naming the
-/// row and column (a JSON pointer such as `/samples/12/t`) when a log is bad.
-pub fn parse_json_logs(raw: &[u8]) -> Result<(Vec<ParsedLog>, FitOptions), ApiError> {
-    // The syntax first (400), then the shape (422).
-    parse::<serde::de::IgnoredAny>(raw)?;
-    let body: FitBody<'_> = serde_json::from_slice(raw)
-        .map_err(|e| ApiError::field("", format!("not a log or `{{\"logs\": [...]}}`: {e}")))?;
-    let options = body.options.unwrap_or_default();
-    let items: Vec<(String, &[u8])> = match &body.logs {
-        Some(logs) => {
-            if logs.is_empty() || logs.len() > MAX_LOGS {
-                return Err(ApiError::field(
-                    "/logs",
-                    format!("must hold 1 to {MAX_LOGS} logs"),
-                ));
-            }
-            logs.iter()
-                .enumerate()
-                .map(|(i, r)| (format!("/logs/{i}"), r.get().as_bytes()))
-                .collect()
-        }
-        None => vec![(String::new(), raw)],
-    };
-    let mut out = Vec::with_capacity(items.len());
-    let mut errors = Vec::new();
-    for (prefix, bytes) in items {
-        let one: OneLog<'_> = match serde_json::from_slice(bytes) {
-            Ok(o) => o,
-            Err(e) => {
-                errors.push(FieldError::new(prefix.clone(), e.to_string()));
-                continue;
-            }
-        };
-        let environment = match one
-            .environment
-            .map(|r| serde_json::from_str::<Value>(r.get()))
-        {
-            None => Err(vec![FieldError::new(
-                format!("{prefix}/environment"),
-                "missing: the scenario spec whose road edges and obstacles the driver faced",
-            )]),
-            Some(Err(e)) => Err(vec![FieldError::new(
-                format!("{prefix}/environment"),
-                e.to_string(),
-            )]),
-            Some(Ok(v)) => parse_environment(v, &prefix),
-        };
-        let log = Log::from_json(bytes, MAX_LOG_ROWS).map_err(|e| log_field_error(&prefix, &e));
-        match (environment, log) {
-            (Ok((environment_json, environment)), Ok(log)) => out.push(ParsedLog {
-                environment_json,
-                environment,
-                log,
-                prefix,
-            }),
-            (env, log) => {
-                if let Err(e) = env {
-                    errors.extend(e);
-                }
-                if let Err(e) = log {
-                    errors.push(e);
-                }
-            }
-        }
-    }
-    if errors.is_empty() {
-        Ok((out, options))
-    } else {
-        Err(ApiError::Validation(errors))
-    }
-}
-
-/// What [`fit_logs`] returns.
-#[derive(Debug)]
-pub struct FittedLogs {
-    /// The result body, without ids.
-    pub report: FitReport,
-    /// The plot's series, one per log.
-    pub series: Vec<SteeringSeries>,
-    /// The logs back, each with its environment JSON, for storage.
-    pub logs: Vec<(String, Log)>,
-}
-
-/// Fit parsed logs: the result body (without ids), the plot series and the logs back.
-pub fn fit_logs(logs: Vec<ParsedLog>, options: &FitOptions) -> Result<FittedLogs, ApiError> {
-    let summaries: Vec<LogSummary> = logs
-        .iter()
-        .map(|l| LogSummary {
-            rows: l.log.len(),
-            duration: l.log.duration(),
-            environment: l.environment.scenario().name.clone(),
-        })
-        .collect();
-    let (meta, pairs): (Vec<(String, String, ScenarioEnvironment)>, Vec<Log>) = logs
-        .into_iter()
-        .map(|l| ((l.prefix, l.environment_json, l.environment), l.log))
-        .unzip();
-    let input: Vec<(Log, &ScenarioEnvironment)> = pairs
-        .into_iter()
-        .zip(meta.iter().map(|(_, _, e)| e))
-        .collect();
-    let fitted = match fit_scenario_logs(input, options) {
-        Ok(f) => f,
-        Err(e) => {
-            // Rebuild enough of the logs' identity to point at the offending one.
-            let pointers: Vec<ParsedLogPointer> = meta
-                .iter()
-                .map(|(p, _, _)| ParsedLogPointer(p.clone()))
-                .collect();
-            return Err(ApiError::Validation(vec![fit_error_at(&pointers, &e)]));
-        }
-    };
-    let r = &fitted.result;
-    let closed = r.closed_loop.unwrap_or(r.open_loop);
-    let explanations = match &r.status {
-        FitStatus::Plausible => Vec::new(),
-        FitStatus::Implausible { reasons } => {
-            reasons.iter().map(|x| x.explanation.clone()).collect()
-        }
-    };
-    let estimator = serde_json::json!({
-        "selected": r.selected,
-        "estimators": r.estimators,
-        "max_steering_wheel_rate": r.max_steering_wheel_rate,
-        "samples": r.samples,
-        "bounding_conditions": r.status,
-    });
-    let report = FitReport {
-        id: None,
-        driver_id: None,
-        created_at: None,
-        parameters: r.parameters.into(),
-        statistics: FitStatisticsDto {
-            mean_abs_error_deg: closed.mean_abs_error_deg,
-            std_error_deg: closed.std_error_deg,
-            normalized_mean_abs_error: closed.normalized_mean_abs_error,
-            normalized_std_error: closed.normalized_std_error,
-            correlation: closed.correlation,
-            samples: closed.samples,
-            open_loop: r.open_loop.into(),
-        },
-        status: if r.status.is_plausible() {
-            FitStatusDto::Plausible
-        } else {
-            FitStatusDto::Implausible
-        },
-        explanations,
-        estimator,
-        logs: summaries,
-    };
-    let logs = meta
-        .into_iter()
-        .zip(fitted.logs)
-        .map(|((_, env, _), log)| (env, log))
-        .collect();
-    Ok(FittedLogs {
-        report,
-        series: fitted.series,
-        logs,
-    })
-}
-
-/// A log's pointer prefix, for errors raised after the logs were moved into the fit.
-struct ParsedLogPointer(String);
-
-fn fit_error_at(pointers: &[ParsedLogPointer], e: &FitError) -> FieldError {
-    let prefix = |i: usize| pointers.get(i).map_or(String::new(), |p| p.0.clone());
-    match e {
-        FitError::Log { index, error } => log_field_error(&prefix(*index), error),
-        FitError::Environment { index, message } => {
-            FieldError::new(format!("{}/environment", prefix(*index)), message.clone())
-        }
-        FitError::NoSteering
-        | FitError::NoInformativeSamples
-        | FitError::Estimation { .. }
-        | FitError::NoLogs => {
-            let pointer = if pointers.len() == 1 {
-                format!("{}/samples", prefix(0))
-            } else {
-                "/logs".to_owned()
-            };
-            FieldError::new(pointer, e.to_string())
-        }
-        FitError::Replay(_) | FitError::Statistics(_) => FieldError::new("", e.to_string()),
     }
 }
 
@@ -711,19 +355,14 @@ fn multipart_error(e: axum::extract::multipart::MultipartError) -> ApiError {
 /// Parse a multipart fit body: parts `environment` (JSON spec) and `samples` (CSV), the CSV
 /// parsed streaming as it arrives.
 async fn parse_multipart(mut multipart: Multipart) -> Result<Vec<ParsedLog>, ApiError> {
-    let mut environment: Option<Result<(String, ScenarioEnvironment), Vec<FieldError>>> = None;
+    let mut environment: Option<Result<(String, ScenarioEnvironment), Vec<ScenarioFieldError>>> =
+        None;
     let mut samples: Option<Result<Log, LogError>> = None;
     while let Some(mut field) = multipart.next_field().await.map_err(multipart_error)? {
         match field.name() {
             Some("environment") => {
                 let text = field.text().await.map_err(multipart_error)?;
-                environment = Some(match serde_json::from_str::<Value>(&text) {
-                    Ok(v) => parse_environment(v, ""),
-                    Err(e) => Err(vec![FieldError::new(
-                        "/environment",
-                        format!("not valid JSON: {e}"),
-                    )]),
-                });
+                environment = Some(fit::parse_environment_text(&text));
             }
             Some("samples") => {
                 let (tx, rx) = tokio::sync::mpsc::channel(16);
@@ -768,43 +407,7 @@ async fn parse_multipart(mut multipart: Multipart) -> Result<Vec<ParsedLog>, Api
             _ => {}
         }
     }
-    let mut errors = Vec::new();
-    let environment = match environment {
-        None => {
-            errors.push(FieldError::new(
-                "/environment",
-                "missing part `environment`",
-            ));
-            None
-        }
-        Some(Err(e)) => {
-            errors.extend(e);
-            None
-        }
-        Some(Ok(e)) => Some(e),
-    };
-    let log = match samples {
-        None => {
-            errors.push(FieldError::new("/samples", "missing part `samples` (CSV)"));
-            None
-        }
-        Some(Err(e)) => {
-            errors.push(log_field_error("", &e));
-            None
-        }
-        Some(Ok(l)) => Some(l),
-    };
-    match (environment, log) {
-        (Some((environment_json, environment)), Some(log)) if errors.is_empty() => {
-            Ok(vec![ParsedLog {
-                environment_json,
-                environment,
-                log,
-                prefix: String::new(),
-            }])
-        }
-        _ => Err(ApiError::Validation(errors)),
-    }
+    Ok(fit::parts_log(environment, samples)?)
 }
 
 /// Fit a driver's parameters from one or more logs.
@@ -864,7 +467,7 @@ pub async fn create_fit(
                 other => other,
             })?;
         let raw = body.raw;
-        tokio::task::spawn_blocking(move || parse_json_logs(&raw))
+        tokio::task::spawn_blocking(move || fit::parse_json_logs(&raw))
             .await
             .context("the log parser failed")
             .map_err(ApiError::Internal)??
@@ -873,7 +476,7 @@ pub async fn create_fit(
         mut report,
         series,
         logs,
-    } = tokio::task::spawn_blocking(move || fit_logs(logs, &options))
+    } = tokio::task::spawn_blocking(move || fit::fit_logs(logs, &options))
         .await
         .context("the fit failed")
         .map_err(ApiError::Internal)??;
@@ -886,11 +489,7 @@ pub async fn create_fit(
     let result = serde_json::to_vec(&report).context("serializing a fit")?;
     let series_json = serde_json::to_vec(&series).context("serializing the series")?;
     let plausible = report.status == FitStatusDto::Plausible;
-    let parameters = DriverParameters {
-        sensitivity_gain: report.parameters.sensitivity_gain,
-        min_difficulty: report.parameters.min_difficulty,
-        max_steering_wheel_rate: report.parameters.max_steering_wheel_rate,
-    };
+    let parameters = DriverParameters::from(report.parameters);
     let new = NewFit {
         id: fit_id.clone(),
         driver_id: id.clone(),
@@ -992,94 +591,8 @@ pub async fn steering_plot(
     let series: Vec<SteeringSeries> = serde_json::from_slice(&bytes)
         .context("stored series do not parse")
         .map_err(ApiError::Internal)?;
-    let svg = steering_svg(&format!("fit {id}"), &series);
+    let svg = crate::report::fit::fit_steering_svg(&format!("fit {id}"), &series);
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response())
-}
-
-/// Most logs drawn in one plot (one panel each).
-const MAX_PANELS: usize = 4;
-
-/// Driver against model steering-wheel angle, degrees, one panel per log (at most four).
-pub fn steering_svg(title: &str, series: &[SteeringSeries]) -> String {
-    use plotters::prelude::*;
-    let deg = 180.0 / std::f64::consts::PI;
-    let panels = series.len().clamp(1, MAX_PANELS);
-    let mut out = String::new();
-    let result: Result<(), String> = (|| {
-        let root =
-            SVGBackend::with_string(&mut out, (1000, 300 * panels as u32 + 40)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
-        let root = root
-            .titled(title, ("sans-serif", 20))
-            .map_err(|e| e.to_string())?;
-        let areas = root.split_evenly((panels, 1));
-        for (i, (s, area)) in series.iter().zip(areas.iter()).enumerate() {
-            let (t0, t1) = (
-                s.times.first().copied().unwrap_or(0.0),
-                s.times.last().copied().unwrap_or(1.0).max(1e-6),
-            );
-            let values = s
-                .driver
-                .iter()
-                .chain(&s.closed_loop)
-                .chain(&s.open_loop)
-                .map(|v| v * deg)
-                .filter(|v| v.is_finite());
-            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-            for v in values {
-                lo = lo.min(v);
-                hi = hi.max(v);
-            }
-            if !(lo.is_finite() && hi - lo > 1e-6) {
-                (lo, hi) = (lo.min(0.0) - 1.0, hi.max(0.0) + 1.0);
-            }
-            let pad = 0.05 * (hi - lo);
-            let mut chart = ChartBuilder::on(area)
-                .caption(format!("log {i}"), ("sans-serif", 16))
-                .margin(10)
-                .x_label_area_size(35)
-                .y_label_area_size(55)
-                .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
-                .map_err(|e| e.to_string())?;
-            chart
-                .configure_mesh()
-                .x_desc("time (s)")
-                .y_desc("steering-wheel angle (deg)")
-                .draw()
-                .map_err(|e| e.to_string())?;
-            let line = |v: &[f64]| {
-                s.times
-                    .iter()
-                    .zip(v)
-                    .map(|(t, a)| (*t, a * deg))
-                    .collect::<Vec<_>>()
-            };
-            for (values, color, label) in [
-                (&s.driver, BLACK, "driver"),
-                (&s.closed_loop, BLUE, "model, closed loop"),
-                (&s.open_loop, RED, "model, open loop"),
-            ] {
-                chart
-                    .draw_series(LineSeries::new(line(values), color.stroke_width(2)))
-                    .map_err(|e| e.to_string())?
-                    .label(label)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                    });
-            }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| e.to_string())?;
-        }
-        root.present().map_err(|e| e.to_string())
-    })();
-    if let Err(e) = result {
-        out.push_str(&format!("<!-- plot error: {} -->", e.replace("--", "- -")));
-    }
-    out
 }
 
 /// The current parameters of the profiles named in a scenario spec (or an array of specs)
