@@ -797,6 +797,21 @@ fn censored_estimate(
     Ok(fit)
 }
 
+/// The angle-domain residual sum of squares (rad² of road-wheel angle) of the censored
+/// dead-zone model with K_sen, TD_min and a rate cap `max_rate` (rad/s of steering wheel;
+/// `f64::INFINITY` for none) over the runs of informative steps off the road-wheel limit:
+/// what [`censored_estimate`]'s angle refinement minimises, for comparing two fits of the
+/// same steps (with and without a cap).
+pub fn angle_rss(samples: &[RegressionSample], k_sen: f64, td_min: f64, max_rate: f64) -> f64 {
+    let mask: Vec<bool> = samples
+        .iter()
+        .map(|s| s.is_informative() && !s.at_wheel_limit)
+        .collect();
+    let runs = runs(&mask);
+    let mut buf = Vec::new();
+    angle_objective(samples, &runs, [k_sen, td_min, max_rate], &mut buf).0
+}
+
 /// The runs of consecutive used steps: half-open index ranges into `samples`.
 fn runs(mask: &[bool]) -> Vec<(usize, usize)> {
     let mut out = Vec::new();

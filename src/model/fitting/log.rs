@@ -166,6 +166,17 @@ impl fmt::Display for LogError {
 }
 
 impl LogError {
+    /// An error at a 1-based data row and a column (no pointer: the caller adds one for a
+    /// JSON log).
+    pub fn at(row: usize, column: &str, message: impl Into<String>) -> Self {
+        Self {
+            row: Some(row),
+            column: Some(column.to_owned()),
+            pointer: None,
+            message: message.into(),
+        }
+    }
+
     fn whole(message: impl Into<String>) -> Self {
         Self {
             row: None,
@@ -219,6 +230,20 @@ impl Log {
         Ok(log)
     }
 
+    /// Build a log with the acceleration columns from rows and their `[ax, ay,
+    /// yaw_acceleration]`, validated like the parsers do.
+    pub fn from_samples_with_accelerations<I: IntoIterator<Item = (LogSample, [f64; 3])>>(
+        samples: I,
+    ) -> Result<Self, LogError> {
+        let mut log = Log::default();
+        for (i, (s, a)) in samples.into_iter().enumerate() {
+            log.push_checked(Origin::Csv, i + 1, s.values())?;
+            log.push_accelerations(Origin::Csv, i + 1, a.map(Some))?;
+        }
+        log.require_rows()?;
+        Ok(log)
+    }
+
     /// Number of rows.
     pub fn len(&self) -> usize {
         self.columns[0].len()
@@ -261,9 +286,11 @@ impl Log {
     /// Row `i`'s logged acceleration `[ax, ay, yaw_acceleration]` (m/s² world frame, rad/s²),
     /// when the log has the columns. Panics if out of range, like slice indexing.
     pub fn acceleration(&self, i: usize) -> Option<[f64; 3]> {
+        // A resampled log may hold NaN where the differentiator had too few rows: none there.
         self.accelerations
             .as_ref()
             .map(|a| [a[0][i], a[1][i], a[2][i]])
+            .filter(|a| a.iter().all(|v| v.is_finite()))
     }
 
     /// The log with its steering-wheel angles replaced by `angles` (one per row), the other
@@ -560,6 +587,107 @@ impl Log {
     /// the same angles), for logs whose rows hold the command made from the angle before.
     pub fn resample_command_aligned(&self, sample_time: f64) -> Log {
         self.resample_shifted(sample_time, true)
+    }
+
+    /// The log on the driver's grid t₀ + k·T_s as the fit reads it (see
+    /// [`super::prepare`]): the states interpolated linearly, the angle in effect at each
+    /// grid point read as `timing` says, and the accelerations the log's own where it has
+    /// them, else (with `differentiate`) the local-polynomial derivative of its velocities
+    /// and yaw rate at its own rate over `half` rows each side
+    /// ([`super::prepare::differentiated_acceleration`]); none where the log is too short
+    /// for it (the bicycle model's then).
+    pub fn resample_for_fit(
+        &self,
+        sample_time: f64,
+        timing: super::prepare::SteeringTiming,
+        differentiate: Option<usize>,
+    ) -> Log {
+        use super::prepare::differentiated_acceleration;
+        let mut out = self.resample_shifted(sample_time, false);
+        let m = out.len();
+        if m == 0 {
+            return out;
+        }
+        let grid = out.columns[Column::T.index()].clone();
+        out.columns[Column::SteeringWheelAngle.index()] = self.grid_angles(&grid, timing);
+        if self.accelerations.is_none()
+            && let Some(half) = differentiate
+        {
+            let mut cols = [
+                Vec::with_capacity(m),
+                Vec::with_capacity(m),
+                Vec::with_capacity(m),
+            ];
+            for &tk in &grid {
+                let a = differentiated_acceleration(self, half, tk).unwrap_or([f64::NAN; 3]);
+                for (c, v) in cols.iter_mut().zip(a) {
+                    c.push(v);
+                }
+            }
+            out.accelerations = Some(cols);
+        }
+        out
+    }
+
+    /// The steering-wheel angle in effect at each time of `grid` (increasing, spaced by the
+    /// driver's T_s, starting at the log's first row) under `timing`: the first row's at
+    /// grid point 0; at grid point k the mean of the rows strictly inside the step
+    /// (grid[k−1], grid[k]), a quarter of the log's step clear of both ends, or, without such
+    /// a row, the row holding on the step's midpoint (see [`super::prepare`]).
+    pub fn grid_angles(&self, grid: &[f64], timing: super::prepare::SteeringTiming) -> Vec<f64> {
+        use super::prepare::{SteeringTiming, typical_step};
+        let t = self.times();
+        let swa = self.steering_wheel_angles();
+        let n = t.len();
+        let mut angles = Vec::with_capacity(grid.len());
+        if n == 0 || grid.is_empty() {
+            return angles;
+        }
+        angles.push(swa[0]);
+        let margin = 0.25 * typical_step(self);
+        // Rows strictly inside the shrunk step (a, b) are t[j..i]; j and i only move on.
+        let (mut j, mut i) = (0usize, 0usize);
+        for w in grid.windows(2) {
+            let (lo, hi) = (w[0], w[1]);
+            let (a, b) = (lo + margin, hi - margin);
+            while j < n && t[j] <= a {
+                j += 1;
+            }
+            i = i.max(j);
+            while i < n && t[i] < b {
+                i += 1;
+            }
+            angles.push(if i > j {
+                // The mean, exact when the rows agree (a held angle without noise).
+                let first = swa[j];
+                let sum: f64 = swa[j + 1..i].iter().map(|v| v - first).sum();
+                first + sum / (i - j) as f64
+            } else {
+                let mid = 0.5 * (lo + hi);
+                match timing {
+                    SteeringTiming::Measured => swa[t.partition_point(|&x| x < mid).min(n - 1)],
+                    SteeringTiming::Commanded => {
+                        swa[t.partition_point(|&x| x <= mid).saturating_sub(1)]
+                    }
+                }
+            });
+        }
+        angles
+    }
+
+    /// The driver's grid t₀ + k·T_s over the log, as [`Log::resample`] lays it.
+    pub fn grid(&self, sample_time: f64) -> Vec<f64> {
+        let t = self.times();
+        let n = t.len();
+        if n == 0 || sample_time.is_nan() || sample_time <= 0.0 {
+            return Vec::new();
+        }
+        let t0 = t[0];
+        let span = t[n - 1] - t0;
+        let steps = ((span / sample_time) * (1.0 + 1e-12) + 1e-9).floor() as usize;
+        (0..=steps)
+            .map(|k| (t0 + k as f64 * sample_time).min(t[n - 1]))
+            .collect()
     }
 
     /// [`Log::resample`], reading the steering-wheel angle of row i at row i − 1 when

@@ -30,6 +30,7 @@
 
 pub mod estimator;
 pub mod log;
+pub mod prepare;
 pub mod statistics;
 pub mod synthetic;
 
@@ -46,6 +47,7 @@ pub use estimator::{
     FitStatus, Implausibility, RateMethod, RegressionSample, SelectionOptions,
 };
 pub use log::{ACCELERATION_COLUMNS, Column, Log, LogError, LogSample};
+pub use prepare::{AccelerationSource, SteeringTiming};
 pub use statistics::{FitStatistics, StatisticsError, statistics};
 
 /// What the driver faced: obstacles over time and road edges (a resolved scenario implements
@@ -118,6 +120,28 @@ pub struct FitOptions {
     pub selection: SelectionOptions,
     /// Fewest samples a log must have after resampling to T_s (default 20).
     pub min_samples: usize,
+    /// Fit again without a rate cap and keep that fit when it explains the angles better
+    /// (default true; the dead-zone estimator only).
+    pub detect_rate_cap: bool,
+    /// Which angle a scenario log's rows hold (default: fit both and keep the better;
+    /// [`crate::model::scenario::replay::fit_scenario_logs`]).
+    pub steering_timing: TimingChoice,
+    /// Where a scenario log has no acceleration columns, differentiate its velocities and
+    /// yaw rate (default true) rather than take the bicycle model's.
+    pub differentiate_accelerations: bool,
+}
+
+/// The steering timing of a fit: one convention, or both tried.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimingChoice {
+    /// Row t holds the command of the latest driver step at or before t.
+    Commanded,
+    /// Row t holds the angle in effect at t.
+    Measured,
+    /// Fit both; keep the one whose open-loop replay is closer to the log.
+    #[default]
+    Auto,
 }
 
 impl Default for FitOptions {
@@ -127,6 +151,9 @@ impl Default for FitOptions {
             rate_method: RateMethod::default(),
             selection: SelectionOptions::default(),
             min_samples: 20,
+            detect_rate_cap: true,
+            steering_timing: TimingChoice::Auto,
+            differentiate_accelerations: true,
         }
     }
 }
@@ -162,7 +189,20 @@ pub struct RateEstimates {
     pub selected: f64,
     /// The chosen method.
     pub method: RateMethod,
+    /// Whether the log shows a rate cap (the fit with a cap explains its angles better than
+    /// the fit without); when not, the fitted driver has none and `maximum` is the log's
+    /// observed peak.
+    #[serde(default = "default_true")]
+    pub cap_observed: bool,
 }
+
+fn default_true() -> bool {
+    true
+}
+
+/// The cap handed to the estimator to fit without one, rad/s of steering wheel (a rate no
+/// step reaches).
+const NO_CAP_RATE: f64 = 1e6;
 
 /// How many steps went where.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -423,7 +463,42 @@ pub(crate) fn estimate_parameters_with(
     let saturated = informative - unsaturated.iter().filter(|m| **m).count();
 
     let run = |kind| estimator::estimate(kind, &samples, selected_rate, &options.selection);
-    let (linear, dead_zone) = (run(EstimatorKind::Linear), run(EstimatorKind::DeadZone));
+    let (linear, mut dead_zone) = (run(EstimatorKind::Linear), run(EstimatorKind::DeadZone));
+    // // Whether the log shows a rate cap at all. The censored fit puts a cap at the rate
+    // // estimate into the model; for a driver without one (the ideal driver) that cap sits
+    // // below the log's own peaks and the fitted profile then steers less than the driver
+    // // did. Fitted again without a cap, the better of the two on the angles (the same
+    // // runs, the same objective) says which the log supports: a capped driver's ramps at
+    // // the cap are missed by the uncapped model, an uncapped driver's peaks by the capped
+    // // one.
+    let mut cap_observed = true;
+    if options.detect_rate_cap
+        && options.selection.censored
+        && let Ok(capped) = &dead_zone
+    {
+        let rate = capped.max_steering_wheel_rate.unwrap_or(selected_rate);
+        let uncapped = estimator::estimate(
+            EstimatorKind::DeadZone,
+            &samples,
+            NO_CAP_RATE,
+            &options.selection,
+        );
+        if let Ok(mut u) = uncapped {
+            let rss = |f: &EstimatorFit, cap: f64| {
+                estimator::angle_rss(
+                    &samples,
+                    f.sensitivity_gain.value,
+                    f.min_difficulty.value,
+                    cap,
+                )
+            };
+            if rss(&u, f64::INFINITY) < rss(capped, rate) {
+                u.max_steering_wheel_rate = None;
+                dead_zone = Ok(u);
+                cap_observed = false;
+            }
+        }
+    }
     let chosen = match options.estimator {
         EstimatorKind::Linear => &linear,
         EstimatorKind::DeadZone => &dead_zone,
@@ -446,7 +521,9 @@ pub(crate) fn estimate_parameters_with(
             min_difficulty: chosen.min_difficulty.value,
             // The dead-zone fit's own δ̇_max where it refined it (the angle-domain fit), else
             // the rate estimate of `rate_method`.
-            max_steering_wheel_rate: Some(chosen.max_steering_wheel_rate.unwrap_or(selected_rate)),
+            // No cap where the log shows none (see above).
+            max_steering_wheel_rate: (cap_observed || options.estimator == EstimatorKind::Linear)
+                .then(|| chosen.max_steering_wheel_rate.unwrap_or(selected_rate)),
         },
         status: chosen.status.clone(),
         selected: options.estimator,
@@ -464,6 +541,7 @@ pub(crate) fn estimate_parameters_with(
             maximum,
             selected: selected_rate,
             method: options.rate_method,
+            cap_observed: cap_observed || options.estimator == EstimatorKind::Linear,
         },
     })
 }

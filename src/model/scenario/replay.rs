@@ -17,9 +17,10 @@ use serde::{Deserialize, Serialize};
 use super::simulate::{build_plant, run_keeping};
 use super::spec::{ResolvedScenario, ScenarioError};
 use super::trajectory::Trajectory;
+use crate::model::fitting::prepare::{half_window_rows, typical_step};
 use crate::model::fitting::{
-    self, ClosedLoopReplay, Environment, FitError, FitOptions, FitResult, Log, LogSample,
-    PaperModel,
+    self, AccelerationSource, ClosedLoopReplay, Environment, FitError, FitOptions, FitResult, Log,
+    LogSample, PaperModel, SteeringTiming, TimingChoice,
 };
 use crate::model::snapshot::{ObstacleState, RoadEdge};
 use crate::model::types::{BicycleParameters, DriverParameters, RoadEdgeMethod, Vec2};
@@ -210,6 +211,31 @@ pub struct SteeringSeries {
     pub closed_loop: Vec<f64>,
 }
 
+/// How one log was read (see [`crate::model::fitting::prepare`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LogPreparation {
+    /// The log's typical (median) step, s.
+    pub step: f64,
+    /// Where the snapshots' accelerations came from.
+    pub accelerations: AccelerationSource,
+    /// The differentiator's half-window, rows each side, when it was used.
+    pub half_window_rows: Option<usize>,
+}
+
+/// One steering timing tried.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TimingTrial {
+    /// The convention.
+    pub timing: SteeringTiming,
+    /// The fitted parameters under it.
+    pub parameters: Option<DriverParameters>,
+    /// Its open-loop replay's mean |model − driver|, degrees of steering wheel (the
+    /// residual the choice compares).
+    pub open_loop_mean_abs_error_deg: Option<f64>,
+    /// Why the fit failed under it.
+    pub error: Option<String>,
+}
+
 /// A fit of scenario logs with its closed-loop statistics and the series behind them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScenarioFit {
@@ -219,59 +245,175 @@ pub struct ScenarioFit {
     pub series: Vec<SteeringSeries>,
     /// The logs fitted, in order (handed back to the caller).
     pub logs: Vec<Log>,
+    /// The steering timing the result is for.
+    pub timing: SteeringTiming,
+    /// Every timing tried (one, or both under [`TimingChoice::Auto`]).
+    pub trials: Vec<TimingTrial>,
+    /// Under [`TimingChoice::Auto`]: both timings read the same angles from these logs
+    /// (rows inside every driver step), so one fit served both.
+    pub timings_coincide: bool,
+    /// How each log was read, in order.
+    pub preparation: Vec<LogPreparation>,
 }
 
 /// One closed-loop replay's steering-wheel angles, or why it failed.
 type Replayed = Result<Vec<f64>, FitError>;
 
+/// How `log` is read for the fit: its step, and the accelerations' source.
+pub fn log_preparation(log: &Log, differentiate: bool) -> LogPreparation {
+    let step = typical_step(log);
+    let half = half_window_rows(step);
+    let (accelerations, half_window_rows) = if log.has_accelerations() {
+        (AccelerationSource::Logged, None)
+    } else if differentiate && log.len() > 2 * half {
+        (AccelerationSource::Differentiated, Some(half))
+    } else {
+        (AccelerationSource::BicycleModel, None)
+    };
+    LogPreparation {
+        step,
+        accelerations,
+        half_window_rows,
+    }
+}
+
 /// Fit the human parameters (§4.2) to logs of one driver in their scenarios, then replay the
 /// fitted driver open loop along each log and closed loop on each scenario's plant from the
-/// log's initial state (Table 3 for both). Each log's open-loop and closed-loop replays run
-/// in parallel with each other and with the other logs'.
+/// log's initial state (Table 3 for both).
+///
+/// Each log is read on the driver's grid by [`Log::resample_for_fit`]: the angle in effect
+/// at each driver step under the steering timing, and the log's accelerations, or those
+/// differentiated from its velocities where it has none. Under [`TimingChoice::Auto`] the
+/// fit runs under both timings and keeps the one whose open-loop replay has the smaller
+/// mean |error| against its own reading of the log (a wrong timing puts the model a step
+/// out of phase with the angles); the closed-loop replay then runs for that one only.
 pub fn fit_scenario_logs(
     logs: Vec<(Log, &ScenarioEnvironment)>,
     options: &FitOptions,
 ) -> Result<ScenarioFit, FitError> {
+    fit_scenario_logs_with(logs, options, true)
+}
+
+/// [`fit_scenario_logs`] without the closed-loop replay when `closed_loop` is false: the
+/// result's `closed_loop` is then `None` and the series' `closed_loop` empty (for recovery
+/// studies and benches that measure the fit alone).
+pub fn fit_scenario_logs_with(
+    logs: Vec<(Log, &ScenarioEnvironment)>,
+    options: &FitOptions,
+    closed_loop: bool,
+) -> Result<ScenarioFit, FitError> {
+    let replay_closed_loop = closed_loop;
     let envs: Vec<&ScenarioEnvironment> = logs.iter().map(|(_, e)| *e).collect();
     let pairs: Vec<(Log, &dyn Environment)> = logs
         .into_iter()
         .map(|(l, e)| (l, e as &dyn Environment))
         .collect();
-    // The fit reads the logs command-aligned (see `command_aligned`), resampled to T_s
-    // straight from the originals: no full-rate copy (64 bytes a row) is made.
-    let estimated = fitting::estimate_parameters_with(
-        &pairs,
-        options,
-        &PaperModel,
-        Log::resample_command_aligned,
-    )?;
+    let preparation: Vec<LogPreparation> = pairs
+        .iter()
+        .map(|(l, _)| log_preparation(l, options.differentiate_accelerations))
+        .collect();
+    // A log with rows inside every driver step reads the same angles under both timings
+    // (they differ only at the steps' instants): one fit then serves both.
+    let coincide = || {
+        pairs.iter().all(|(l, env)| {
+            let grid = l.grid(env.sample_time());
+            l.grid_angles(&grid, SteeringTiming::Commanded)
+                == l.grid_angles(&grid, SteeringTiming::Measured)
+        })
+    };
+    let timings: &[SteeringTiming] = match options.steering_timing {
+        TimingChoice::Commanded => &[SteeringTiming::Commanded],
+        TimingChoice::Measured => &[SteeringTiming::Measured],
+        TimingChoice::Auto if coincide() => &[SteeringTiming::Commanded],
+        TimingChoice::Auto => &[SteeringTiming::Commanded, SteeringTiming::Measured],
+    };
+    let timings_coincide = options.steering_timing == TimingChoice::Auto && timings.len() == 1;
+    let mut trials = Vec::new();
+    let mut best: Option<(SteeringTiming, fitting::Estimated, Vec<Vec<f64>>, FitResult)> = None;
+    let mut first_error = None;
+    for &timing in timings {
+        // Resampled to T_s straight from the originals: no full-rate copy is made.
+        let estimated =
+            fitting::estimate_parameters_with(&pairs, options, &PaperModel, |log, ts| {
+                let half =
+                    log_preparation(log, options.differentiate_accelerations).half_window_rows;
+                log.resample_for_fit(ts, timing, half)
+            });
+        let outcome = estimated.and_then(|e| {
+            let driver = e.parameters;
+            let open_loop: Vec<Vec<f64>> = e
+                .resampled
+                .par_iter()
+                .zip(envs.par_iter())
+                .map(|(r, env)| fitting::open_loop_replay(r, *env, &PaperModel, &driver))
+                .collect();
+            let result = e.finish(&open_loop)?;
+            Ok((e, open_loop, result))
+        });
+        match outcome {
+            Ok((e, open_loop, result)) => {
+                let mae = result.open_loop.mean_abs_error_deg;
+                trials.push(TimingTrial {
+                    timing,
+                    parameters: Some(result.parameters),
+                    open_loop_mean_abs_error_deg: Some(mae),
+                    error: None,
+                });
+                let better = best
+                    .as_ref()
+                    .is_none_or(|(_, _, _, b)| mae < b.open_loop.mean_abs_error_deg);
+                if better {
+                    best = Some((timing, e, open_loop, result));
+                }
+            }
+            Err(err) => {
+                trials.push(TimingTrial {
+                    timing,
+                    parameters: None,
+                    open_loop_mean_abs_error_deg: None,
+                    error: Some(err.to_string()),
+                });
+                first_error.get_or_insert(err);
+            }
+        }
+    }
+    let Some((timing, estimated, open_loop, mut result)) = best else {
+        return Err(first_error.unwrap_or(FitError::NoLogs));
+    };
     let driver = estimated.parameters;
-    // // Why one open-loop replay serves both the fit's statistics and the series: the
-    // // replay reads the logged states and only the first row's steering angle, and the
-    // // command-aligned log has the original's states and first row (it moves the angles
-    // // of rows 1.. only), so both logs, resampled alike, replay to the same angles.
-    let (open_loop, closed_loop): (Vec<Vec<f64>>, Vec<Replayed>) = estimated
+    let closed_loop: Vec<Replayed> = estimated
         .resampled
         .par_iter()
         .zip(envs.par_iter())
         .map(|(r, env)| {
-            rayon::join(
-                || fitting::open_loop_replay(r, *env, &PaperModel, &driver),
-                || env.replay(&driver, &r.sample(0), r.times()),
-            )
+            if replay_closed_loop {
+                env.replay(&driver, &r.sample(0), r.times())
+            } else {
+                Ok(Vec::new())
+            }
         })
-        .unzip();
-    // The open-loop statistics come first, as in `fit`; then the closed-loop replays' errors.
-    let mut result = estimated.finish(&open_loop)?;
+        .collect();
     let series = open_loop
         .into_iter()
         .zip(closed_loop)
-        .zip(&pairs)
-        .map(|((open_loop, closed_loop), (log, env))| {
-            let r = log.resample(env.sample_time());
+        .zip(pairs.iter().zip(&estimated.resampled))
+        .map(|((open_loop, closed_loop), ((log, env), r))| {
+            // The driver's angles as the replay's trace holds them (the command made at
+            // t_k): the log's own rows when they are commanded, the angle in effect one
+            // step later when they are measured.
+            let driver = match timing {
+                SteeringTiming::Commanded => log
+                    .resample(env.sample_time())
+                    .steering_wheel_angles()
+                    .to_vec(),
+                SteeringTiming::Measured => {
+                    let a = r.steering_wheel_angles();
+                    (0..a.len()).map(|k| a[(k + 1).min(a.len() - 1)]).collect()
+                }
+            };
             Ok(SteeringSeries {
                 times: r.times().to_vec(),
-                driver: r.steering_wheel_angles().to_vec(),
+                driver,
                 open_loop,
                 closed_loop: closed_loop?,
             })
@@ -285,11 +427,17 @@ pub fn fit_scenario_logs(
         .iter()
         .flat_map(|s| s.driver.iter().copied())
         .collect();
-    result.closed_loop = Some(fitting::statistics(&model, &logged)?);
+    if replay_closed_loop {
+        result.closed_loop = Some(fitting::statistics(&model, &logged)?);
+    }
     Ok(ScenarioFit {
         result,
         series,
         logs: pairs.into_iter().map(|(l, _)| l).collect(),
+        timing,
+        trials,
+        timings_coincide,
+        preparation,
     })
 }
 
