@@ -2,7 +2,9 @@
 //! trajectories, the simulation, its results, Table 1 and parameter grids. Pure.
 
 pub mod builtins;
+pub mod export;
 pub mod grid;
+pub mod point;
 pub mod replay;
 pub mod results;
 pub mod simulate;
