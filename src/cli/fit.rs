@@ -22,6 +22,11 @@ pub struct FitArgs {
     /// steering_wheel_angle), with `--environment`.
     #[arg(long, requires = "environment")]
     pub samples: Option<PathBuf>,
+    /// Which angle the rows hold: `commanded` (the command made at the row's time, as a
+    /// trace exports it), `measured` (the angle in effect, as a sensor records it) or `auto`
+    /// (fit both, keep the better). Overrides the JSON log's `steering_timing`.
+    #[arg(long)]
+    pub steering_timing: Option<String>,
 }
 
 /// A log that cannot be fitted: the CLI prints the problem and exits with code 2.
@@ -62,6 +67,10 @@ pub fn fit_files(args: &FitArgs) -> anyhow::Result<Value> {
         }
         _ => anyhow::bail!("give LOG.json, or --environment ENV.json --samples LOG.csv"),
     };
+    let mut options = options;
+    if let Some(t) = &args.steering_timing {
+        options.steering_timing = fit::parse_timing(t).map_err(BadLog)?;
+    }
     let fitted = fit::fit_logs(logs, &options).map_err(BadLog)?;
     Ok(serde_json::to_value(&fitted.report)?)
 }

@@ -8,19 +8,27 @@
 //! CSV with a header naming the eight columns (others are ignored); `{"logs": [log, ...]}`
 //! pools several logs of one driver.
 
+pub mod recovery;
 pub mod report;
 
 use serde::Deserialize;
 use serde_json::Value;
 use serde_json::value::RawValue;
 
-use crate::model::fitting::{FitError, FitOptions, FitStatus, Log, LogError};
-use crate::model::scenario::replay::{ScenarioEnvironment, SteeringSeries, fit_scenario_logs};
+use crate::model::fitting::prepare::check_clock;
+use crate::model::fitting::{
+    Environment, FitError, FitOptions, FitStatus, Log, LogError, TimingChoice,
+};
+use crate::model::scenario::replay::{
+    ScenarioEnvironment, ScenarioFit, SteeringSeries, fit_scenario_logs,
+};
 use crate::model::scenario::{FieldError, ScenarioError, ScenarioSpec};
 use crate::model::types::DriverParameters;
 
 pub use report::{
-    FitReport, FitStatisticsDto, FitStatusDto, LogSummary, ParametersDto, StatisticsDto,
+    AccelerationSourceDto, FitReport, FitStatisticsDto, FitStatusDto, LogSummary, ParametersDto,
+    StatisticsDto, SteeringTimingDto, SteeringTimingReport, SteeringTimingRequest, TimingTrialDto,
+    VehicleReport,
 };
 
 /// Most rows of one log.
@@ -57,6 +65,9 @@ pub struct ParsedLog {
     pub log: Log,
     /// JSON pointer of the log in the request (`""`, or `/logs/3`).
     pub prefix: String,
+    /// Whether the samples came as JSON (errors then point at `/samples/{row}/{column}`)
+    /// rather than CSV (at `/samples`, the message naming the row and column).
+    pub json: bool,
 }
 
 /// Parse and resolve an environment spec; errors point into it under `prefix`.
@@ -119,6 +130,25 @@ struct FitBody<'a> {
     logs: Option<Vec<&'a RawValue>>,
     #[serde(default)]
     options: Option<FitOptions>,
+    #[serde(borrow, default)]
+    steering_timing: Option<&'a RawValue>,
+}
+
+/// The accepted values of `steering_timing`.
+const TIMINGS: &str = "`commanded`, `measured` or `auto`";
+
+/// Parse a `steering_timing` value (a multipart field, a CLI flag): an error at
+/// `/steering_timing` naming the accepted values.
+pub fn parse_timing(text: &str) -> Result<TimingChoice, FitInputError> {
+    match text.trim() {
+        "commanded" => Ok(TimingChoice::Commanded),
+        "measured" => Ok(TimingChoice::Measured),
+        "auto" => Ok(TimingChoice::Auto),
+        other => Err(FitInputError::at(
+            "/steering_timing",
+            format!("must be {TIMINGS}, got {other:?}"),
+        )),
+    }
 }
 
 /// Parse a JSON fit body: one log `{"environment", "samples"}` or `{"logs": [...]}`, and
@@ -131,7 +161,18 @@ pub fn parse_json_logs(raw: &[u8]) -> Result<(Vec<ParsedLog>, FitOptions), FitIn
         .map_err(|e| FitInputError::Syntax(e.to_string()))?;
     let body: FitBody<'_> = serde_json::from_slice(raw)
         .map_err(|e| FitInputError::at("", format!("not a log or `{{\"logs\": [...]}}`: {e}")))?;
-    let options = body.options.unwrap_or_default();
+    let mut options = body.options.unwrap_or_default();
+    if let Some(raw_timing) = body.steering_timing {
+        options.steering_timing = match serde_json::from_str::<String>(raw_timing.get()) {
+            Ok(text) => parse_timing(&text)?,
+            Err(_) => {
+                return Err(FitInputError::at(
+                    "/steering_timing",
+                    format!("must be {TIMINGS}, got {}", raw_timing.get()),
+                ));
+            }
+        };
+    }
     let items: Vec<(String, &[u8])> = match &body.logs {
         Some(logs) => {
             if logs.is_empty() || logs.len() > MAX_LOGS {
@@ -178,6 +219,7 @@ pub fn parse_json_logs(raw: &[u8]) -> Result<(Vec<ParsedLog>, FitOptions), FitIn
                 environment,
                 log,
                 prefix,
+                json: true,
             }),
             (env, log) => {
                 if let Err(e) = env {
@@ -236,6 +278,7 @@ pub fn parts_log(
                 environment,
                 log,
                 prefix: String::new(),
+                json: false,
             }])
         }
         _ => Err(FitInputError::Fields(errors)),
@@ -253,14 +296,50 @@ pub struct FittedLogs {
     pub logs: Vec<(String, Log)>,
 }
 
+/// The closed-loop replay's normalised mean |error| above which a fit is implausible
+/// whatever §4.1's bounds say: the fitted driver, driving the plant from the log's first
+/// state, no longer steers like the log (15% of the largest logged angle).
+pub const MAX_CLOSED_LOOP_ERROR: f64 = 0.15;
+
+/// A log's clock error as a field error: at `/samples/{row}/t` for a JSON log, at
+/// `/samples` (the message naming row and column) for a CSV one.
+fn clock_error(log: &ParsedLog, e: &LogError) -> FieldError {
+    let mut e = e.clone();
+    if log.json
+        && let (Some(row), Some(column)) = (e.row, &e.column)
+    {
+        e.pointer = Some(format!("/samples/{}/{column}", row - 1));
+    }
+    log_field_error(&log.prefix, &e)
+}
+
 /// Fit parsed logs: the result body (without ids), the plot series and the logs back.
+///
+/// Before the fit every log's clock is checked against its environment's T_s
+/// ([`check_clock`]: no log coarser than the driver). After it, the result is implausible
+/// when §4.1's bounds fail or when the closed-loop replay's normalised mean |error| exceeds
+/// [`MAX_CLOSED_LOOP_ERROR`], each with its reason.
 pub fn fit_logs(logs: Vec<ParsedLog>, options: &FitOptions) -> Result<FittedLogs, FitInputError> {
-    let summaries: Vec<LogSummary> = logs
+    let clock: Vec<FieldError> = logs
+        .iter()
+        .filter_map(|l| {
+            check_clock(&l.log, l.environment.sample_time())
+                .err()
+                .map(|e| clock_error(l, &e))
+        })
+        .collect();
+    if !clock.is_empty() {
+        return Err(FitInputError::Fields(clock));
+    }
+    let mut summaries: Vec<LogSummary> = logs
         .iter()
         .map(|l| LogSummary {
             rows: l.log.len(),
             duration: l.log.duration(),
             environment: l.environment.scenario().name.clone(),
+            step: None,
+            accelerations: None,
+            half_window_rows: None,
         })
         .collect();
     let (meta, pairs): (Vec<(String, String, ScenarioEnvironment)>, Vec<Log>) = logs
@@ -278,14 +357,98 @@ pub fn fit_logs(logs: Vec<ParsedLog>, options: &FitOptions) -> Result<FittedLogs
             return Err(FitInputError::Fields(vec![fit_error_at(&prefixes, &e)]));
         }
     };
+    for (s, p) in summaries.iter_mut().zip(&fitted.preparation) {
+        s.step = Some(p.step);
+        s.accelerations = Some(p.accelerations.into());
+        s.half_window_rows = p.half_window_rows;
+    }
+    let envs: Vec<&ScenarioEnvironment> = meta.iter().map(|(_, _, e)| e).collect();
+    let report = report_of(&fitted, &envs, options, summaries);
+    let logs = meta
+        .into_iter()
+        .zip(fitted.logs)
+        .map(|((_, env, _), log)| (env, log))
+        .collect();
+    Ok(FittedLogs {
+        report,
+        series: fitted.series,
+        logs,
+    })
+}
+
+/// The vehicle of an environment, as the report names it.
+pub fn vehicle_report(env: &ScenarioEnvironment) -> VehicleReport {
+    let s = env.scenario();
+    let p = env.bicycle_parameters();
+    VehicleReport {
+        plant: s.plant.name().to_owned(),
+        preset: "sedan".to_owned(),
+        stated: s.vehicle.keys().cloned().collect(),
+        steering_ratio: p.steering_ratio,
+        wheelbase: p.cg_to_front + p.cg_to_rear,
+        mass: p.mass,
+        cornering_stiffness: [p.front_cornering_stiffness, p.rear_cornering_stiffness],
+    }
+}
+
+/// The result body of a scenario fit (without ids).
+fn report_of(
+    fitted: &ScenarioFit,
+    envs: &[&ScenarioEnvironment],
+    options: &FitOptions,
+    summaries: Vec<LogSummary>,
+) -> FitReport {
     let r = &fitted.result;
     let closed = r.closed_loop.unwrap_or(r.open_loop);
-    let explanations = match &r.status {
+    let mut explanations = match &r.status {
         FitStatus::Plausible => Vec::new(),
         FitStatus::Implausible { reasons } => {
             reasons.iter().map(|x| x.explanation.clone()).collect()
         }
     };
+    if let Some(e) = closed.normalized_mean_abs_error
+        && e > MAX_CLOSED_LOOP_ERROR
+    {
+        explanations.push(format!(
+            "the closed-loop replay is poor: its mean |error| is {:.1}% of the largest logged              steering-wheel angle (more than {:.0}%), so the fitted driver does not reproduce              the log's steering; the log may hold steering the model does not explain, or its              environment, vehicle or steering timing may not be the ones driven",
+            100.0 * e,
+            100.0 * MAX_CLOSED_LOOP_ERROR
+        ));
+    }
+    let mut warnings = Vec::new();
+    for (i, s) in summaries.iter().enumerate() {
+        if s.accelerations == Some(AccelerationSourceDto::BicycleModel) {
+            warnings.push(format!(
+                "log {i}: no ax, ay, yaw_acceleration columns and only {} rows, too few for                  the differentiator: the snapshots used the bicycle model's accelerations,                  which can bias K_sen and TD_min where the logged car's differ",
+                s.rows
+            ));
+        }
+    }
+    let vehicle = envs.first().map(|e| vehicle_report(e));
+    if let Some(v) = &vehicle
+        && v.stated.is_empty()
+    {
+        warnings.push(format!(
+            "the environment states no vehicle: the fit used the default sedan's steering              model (steering ratio {}, wheelbase {:.2} m); K_sen then absorbs any difference              in steering gain between the logged car and the sedan (docs/fidelity.md gives              its size for one pair)",
+            v.steering_ratio, v.wheelbase
+        ));
+    }
+    if envs
+        .iter()
+        .skip(1)
+        .any(|e| Some(vehicle_report(e)) != vehicle)
+    {
+        warnings.push(
+            "the logs' environments state different vehicles: `vehicle` names the first".to_owned(),
+        );
+    }
+    if !r.max_steering_wheel_rate.cap_observed {
+        warnings.push(format!(
+            "no rate cap observed: the log is explained better without one, so the fitted              driver has none; the log's peak steering-wheel rate is {:.3} rad/s ({:.0}°/s)",
+            r.max_steering_wheel_rate.maximum,
+            r.max_steering_wheel_rate.maximum.to_degrees()
+        ));
+    }
     let estimator = serde_json::json!({
         "selected": r.selected,
         "estimators": r.estimators,
@@ -293,7 +456,7 @@ pub fn fit_logs(logs: Vec<ParsedLog>, options: &FitOptions) -> Result<FittedLogs
         "samples": r.samples,
         "bounding_conditions": r.status,
     });
-    let report = FitReport {
+    FitReport {
         id: None,
         driver_id: None,
         created_at: None,
@@ -307,7 +470,7 @@ pub fn fit_logs(logs: Vec<ParsedLog>, options: &FitOptions) -> Result<FittedLogs
             samples: closed.samples,
             open_loop: r.open_loop.into(),
         },
-        status: if r.status.is_plausible() {
+        status: if explanations.is_empty() {
             FitStatusDto::Plausible
         } else {
             FitStatusDto::Implausible
@@ -315,17 +478,24 @@ pub fn fit_logs(logs: Vec<ParsedLog>, options: &FitOptions) -> Result<FittedLogs
         explanations,
         estimator,
         logs: summaries,
-    };
-    let logs = meta
-        .into_iter()
-        .zip(fitted.logs)
-        .map(|((_, env, _), log)| (env, log))
-        .collect();
-    Ok(FittedLogs {
-        report,
-        series: fitted.series,
-        logs,
-    })
+        steering_timing: Some(SteeringTimingReport {
+            requested: options.steering_timing.into(),
+            used: fitted.timing.into(),
+            both_read_alike: fitted.timings_coincide,
+            trials: fitted
+                .trials
+                .iter()
+                .map(|t| TimingTrialDto {
+                    timing: t.timing.into(),
+                    parameters: t.parameters.map(Into::into),
+                    open_loop_mean_abs_error_deg: t.open_loop_mean_abs_error_deg,
+                    error: t.error.clone(),
+                })
+                .collect(),
+        }),
+        vehicle,
+        warnings,
+    }
 }
 
 /// A fit error as a field error: at the offending log (its prefix in `prefixes`, in the

@@ -24,6 +24,7 @@ use sqlx::sqlite::SqlitePool;
 use utoipa::{IntoParams, ToSchema};
 use uuid::Uuid;
 
+pub use crate::fit::report::{FitMultipartDto, FitRequestDto};
 use crate::fit::{self, FitInputError, FittedLogs, ParsedLog};
 pub use crate::fit::{
     FitReport, FitStatisticsDto, FitStatusDto, LogSummary, MAX_LOG_ROWS, MAX_LOGS, ParametersDto,
@@ -352,9 +353,14 @@ fn multipart_error(e: axum::extract::multipart::MultipartError) -> ApiError {
     }
 }
 
-/// Parse a multipart fit body: parts `environment` (JSON spec) and `samples` (CSV), the CSV
-/// parsed streaming as it arrives.
-async fn parse_multipart(mut multipart: Multipart) -> Result<Vec<ParsedLog>, ApiError> {
+/// Parse a multipart fit body: parts `environment` (JSON spec), `samples` (CSV, parsed
+/// streaming as it arrives) and optionally `steering_timing` (`commanded`, `measured` or
+/// `auto`).
+async fn parse_multipart(
+    mut multipart: Multipart,
+) -> Result<(Vec<ParsedLog>, FitOptions), ApiError> {
+    let mut options = FitOptions::default();
+    let mut timing_error = None;
     let mut environment: Option<Result<(String, ScenarioEnvironment), Vec<ScenarioFieldError>>> =
         None;
     let mut samples: Option<Result<Log, LogError>> = None;
@@ -363,6 +369,13 @@ async fn parse_multipart(mut multipart: Multipart) -> Result<Vec<ParsedLog>, Api
             Some("environment") => {
                 let text = field.text().await.map_err(multipart_error)?;
                 environment = Some(fit::parse_environment_text(&text));
+            }
+            Some("steering_timing") => {
+                let text = field.text().await.map_err(multipart_error)?;
+                match fit::parse_timing(&text) {
+                    Ok(t) => options.steering_timing = t,
+                    Err(e) => timing_error = Some(e),
+                }
             }
             Some("samples") => {
                 let (tx, rx) = tokio::sync::mpsc::channel(16);
@@ -407,7 +420,10 @@ async fn parse_multipart(mut multipart: Multipart) -> Result<Vec<ParsedLog>, Api
             _ => {}
         }
     }
-    Ok(fit::parts_log(environment, samples)?)
+    if let Some(e) = timing_error {
+        return Err(e.into());
+    }
+    Ok((fit::parts_log(environment, samples)?, options))
 }
 
 /// Fit a driver's parameters from one or more logs.
@@ -423,9 +439,10 @@ async fn parse_multipart(mut multipart: Multipart) -> Result<Vec<ParsedLog>, Api
 #[utoipa::path(post, path = "/v1/drivers/{id}/fits", tag = "drivers",
     params(("id" = String, Path, description = "The profile's id")),
     request_body(content(
-        (Object = "application/json"),
-        (Object = "multipart/form-data"),
-    ), description = "A log, `{\"logs\": [...]}`, or multipart `environment` + `samples` (CSV)"),
+        (FitRequestDto = "application/json"),
+        (FitMultipartDto = "multipart/form-data"),
+    ), description = "A log, `{\"logs\": [...]}`, or multipart `environment` + `samples` (CSV) \
+        [+ `steering_timing`]"),
     responses(
         (status = 201, description = "The fit", body = FitReport,
             headers(("location" = String, description = "The fit"))),
@@ -458,7 +475,7 @@ pub async fn create_fit(
         let multipart = Multipart::from_request(request, &state)
             .await
             .map_err(|e| ApiError::MalformedJson(e.body_text()))?;
-        (parse_multipart(multipart).await?, FitOptions::default())
+        parse_multipart(multipart).await?
     } else {
         let body = JsonBody::<serde::de::IgnoredAny>::from_request(request, &state)
             .await
