@@ -236,8 +236,8 @@ pub const SETTINGS_KEYS: [&str; 9] = [
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EgoSpec {
-    /// Centre of mass, m; default the origin.
-    #[serde(default = "origin")]
+    /// Centre of mass, m (`[x, y]` or `{x, y}`); default the origin.
+    #[serde(default = "origin", deserialize_with = "super::point::one")]
     pub position: Vec2,
     /// Heading, rad; default 0.
     #[serde(default)]
@@ -257,7 +257,8 @@ pub struct EdgeSpec {
     /// Name; default `edge_<index>`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub id: Option<String>,
-    /// Polyline, world frame, m; 2 to 10 000 points.
+    /// Polyline, world frame, m; 2 to 10 000 points, each `[x, y]` or `{x, y}`.
+    #[serde(deserialize_with = "super::point::many")]
     pub points: Vec<Vec2>,
     /// Side of the ego; absent: by the side of the nearest point at each step.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -33,7 +33,8 @@ fn sig_derivatives(t: f64, a: f64, b: f64) -> [f64; 4] {
 pub enum Trajectory {
     /// p(t) = position + velocity·t.
     ConstantVelocity {
-        /// Position at t = 0, m.
+        /// Position at t = 0, m (`[x, y]` or `{x, y}`).
+        #[serde(deserialize_with = "super::point::one")]
         position: Vec2,
         /// Velocity, m/s.
         #[serde(default = "zero_vec")]
@@ -45,7 +46,8 @@ pub enum Trajectory {
     /// p(t) = start + velocity·t + amplitude·sig(t, rate, midpoint) (the form of Table 2,
     /// eq. 47).
     Sigmoid {
-        /// Position at t = 0 without the sigmoid term, m.
+        /// Position at t = 0 without the sigmoid term, m (`[x, y]` or `{x, y}`).
+        #[serde(deserialize_with = "super::point::one")]
         start: Vec2,
         /// Velocity of the base motion, m/s.
         #[serde(default = "zero_vec")]
@@ -136,7 +138,8 @@ fn zero_vec() -> Vec2 {
 pub struct Waypoint {
     /// Time, s.
     pub t: f64,
-    /// Centre position, m.
+    /// Centre position, m (`[x, y]` or `{x, y}`).
+    #[serde(deserialize_with = "super::point::one")]
     pub position: Vec2,
 }
 
