@@ -131,3 +131,47 @@ fn a_noisy_100_hz_measured_log_without_accelerations_stays_within_the_seed_band(
         f.result.parameters
     );
 }
+
+#[path = "../benches/fit_recovery.rs"]
+#[allow(dead_code)]
+mod matrix;
+
+#[test]
+#[ignore = "the full matrix, a few minutes: cargo test --test fitting_logs -- --ignored --nocapture"]
+fn recovery_matrix() {
+    if let Ok(dir) = std::env::var("TDSTEER_WRITE_EXAMPLE") {
+        matrix::write_example(&dir);
+        return;
+    }
+    if std::env::var("TDSTEER_VEHICLE_PAIR").is_ok() {
+        matrix::vehicle_pair();
+        return;
+    }
+    matrix::print_matrix(std::env::var("TDSTEER_CASE").ok());
+}
+
+/// examples/fit/ (the README's example) fits back to its driver through the pipeline the
+/// route and the CLI share.
+#[test]
+fn the_example_log_fits_back_to_its_driver() {
+    use tdsteer::fit;
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/fit");
+    let env = std::fs::read_to_string(format!("{dir}/environment.json")).expect("the example");
+    let file = std::fs::File::open(format!("{dir}/log.csv")).expect("the example");
+    let log = tdsteer::model::fitting::Log::from_csv(std::io::BufReader::new(file), 2_000_000);
+    let logs = fit::parts_log(Some(fit::parse_environment_text(&env)), Some(log)).expect("valid");
+    let fitted = fit::fit_logs(logs, &Default::default()).expect("fits");
+    let r = &fitted.report;
+    assert_eq!(
+        r.logs[0].accelerations,
+        Some(fit::AccelerationSourceDto::Differentiated)
+    );
+    let truth = recovery::cases()[2].driver;
+    assert_recovered("example", &r.parameters.into(), &truth, K_SEN_BAND);
+    assert_eq!(
+        r.status,
+        fit::FitStatusDto::Plausible,
+        "{:?}",
+        r.explanations
+    );
+}

@@ -634,3 +634,112 @@ async fn malformed_query_strings_and_path_parameters_are_422_problems() {
         assert_eq!(found, [pointer], "{path}");
     }
 }
+
+/// Issue 13 over HTTP: the result says how the log was read (steering timing with both
+/// residuals, the acceleration source, the vehicle and the warning that none was stated);
+/// an unknown `steering_timing` and a log coarser than T_s are 422s naming the field or
+/// the row and column.
+#[tokio::test]
+async fn a_fit_reports_its_reading_and_refuses_unknown_timings_and_coarse_logs() {
+    let app = TestApp::spawn().await;
+    let id = create(&app, "reading").await;
+    // The trace without its acceleration columns, declared commanded.
+    let mut log = json_log();
+    for s in log["samples"].as_array_mut().expect("samples") {
+        let m = s.as_object_mut().expect("a sample");
+        for c in ["ax", "ay", "yaw_acceleration"] {
+            m.remove(c);
+        }
+    }
+    log["steering_timing"] = json!("commanded");
+    let (status, fit) = post_fit(&app, &id, &log).await;
+    assert_eq!(status, StatusCode::CREATED, "{fit}");
+    assert_eq!(fit["logs"][0]["accelerations"], "differentiated");
+    assert_eq!(fit["logs"][0]["half_window_rows"], 1);
+    assert_eq!(fit["steering_timing"]["requested"], "commanded");
+    assert_eq!(fit["steering_timing"]["used"], "commanded");
+    assert_eq!(fit["vehicle"]["steering_ratio"], 16.0);
+    assert_eq!(fit["vehicle"]["stated"], json!([]));
+    let warnings = fit["warnings"].as_array().expect("warnings");
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.as_str().is_some_and(|w| w.contains("states no vehicle"))),
+        "{warnings:?}"
+    );
+    // This 24 Hz log without accelerations fits K_sen about 10% high (docs/fidelity.md:
+    // the three-row differentiator at the driver's rate straddles the steering steps); the
+    // recovery bands are tests/fitting_logs.rs's.
+    assert!(
+        fit["parameters"]["sensitivity_gain"]
+            .as_f64()
+            .is_some_and(|k| k > 0.0)
+    );
+
+    // auto (the default) tries both on a log at the driver's rate and reports both.
+    let (status, fit) = post_fit(&app, &id, &json_log()).await;
+    assert_eq!(status, StatusCode::CREATED, "{fit}");
+    assert_eq!(fit["steering_timing"]["requested"], "auto");
+    assert_eq!(fit["steering_timing"]["used"], "commanded");
+    let trials = fit["steering_timing"]["trials"].as_array().expect("trials");
+    assert_eq!(trials.len(), 2);
+    assert!(
+        trials
+            .iter()
+            .all(|t| t["open_loop_mean_abs_error_deg"].is_f64())
+    );
+    // A stated vehicle is named and not warned about.
+    let mut stated = json_log();
+    stated["environment"]["vehicle"] = json!({"steering_ratio": 16.0});
+    let (status, fit) = post_fit(&app, &id, &stated).await;
+    assert_eq!(status, StatusCode::CREATED, "{fit}");
+    assert_eq!(fit["vehicle"]["stated"], json!(["steering_ratio"]));
+    assert!(
+        !fit["warnings"]
+            .as_array()
+            .expect("warnings")
+            .iter()
+            .any(|w| w.as_str().is_some_and(|w| w.contains("states no vehicle")))
+    );
+
+    let mut bad = json_log();
+    bad["steering_timing"] = json!("sometimes");
+    let (status, problem) = post_fit(&app, &id, &bad).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    let (pointer, detail) = first_error(&problem);
+    assert_eq!(pointer, "/steering_timing");
+    assert!(detail.contains("commanded"), "{detail}");
+    let form = reqwest::multipart::Form::new()
+        .text("environment", environment().to_string())
+        .text("steering_timing", "late")
+        .text("samples", "t,x\n0,0\n");
+    let r = app
+        .client
+        .post(app.url(&format!("/v1/drivers/{id}/fits")))
+        .multipart(form)
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(r.status(), StatusCode::UNPROCESSABLE_ENTITY);
+    let problem: Value = r.json().await.expect("json");
+    assert_eq!(first_error(&problem).0, "/steering_timing");
+
+    // Every other row dropped from row 40 on: 12 Hz against T_s = 1/24 s.
+    let mut coarse = json_log();
+    let rows = coarse["samples"].as_array().expect("samples").clone();
+    let kept: Vec<Value> = rows
+        .into_iter()
+        .enumerate()
+        .filter(|(i, _)| *i < 40 || i % 2 == 0)
+        .map(|(_, r)| r)
+        .collect();
+    coarse["samples"] = Value::Array(kept);
+    let (status, problem) = post_fit(&app, &id, &coarse).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{problem}");
+    let (pointer, detail) = first_error(&problem);
+    assert_eq!(pointer, "/samples/41/t", "{detail}");
+    assert!(
+        detail.contains("coarser than the driver's sample time"),
+        "{detail}"
+    );
+}

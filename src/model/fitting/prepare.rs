@@ -58,11 +58,13 @@ pub enum AccelerationSource {
     BicycleModel,
 }
 
-/// Rows on each side of the point in the local-polynomial differentiator: at least
-/// [`MIN_HALF_WINDOW_ROWS`], and as many as cover [`HALF_WINDOW`] at the log's step.
+/// Rows before the point in the local-polynomial differentiator: at least
+/// [`MIN_HALF_WINDOW_ROWS`], and as many as cover [`HALF_WINDOW`] at the log's step (the
+/// window is backward: see [`differentiated_acceleration`]).
 pub const HALF_WINDOW: f64 = 0.04;
-/// The fewest rows on each side of a point (a quadratic through five rows).
-pub const MIN_HALF_WINDOW_ROWS: usize = 2;
+/// The fewest rows on each side of a point (a quadratic through three rows: the central
+/// difference).
+pub const MIN_HALF_WINDOW_ROWS: usize = 1;
 
 /// The differentiator's half-window in rows for a log whose typical step is `step` s.
 pub fn half_window_rows(step: f64) -> usize {
@@ -109,19 +111,27 @@ pub fn local_derivative(times: &[f64], values: &[f64], at: f64) -> Option<f64> {
 }
 
 /// The accelerations `[ax, ay, yaw_acceleration]` at time `at` from the log's own motion:
-/// [`local_derivative`] of `vx`, `vy`, `yaw_rate` over the rows within `half` rows of `at`
-/// on either side (fewer at the log's ends, where the window is one-sided). `None` when the
-/// log has fewer than 2·half + 1 rows (too short for the differentiator).
+/// [`local_derivative`] of `vx`, `vy`, `yaw_rate` over the rows from `half` rows before `at`
+/// up to the row at `at` (at least three rows; forward at the log's start, where there is
+/// no past). `None` when the log has fewer than `half` + 1 rows or three.
+///
+/// // Why backward: between driver steps the steering is held and the motion is smooth; at
+/// // t_k the command changes and the acceleration with it. The driver at t_k saw the motion
+/// // under the angle held before (a plant's acceleration at t_k⁻, what a trace logs), and a
+/// // window ending at t_k fits that smooth piece; a centred one straddles the change and
+/// // averages both sides (measured: K_sen −5% for Table 4's driver 3 at 100 Hz centred).
 pub fn differentiated_acceleration(log: &Log, half: usize, at: f64) -> Option<[f64; 3]> {
     let n = log.len();
-    if n < 2 * half + 1 {
+    let len = (half + 1).max(3);
+    if n < len {
         return None;
     }
     let t = log.times();
-    // The row at or after `at`, then a window of 2·half + 1 rows about it inside the log.
-    let i = t.partition_point(|&x| x < at).min(n - 1);
-    let start = i.saturating_sub(half).min(n - (2 * half + 1));
-    let end = start + 2 * half + 1;
+    // The last row at or before `at` (a relative tolerance for grid times that round),
+    // then `len` rows ending there.
+    let tol = 1e-9 * at.abs().max(1.0);
+    let end = t.partition_point(|&x| x <= at + tol).max(len);
+    let start = end - len;
     let window = &t[start..end];
     let mut out = [0.0; 3];
     for (slot, column) in out
@@ -259,10 +269,10 @@ mod tests {
         // The first row: a one-sided window, still exact on these quadratics.
         let a = differentiated_acceleration(&l, 4, 0.0).expect("long enough");
         assert!((a[1] - 0.0).abs() < 1e-9);
-        let short = log(&times[..8], |_| 0.0);
+        let short = log(&times[..4], |_| 0.0);
         assert!(differentiated_acceleration(&short, 4, 0.02).is_none());
         assert_eq!(half_window_rows(0.01), 4);
-        assert_eq!(half_window_rows(1.0 / 24.0), 2);
+        assert_eq!(half_window_rows(1.0 / 24.0), 1);
         assert_eq!(half_window_rows(0.001), 40);
     }
 

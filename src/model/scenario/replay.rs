@@ -265,7 +265,7 @@ pub fn log_preparation(log: &Log, differentiate: bool) -> LogPreparation {
     let half = half_window_rows(step);
     let (accelerations, half_window_rows) = if log.has_accelerations() {
         (AccelerationSource::Logged, None)
-    } else if differentiate && log.len() > 2 * half {
+    } else if differentiate && log.len() > half.max(2) {
         (AccelerationSource::Differentiated, Some(half))
     } else {
         (AccelerationSource::BicycleModel, None)
