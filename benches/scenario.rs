@@ -70,6 +70,29 @@ fn ten_seconds(c: &mut Criterion) {
     }
 }
 
+/// 10 s of the 90° turn at 60 km/h (the straight and the first half of the arc) with the
+/// ideal driver, preview off (T_p 0) and on (the declared 1.25 s): interleaved, one group.
+fn turn_ten_seconds(c: &mut Criterion) {
+    let mut g = c.benchmark_group("turn_10s_closed_loop");
+    for (name, t) in [("preview_off", 0.0), ("preview_1.25s", 1.25)] {
+        let spec = ScenarioSpec::from_json(&format!(
+            r#"{{"builtin": "ninety_degree_turn", "duration": 10, "straight_length": 100,
+                "driver": {{"preview_time": {t}}}}}"#
+        ))
+        .and_then(|s| s.resolve())
+        .expect("the bench spec is valid");
+        let check = simulate(&spec).expect("the 14-DOF is available");
+        assert!(
+            check.summary.final_time >= 10.0 || check.summary.collided,
+            "the bench run lasts 10 s unless it leaves the road"
+        );
+        g.bench_function(name, |b| {
+            b.iter(|| simulate(std::hint::black_box(&spec)).expect("the 14-DOF is available"))
+        });
+    }
+    g.finish();
+}
+
 fn scan() -> table1::Table1 {
     table1::table1(
         &TightGap::default(),
@@ -100,5 +123,5 @@ fn table1_scan(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, ten_seconds, table1_scan);
+criterion_group!(benches, ten_seconds, turn_ten_seconds, table1_scan);
 criterion_main!(benches);

@@ -4,6 +4,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use tdsteer::model::scenario::spec::ScenarioSpec;
 use tdsteer::model::snapshot::{EgoState, ObstacleState, RoadEdge, Snapshot, evaluate};
 use tdsteer::model::types::{
     BicycleParameters, DriverParameters, RoadEdgeMethod, SEDAN_LENGTH, SEDAN_WIDTH, Side, Vec2,
@@ -80,6 +81,42 @@ fn bench(c: &mut Criterion) {
     c.bench_function("snapshot/four_obstacles_two_edges", |b| {
         b.iter(|| evaluate(black_box(&four)))
     });
+
+    // The same scene with the declared road-edge preview (T_p 1.25 s, issue 12): two more
+    // candidates per edge. Interleaved with the line above, so the two share the machine's
+    // state.
+    let mut preview = four.clone();
+    preview.driver.preview_time = 1.25;
+    c.bench_function("snapshot/four_obstacles_two_edges_preview", |b| {
+        b.iter(|| evaluate(black_box(&preview)))
+    });
+
+    // The 90° turn's two edges (185 points each) at the turn's entry, preview off and on.
+    let turn = |preview_time: f64| {
+        let spec = ScenarioSpec::from_json(r#"{"builtin": "ninety_degree_turn"}"#)
+            .and_then(|s| s.resolve())
+            .expect("the turn resolves");
+        let edges = spec
+            .road_edges
+            .iter()
+            .map(|e| RoadEdge {
+                id: e.id.clone(),
+                points: e.points.clone(),
+                side: e.side,
+            })
+            .collect();
+        let mut s = scene(vec![], edges);
+        s.ego.position = Vec2::new(195.0, 0.3);
+        s.ego.velocity = Vec2::new(16.6, 0.0);
+        s.driver.preview_time = preview_time;
+        s
+    };
+    for (name, t) in [("turn_edges_preview_off", 0.0), ("turn_edges_preview_1.25s", 1.25)] {
+        let s = turn(t);
+        c.bench_function(&format!("snapshot/{name}"), |b| {
+            b.iter(|| evaluate(black_box(&s)))
+        });
+    }
 }
 
 criterion_group!(benches, bench);

@@ -783,9 +783,9 @@ fn multi_obstacle_with_a_nominal_x_v_is_caught_by_the_van() {
 }
 
 /// The ideal driver and Table 4's three drivers (K_sen, TD_min, δ̇_max in rad/s of the
-/// steering wheel).
+/// steering wheel) without preview (`preview_time` 0: the paper's §2 driver).
 fn turn_drivers() -> Vec<(&'static str, Value)> {
-    let mut drivers = vec![("ideal", json!({}))];
+    let mut drivers = vec![("ideal", json!({"preview_time": 0.0}))];
     for (name, (k, td, rate_deg)) in ["driver 1", "driver 2", "driver 3"]
         .into_iter()
         .zip(table4_drivers())
@@ -793,7 +793,7 @@ fn turn_drivers() -> Vec<(&'static str, Value)> {
         drivers.push((
             name,
             json!({"sensitivity_gain": k, "min_difficulty": td,
-                "max_steering_wheel_rate": f64::to_radians(rate_deg)}),
+                "max_steering_wheel_rate": f64::to_radians(rate_deg), "preview_time": 0.0}),
         ));
     }
     drivers
@@ -803,33 +803,40 @@ fn turn(speed_kmh: f64, driver: &Value) -> RunResult {
     run(json!({"builtin": "ninety_degree_turn", "speed_kmh": speed_kmh, "driver": driver}))
 }
 
+/// The Ackermann steering-wheel angle of the turn's centreline: L·16/R_c, rad.
+const TURN_ACKERMANN: f64 = 2.6 * 16.0 / 34.0;
+
+/// The run went round the turn: on the road, heading about +y at the end, and a
+/// steering-wheel peak of at least 0.9 × Ackermann and at most 150°.
+fn assert_went_round(name: &str, r: &RunResult) {
+    assert!(!r.summary.collided, "{name}: {:?}", r.summary.collision);
+    let yaw = r.trace.last("yaw").expect("yaw");
+    assert!(
+        (yaw - std::f64::consts::FRAC_PI_2).abs() < 0.3,
+        "{name}: yaw {yaw}"
+    );
+    let peak = r.summary.max_steering_wheel_angle;
+    assert!(
+        peak > 0.9 * TURN_ACKERMANN && peak <= 150f64.to_radians(),
+        "{name}: steering-wheel peak {} deg",
+        peak.to_degrees()
+    );
+}
+
 #[test]
-fn ninety_degree_turn_ideal_driver_and_driver_3_stay_on_the_road_at_50kmh() {
-    // The issue asks for every driver at 50 km/h; drivers 1 and 2 leave the road at every
-    // speed tried (next test, docs/fidelity.md).
+fn ninety_degree_turn_without_preview_ideal_driver_and_driver_3_stay_on_the_road_at_50kmh() {
+    // The paper's §2 driver (T_p = 0): drivers 1 and 2 leave the road at every speed tried
+    // (next test, docs/fidelity.md).
     for (name, d) in turn_drivers() {
         if !(name == "ideal" || name == "driver 3") {
             continue;
         }
-        let r = turn(50.0, &d);
-        assert!(!r.summary.collided, "{name}: {:?}", r.summary.collision);
-        // The car went round: it ends heading about +y.
-        let yaw = r.trace.last("yaw").expect("yaw");
-        assert!(
-            (yaw - std::f64::consts::FRAC_PI_2).abs() < 0.3,
-            "{name}: yaw {yaw}"
-        );
-        // It steered at least the Ackermann angle of the centreline: L·16/R_c.
-        let ackermann = 2.6 * 16.0 / 34.0;
-        assert!(
-            r.summary.max_steering_wheel_angle > 0.9 * ackermann,
-            "{name}"
-        );
+        assert_went_round(name, &turn(50.0, &d));
     }
 }
 
 #[test]
-fn ninety_degree_turn_drivers_1_and_2_react_too_late_and_hit_the_outer_edge() {
+fn ninety_degree_turn_without_preview_drivers_1_and_2_react_too_late_and_hit_the_outer_edge() {
     // TD_min 0.52 and 0.71 1/s: with the perpendicular edge model the outer edge's TTC
     // stays above 1/TD_min until the car is already in the turn, and the rate cap (101,
     // 121 deg/s of steering wheel) then winds the wheel on too slowly: the outer edge is
@@ -848,6 +855,68 @@ fn ninety_degree_turn_drivers_1_and_2_react_too_late_and_hit_the_outer_edge() {
             let rate = d["max_steering_wheel_rate"].as_f64().expect("rate");
             assert!(r.summary.max_steering_wheel_rate <= rate * (1.0 + 1e-9));
         }
+    }
+}
+
+#[test]
+fn ninety_degree_turn_presets_with_the_declared_preview_go_round_at_30_45_and_60kmh() {
+    // Issue 12's target on the 14-DOF at T_s 1/24 s, at representative speeds of the
+    // 30–60 km/h scan (the full scan: docs/fidelity.md). The turn's default preview is the
+    // declared 1.25 s for every driver, so the presets and a bare ideal driver drive alike.
+    for v in [30.0, 45.0, 60.0] {
+        for preset in [
+            "ideal",
+            "table4_driver_1",
+            "table4_driver_2",
+            "table4_driver_3",
+        ] {
+            let r = turn(v, &json!({"preset": preset}));
+            assert_went_round(&format!("{preset} at {v} km/h"), &r);
+            // The preview points won some of the edge's evaluations.
+            let won: Vec<f64> = ["edge_candidate_inner_edge", "edge_candidate_outer_edge"]
+                .iter()
+                .flat_map(|c| r.trace.column(c).expect("column").to_vec())
+                .collect();
+            assert!(won.contains(&3.0), "{preset} at {v} km/h: no preview point won");
+        }
+    }
+}
+
+#[test]
+fn ninety_degree_turn_default_driver_is_the_ideal_driver_with_the_declared_preview() {
+    let bare = resolve(json!({"builtin": "ninety_degree_turn"}));
+    assert_eq!(bare.driver.preview_time, 1.25);
+    assert_eq!(bare.driver.sensitivity_gain, 1.0);
+    let given = resolve(json!({"builtin": "ninety_degree_turn",
+        "driver": {"sensitivity_gain": 0.8}}));
+    assert_eq!(given.driver.preview_time, 1.25);
+    let off = resolve(json!({"builtin": "ninety_degree_turn", "driver": {"preview_time": 0}}));
+    assert_eq!(off.driver.preview_time, 0.0);
+    // Elsewhere the default is no preview.
+    let gap = resolve(json!({"builtin": "tight_gap"}));
+    assert_eq!(gap.driver.preview_time, 0.0);
+    let d1 = resolve(json!({"builtin": "tight_gap", "driver": {"preset": "table4_driver_1",
+        "min_difficulty": 0.4}}));
+    assert_eq!(
+        (d1.driver.sensitivity_gain, d1.driver.min_difficulty, d1.driver.preview_time),
+        (0.73, 0.4, 1.25)
+    );
+    assert!((d1.driver.max_steering_wheel_rate.expect("rate") - 101f64.to_radians()).abs() < 1e-12);
+}
+
+#[test]
+fn bad_preview_time_and_unknown_preset_name_their_fields() {
+    for (driver, pointer, needle) in [
+        (json!({"preview_time": -0.1}), "/driver/preview_time", "within [0, 5]"),
+        (json!({"preview_time": 5.5}), "/driver/preview_time", "within [0, 5]"),
+        (json!({"preset": "driver_9"}), "/driver/preset", "table4_driver_1"),
+    ] {
+        let spec: ScenarioSpec =
+            serde_json::from_value(json!({"builtin": "tight_gap", "driver": driver}))
+                .expect("parses");
+        let err = spec.resolve().expect_err("invalid");
+        let text = format!("{err:?}");
+        assert!(text.contains(pointer) && text.contains(needle), "{text}");
     }
 }
 

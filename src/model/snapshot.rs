@@ -12,6 +12,7 @@ use super::geometry::{
     self, IndexedPolyline, Rectangle, RigidMotion, TIE_TOLERANCE, body_from_world, is_finite, perp,
     world_from_body,
 };
+use super::preview;
 use super::steering::{self, SideContribution};
 use super::task_difficulty::{self as td, RelativeKinematics};
 use super::types::{BicycleParameters, DriverParameters, ObjectKind, RoadEdgeMethod, Side, Vec2};
@@ -107,6 +108,35 @@ pub struct ObjectEvaluation {
     pub distance: f64,
     /// −Ṡ (eq. 8), m/s; positive when closing.
     pub closing_speed: f64,
+    /// For a road edge with a collision point: which candidate won (a vertex, the middle of
+    /// a side, or a preview point); `None` for obstacles and without a collision point.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub edge_candidate: Option<EdgeCandidate>,
+}
+
+/// Which ego point's candidate gave a road edge's collision point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EdgeCandidate {
+    /// One of the four vertices of the ego's rectangle.
+    Vertex,
+    /// The middle of a side parallel to the edge (tied vertices).
+    SideMidpoint,
+    /// A front vertex carried T_p ahead on the predicted path ([`super::preview`]).
+    Preview,
+}
+
+impl EdgeCandidate {
+    /// A number for the trace's `edge_candidate_<id>` column: 0 no collision point, 1 a
+    /// vertex, 2 the middle of a side, 3 a preview point.
+    pub fn code(candidate: Option<EdgeCandidate>) -> f64 {
+        match candidate {
+            None => 0.0,
+            Some(EdgeCandidate::Vertex) => 1.0,
+            Some(EdgeCandidate::SideMidpoint) => 2.0,
+            Some(EdgeCandidate::Preview) => 3.0,
+        }
+    }
 }
 
 /// The result of [`evaluate`].
@@ -192,6 +222,8 @@ struct Candidate {
     target_point: Vec2,
     kin: RelativeKinematics,
     demand: f64,
+    /// For road edges: which ego point this is; `None` for obstacles.
+    edge_candidate: Option<EdgeCandidate>,
 }
 
 impl Candidate {
@@ -201,6 +233,15 @@ impl Candidate {
             target_point,
             kin,
             demand: td::task_demand(&kin),
+            edge_candidate: None,
+        }
+    }
+
+    /// This candidate labelled as a road edge's `source`.
+    fn from_edge(self, source: EdgeCandidate) -> Self {
+        Self {
+            edge_candidate: Some(source),
+            ..self
         }
     }
 }
@@ -221,6 +262,7 @@ fn empty_evaluation(id: &str, kind: ObjectKind, side: Side, distance: f64) -> Ob
         collision_point: None,
         distance: if distance.is_finite() { distance } else { 0.0 },
         closing_speed: 0.0,
+        edge_candidate: None,
     }
 }
 
@@ -281,6 +323,7 @@ fn evaluate_candidate(
         }),
         distance,
         closing_speed: -kin.distance_rate(),
+        edge_candidate: cand.edge_candidate,
     }
 }
 
@@ -383,6 +426,30 @@ fn perpendicular_candidate(
     Some(Candidate::new(p, foot.point, kin))
 }
 
+/// The road-edge preview candidates of a driver with preview time `preview_time` > 0
+/// ([`super::preview`]): the two front vertices carried T_p ahead along the ego's predicted
+/// circular path (constant body velocity and yaw rate), each treated as a point fixed to the
+/// ego's body at that offset — velocity and acceleration of eq. 19 there, the lever arm of
+/// eq. 33 there (in [`evaluate_candidate`], from the world point) — with the sliding
+/// perpendicular foot of [`perpendicular_candidate`]. `[None, None]` for T_p ≤ 0 (or not
+/// finite): the §2 driver, unchanged.
+fn preview_candidates(
+    edge: &IndexedPolyline<'_>,
+    ego: &EgoKinematics,
+    preview_time: f64,
+) -> [Option<Candidate>; 2] {
+    if !(preview_time.is_finite() && preview_time > 0.0) {
+        return [None, None];
+    }
+    let r = &ego.rectangle;
+    let (a, b) = (r.half_length, r.half_width);
+    [Vec2::new(a, -b), Vec2::new(a, b)].map(|q| {
+        let q_p = preview::predicted_body_point(&ego.body, q, preview_time);
+        let p = r.centre + world_from_body(q_p, r.yaw);
+        perpendicular_candidate(edge, ego, p).map(|c| c.from_edge(EdgeCandidate::Preview))
+    })
+}
+
 /// The paper's literal road-edge candidate of one ego point (§2.2): the ray from P along the
 /// ego's direction of travel (its centre-of-mass velocity) meets the fixed edge at C, so
 /// Ṙ = −v_P and R̈ = −a_P.
@@ -444,9 +511,15 @@ fn evaluate_indexed_road_edge(
         RoadEdgeMethod::Rays => ray_candidate(points, ego, p),
     };
     let vertices = ego.rectangle.vertices();
-    let mut cands: [Option<Candidate>; 4] = [None; 4];
+    // The four vertices, then (perpendicular method, T_p > 0) the two preview points.
+    let mut cands: [Option<Candidate>; 6] = [None; 6];
     for (slot, &p) in cands.iter_mut().zip(&vertices) {
-        *slot = candidate(p);
+        *slot = candidate(p).map(|c| c.from_edge(EdgeCandidate::Vertex));
+    }
+    if method == RoadEdgeMethod::Perpendicular {
+        let [a, b] = preview_candidates(indexed, ego, driver.preview_time);
+        cands[4] = a;
+        cands[5] = b;
     }
     let best = cands
         .iter()
@@ -464,15 +537,17 @@ fn evaluate_indexed_road_edge(
         .flatten()
         .filter(|c| (c.demand - best).abs() <= tol);
     let first = *tied.next().expect("the best candidate is tied with itself");
+    let vertex = |c: &Candidate| c.edge_candidate == Some(EdgeCandidate::Vertex);
     let chosen = match (method, tied.next()) {
         // Adjacent vertices of one side tie when it is parallel to the edge: use the middle
-        // of that side (the midpoint of the tied contact segment).
-        (RoadEdgeMethod::Perpendicular, Some(second)) => {
+        // of that side (the midpoint of the tied contact segment). Preview points are
+        // never merged with vertices.
+        (RoadEdgeMethod::Perpendicular, Some(second)) if vertex(&first) && vertex(second) => {
             // Only a true contact segment: the midpoint must tie too (on a curved edge two
             // corners may tie while the middle of the side is farther away).
             perpendicular_candidate(indexed, ego, (first.ego_point + second.ego_point) * 0.5)
                 .filter(|c| (c.demand - best).abs() <= tol)
-                .unwrap_or(first)
+                .map_or(first, |c| c.from_edge(EdgeCandidate::SideMidpoint))
         }
         _ => first,
     };

@@ -199,6 +199,7 @@ mod tests {
             sensitivity_gain: 0.5,
             min_difficulty: 0.2,
             max_steering_wheel_rate: None,
+            preview_time: 0.0,
         };
         assert!((object_steering_change(Some(0.1), 1.0, &human, 0.6) - 0.04).abs() < 1e-15);
         assert_eq!(object_steering_change(Some(0.1), 0.1, &human, 0.6), 0.0);

@@ -80,8 +80,8 @@ impl BicycleParameters {
     }
 }
 
-/// The human parameters of §4.1 (eqs. 48–49). The ideal driver has K_sen = 1, TD_min = 0
-/// and no rate limit.
+/// The human parameters of §4.1 (eqs. 48–49) and the road-edge preview time. The ideal
+/// driver has K_sen = 1, TD_min = 0, no rate limit and no preview.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct DriverParameters {
     /// Sensitivity gain K_sen (eq. 48), dimensionless.
@@ -91,16 +91,102 @@ pub struct DriverParameters {
     /// Maximum steering-wheel rate δ̇_max (eq. 49), rad/s of steering-wheel angle; `None`
     /// for no limit.
     pub max_steering_wheel_rate: Option<f64>,
+    /// Road-edge preview time T_p, s (not in the paper; issue 12): besides its four
+    /// vertices, the driver judges each road edge at its two front vertices carried
+    /// u·T_p ahead along its predicted circular path (`crate::model::preview`). 0, the
+    /// default: no preview, the paper's §2 driver exactly.
+    #[serde(default)]
+    pub preview_time: f64,
+}
+
+/// The largest accepted preview time, s: beyond it the predicted circle of constant yaw
+/// rate says nothing of the road the driver will meet.
+pub const MAX_PREVIEW_TIME: f64 = 5.0;
+
+/// The declared preview time of the human drivers of §4.3, s: "all drivers can see the
+/// road edges several seconds before turning". The single-track prototype of PREVIEW.md
+/// passes the paper's turn at 30–60 km/h for T_p 0.75–1.5 s with every Table 4 driver; on
+/// the 14-DOF (tire lag, roll) 1.0 s lets drivers 1 and 2 reach the outer edge at 59–60
+/// km/h and 1.25–1.5 s pass them all to 62 km/h (docs/fidelity.md). 1.25 s is inside both
+/// bands, about 21 m ahead at 60 km/h (0.6 rad of the 34 m arc).
+pub const DECLARED_PREVIEW_TIME: f64 = 1.25;
+
+/// A named driver of the paper with its declared preview time ([`DriverParameters::preset`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DriverPreset {
+    /// The ideal driver of §3 (K_sen 1, TD_min 0, no rate cap) with the declared preview.
+    Ideal,
+    /// Table 4, driver 1: K_sen 0.73, TD_min 0.52 1/s, δ̇_max 101°/s.
+    Table4Driver1,
+    /// Table 4, driver 2: K_sen 1.23, TD_min 0.71 1/s, δ̇_max 121°/s.
+    Table4Driver2,
+    /// Table 4, driver 3: K_sen 0.92, TD_min 0.05 1/s, δ̇_max 141°/s.
+    Table4Driver3,
+}
+
+/// The presets' names, as specs and requests spell them.
+pub const DRIVER_PRESET_NAMES: [&str; 4] =
+    ["ideal", "table4_driver_1", "table4_driver_2", "table4_driver_3"];
+
+impl DriverPreset {
+    /// Every preset, in the order of [`DRIVER_PRESET_NAMES`].
+    pub const ALL: [DriverPreset; 4] = [
+        DriverPreset::Ideal,
+        DriverPreset::Table4Driver1,
+        DriverPreset::Table4Driver2,
+        DriverPreset::Table4Driver3,
+    ];
+
+    /// The preset of this name, if any.
+    pub fn from_name(name: &str) -> Option<Self> {
+        DRIVER_PRESET_NAMES
+            .iter()
+            .position(|n| *n == name)
+            .map(|i| Self::ALL[i])
+    }
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        DRIVER_PRESET_NAMES[self as usize]
+    }
+
+    /// Its parameters (Table 4 of §4.3, δ̇_max converted to rad/s) with
+    /// [`DECLARED_PREVIEW_TIME`].
+    pub fn parameters(self) -> DriverParameters {
+        let human = |k: f64, td: f64, rate_deg_s: f64| DriverParameters {
+            sensitivity_gain: k,
+            min_difficulty: td,
+            max_steering_wheel_rate: Some(rate_deg_s.to_radians()),
+            preview_time: DECLARED_PREVIEW_TIME,
+        };
+        match self {
+            DriverPreset::Ideal => DriverParameters {
+                preview_time: DECLARED_PREVIEW_TIME,
+                ..DriverParameters::ideal()
+            },
+            DriverPreset::Table4Driver1 => human(0.73, 0.52, 101.0),
+            DriverPreset::Table4Driver2 => human(1.23, 0.71, 121.0),
+            DriverPreset::Table4Driver3 => human(0.92, 0.05, 141.0),
+        }
+    }
 }
 
 impl DriverParameters {
-    /// The ideal driver of the paper's simulations (§3): K_sen = 1, TD_min = 0, no cap.
+    /// The ideal driver of the paper's simulations (§3): K_sen = 1, TD_min = 0, no cap,
+    /// no preview.
     pub fn ideal() -> Self {
         Self {
             sensitivity_gain: 1.0,
             min_difficulty: 0.0,
             max_steering_wheel_rate: None,
+            preview_time: 0.0,
         }
+    }
+
+    /// A named preset's parameters ([`DriverPreset`]).
+    pub fn preset(preset: DriverPreset) -> Self {
+        preset.parameters()
     }
 }
 

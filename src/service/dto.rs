@@ -8,8 +8,9 @@ use serde_json::value::RawValue;
 use utoipa::ToSchema;
 
 use super::error::FieldError;
+use crate::model::scenario::spec::{driver_preset, preview_time_problem};
 use crate::model::snapshot::{
-    EgoState, Evaluation, ObjectEvaluation, ObstacleState, RoadEdge, Snapshot,
+    EdgeCandidate, EgoState, Evaluation, ObjectEvaluation, ObstacleState, RoadEdge, Snapshot,
 };
 use crate::model::types::{
     BicycleParameters, DEFAULT_SAMPLE_TIME, DriverParameters, ObjectKind, RoadEdgeMethod,
@@ -214,16 +215,25 @@ pub struct RoadEdgeDto {
     pub side: Option<SideDto>,
 }
 
-/// The human parameters (eqs. 48–49); omitted fields: the ideal driver's.
+/// The human parameters (eqs. 48–49) and the preview time; omitted fields: the preset's, or
+/// without a preset the ideal driver's.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct DriverDto {
+    /// A named driver whose parameters the other fields override: `ideal`,
+    /// `table4_driver_1`, `table4_driver_2`, `table4_driver_3` (Table 4 of §4.3, each with
+    /// the declared preview time 1.25 s).
+    #[serde(default)]
+    pub preset: Option<String>,
     /// Sensitivity gain K_sen, dimensionless (default 1).
     pub sensitivity_gain: Option<f64>,
     /// Minimum noticeable difficulty TD_min, 1/s (default 0).
     pub min_difficulty: Option<f64>,
     /// Maximum steering-wheel rate, rad/s of steering-wheel angle (default: no cap).
     pub max_steering_wheel_rate: Option<f64>,
+    /// Road-edge preview time T_p, s, within [0, 5] (default 0: the paper's §2 driver).
+    #[serde(default)]
+    pub preview_time: Option<f64>,
 }
 
 /// Body of `POST /v1/snapshots/evaluate`.
@@ -391,6 +401,7 @@ impl DriverDto {
             max_steering_wheel_rate: self
                 .max_steering_wheel_rate
                 .or(defaults.max_steering_wheel_rate),
+            preview_time: self.preview_time.unwrap_or(defaults.preview_time),
         }
     }
 }
@@ -515,12 +526,22 @@ impl EvaluateRequest {
             }
         }
 
-        let driver = self
-            .driver
-            .as_ref()
-            .map_or_else(DriverParameters::ideal, |d| {
-                d.over(DriverParameters::ideal())
-            });
+        let driver = match &self.driver {
+            None => DriverParameters::ideal(),
+            Some(d) => {
+                let base = match d.preset.as_deref() {
+                    None => DriverParameters::ideal(),
+                    Some(name) => driver_preset(name, "/driver/preset").unwrap_or_else(|e| {
+                        c.fail(e.pointer, e.message);
+                        DriverParameters::ideal()
+                    }),
+                };
+                d.over(base)
+            }
+        };
+        if let Some(m) = preview_time_problem(driver.preview_time) {
+            c.fail("/driver/preview_time", m);
+        }
         c.non_negative(
             || "/driver/sensitivity_gain".to_owned(),
             driver.sensitivity_gain,
@@ -625,6 +646,32 @@ pub struct ObjectResult {
     pub distance: f64,
     /// Closing speed −Ṡ (eq. 8), m/s; positive when closing.
     pub closing_speed: f64,
+    /// Road edges with a collision point: which ego point's candidate won; absent for
+    /// obstacles.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub edge_candidate: Option<EdgeCandidateDto>,
+}
+
+/// Which ego point gave a road edge's collision point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum EdgeCandidateDto {
+    /// A vertex of the ego's rectangle.
+    Vertex,
+    /// The middle of a side parallel to the edge.
+    SideMidpoint,
+    /// A front vertex carried `preview_time` ahead on the predicted path.
+    Preview,
+}
+
+impl From<EdgeCandidate> for EdgeCandidateDto {
+    fn from(c: EdgeCandidate) -> Self {
+        match c {
+            EdgeCandidate::Vertex => Self::Vertex,
+            EdgeCandidate::SideMidpoint => Self::SideMidpoint,
+            EdgeCandidate::Preview => Self::Preview,
+        }
+    }
 }
 
 /// The ids of the most demanding object on each side (null when none).
@@ -677,6 +724,7 @@ impl From<&ObjectEvaluation> for ObjectResult {
             }),
             distance: o.distance,
             closing_speed: o.closing_speed,
+            edge_candidate: o.edge_candidate.map(Into::into),
         }
     }
 }

@@ -30,6 +30,7 @@
 
 pub mod estimator;
 pub mod log;
+pub mod preview;
 pub mod statistics;
 pub mod synthetic;
 
@@ -46,6 +47,7 @@ pub use estimator::{
     FitStatus, Implausibility, RateMethod, RegressionSample, SelectionOptions,
 };
 pub use log::{ACCELERATION_COLUMNS, Column, Log, LogError, LogSample};
+pub use preview::{PreviewSearch, ProfilePoint};
 pub use statistics::{FitStatistics, StatisticsError, statistics};
 
 /// What the driver faced: obstacles over time and road edges (a resolved scenario implements
@@ -118,6 +120,8 @@ pub struct FitOptions {
     pub selection: SelectionOptions,
     /// Fewest samples a log must have after resampling to T_s (default 20).
     pub min_samples: usize,
+    /// The profile search over the preview time (default: on, 0 to 2.5 s).
+    pub preview: PreviewSearch,
 }
 
 impl Default for FitOptions {
@@ -127,6 +131,7 @@ impl Default for FitOptions {
             rate_method: RateMethod::default(),
             selection: SelectionOptions::default(),
             min_samples: 20,
+            preview: PreviewSearch::default(),
         }
     }
 }
@@ -197,6 +202,23 @@ pub struct FitResult {
     pub open_loop: FitStatistics,
     /// Table 3 for the closed-loop replay, when replays were given.
     pub closed_loop: Option<FitStatistics>,
+    /// The preview time's fit; `parameters.preview_time` is its value, or 0 when the logs
+    /// cannot tell it.
+    #[serde(default)]
+    pub preview: PreviewFit,
+}
+
+/// The fit of the preview time T_p ([`preview`]).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PreviewFit {
+    /// The fitted T_p, s; `None` when the logs cannot tell it (see `reason`).
+    pub preview_time: Option<f64>,
+    /// Half-width of its 1σ profile interval, s.
+    pub uncertainty: Option<f64>,
+    /// Why `preview_time` is `None`.
+    pub reason: Option<String>,
+    /// The profile's grid: the conditional fit's residual RMS at each T_p.
+    pub profile: Vec<ProfilePoint>,
 }
 
 /// Why a fit failed.
@@ -306,6 +328,7 @@ pub(crate) struct Estimated {
     samples: SampleCounts,
     estimators: Estimators,
     max_steering_wheel_rate: RateEstimates,
+    preview: PreviewFit,
 }
 
 impl Estimated {
@@ -333,6 +356,7 @@ impl Estimated {
             samples: self.samples,
             open_loop: self.pooled_statistics(open_loop)?,
             closed_loop: None,
+            preview: self.preview.clone(),
         })
     }
 }
@@ -411,25 +435,88 @@ pub(crate) fn estimate_parameters_with(
         return Err(FitError::NoSteering);
     }
 
-    let mut samples = Vec::new();
-    for (r, (_, env)) in resampled.iter().zip(logs) {
-        samples.extend(regression_samples(r, *env, model));
-    }
-    let informative = samples.iter().filter(|s| s.is_informative()).count();
-    if informative == 0 {
-        return Err(FitError::NoInformativeSamples);
-    }
-    let unsaturated = estimator::unsaturated_mask(&samples, selected_rate, &options.selection);
-    let saturated = informative - unsaturated.iter().filter(|m| **m).count();
-
-    let run = |kind| estimator::estimate(kind, &samples, selected_rate, &options.selection);
-    let (linear, dead_zone) = (run(EstimatorKind::Linear), run(EstimatorKind::DeadZone));
-    let chosen = match options.estimator {
-        EstimatorKind::Linear => &linear,
-        EstimatorKind::DeadZone => &dead_zone,
-    }
-    .clone()
-    .map_err(|error| FitError::Estimation {
+    // The fit of K_sen, TD_min (and δ̇_max) given T_p; T_p by its profile ([`preview`]).
+    let estimate_at = |preview_time: f64| -> Result<Conditional, FitError> {
+        let mut samples = Vec::new();
+        for (r, (_, env)) in resampled.iter().zip(logs) {
+            samples.extend(regression_samples_with(r, *env, model, preview_time));
+        }
+        let informative = samples.iter().filter(|s| s.is_informative()).count();
+        if informative == 0 {
+            return Err(FitError::NoInformativeSamples);
+        }
+        let unsaturated =
+            estimator::unsaturated_mask(&samples, selected_rate, &options.selection);
+        let saturated = informative - unsaturated.iter().filter(|m| **m).count();
+        let run = |kind| estimator::estimate(kind, &samples, selected_rate, &options.selection);
+        let (linear, dead_zone) = (run(EstimatorKind::Linear), run(EstimatorKind::DeadZone));
+        Ok(Conditional {
+            steps: samples.len(),
+            informative,
+            saturated,
+            linear,
+            dead_zone,
+        })
+    };
+    let chosen_of = |c: &Conditional| match options.estimator {
+        EstimatorKind::Linear => c.linear.clone(),
+        EstimatorKind::DeadZone => c.dead_zone.clone(),
+    };
+    let has_edges = logs.iter().any(|(_, env)| !env.road_edges().is_empty());
+    let not_told = |reason: &str| PreviewFit {
+        preview_time: None,
+        uncertainty: None,
+        reason: Some(reason.to_owned()),
+        profile: Vec::new(),
+    };
+    let preview_fit = if !options.preview.enabled {
+        not_told("not fitted (the fit's options assume no preview)")
+    } else if !has_edges {
+        not_told("the environment has no road edges: the log cannot tell the preview time")
+    } else {
+        let cost = |t: f64| {
+            estimate_at(t)
+                .ok()
+                .and_then(|c| chosen_of(&c).ok())
+                .map(|f| f.residual_std)
+        };
+        match preview::minimize_profile(&cost, &options.preview) {
+            None => not_told("the conditional fit fails at every preview time"),
+            Some(m) if m.flat => PreviewFit {
+                profile: m.grid,
+                ..not_told(
+                    "the fit does not depend on the preview time (no road-edge demand in the \
+                     logs)",
+                )
+            },
+            Some(m) => {
+                // The 1σ profile interval: c² ≤ c_min²·(1 + 1/(n − p)), p = 3.
+                let used = estimate_at(m.preview_time)
+                    .ok()
+                    .and_then(|c| chosen_of(&c).ok())
+                    .map_or(0, |f| f.samples_used);
+                let dof = used.saturating_sub(3).max(1) as f64;
+                let level = m.cost * (1.0 + 1.0 / dof).sqrt();
+                let half = preview::profile_half_width(
+                    &cost,
+                    m.preview_time,
+                    level,
+                    options.preview.max,
+                    options.preview.grid_step,
+                    options.preview.tolerance * 0.5,
+                );
+                PreviewFit {
+                    preview_time: Some(m.preview_time),
+                    uncertainty: Some(half),
+                    reason: None,
+                    profile: m.grid,
+                }
+            }
+        }
+    };
+    let preview_time = preview_fit.preview_time.unwrap_or(0.0);
+    let conditional = estimate_at(preview_time)?;
+    let chosen = chosen_of(&conditional).map_err(|error| FitError::Estimation {
         kind: options.estimator,
         error,
     })?;
@@ -447,25 +534,36 @@ pub(crate) fn estimate_parameters_with(
             // The dead-zone fit's own δ̇_max where it refined it (the angle-domain fit), else
             // the rate estimate of `rate_method`.
             max_steering_wheel_rate: Some(chosen.max_steering_wheel_rate.unwrap_or(selected_rate)),
+            preview_time,
         },
         status: chosen.status.clone(),
         selected: options.estimator,
         samples: SampleCounts {
-            steps: samples.len(),
-            informative,
-            saturated,
+            steps: conditional.steps,
+            informative: conditional.informative,
+            saturated: conditional.saturated,
             used: chosen.samples_used,
         },
         estimators: Estimators {
-            linear: outcome(linear),
-            dead_zone: outcome(dead_zone),
+            linear: outcome(conditional.linear),
+            dead_zone: outcome(conditional.dead_zone),
         },
         max_steering_wheel_rate: RateEstimates {
             maximum,
             selected: selected_rate,
             method: options.rate_method,
         },
+        preview: preview_fit,
     })
+}
+
+/// The estimators' results at one preview time.
+struct Conditional {
+    steps: usize,
+    informative: usize,
+    saturated: usize,
+    linear: Result<EstimatorFit, EstimationError>,
+    dead_zone: Result<EstimatorFit, EstimationError>,
 }
 
 /// Table 3 for a closed-loop replay of `driver` against one log (resampled to the
@@ -588,11 +686,22 @@ pub fn driving_objects(objects: &[ObjectEvaluation]) -> (Option<Driving>, Option
     (right, left)
 }
 
-/// The regression samples of one resampled log: one per step k → k+1.
+/// The regression samples of one resampled log: one per step k → k+1 (no preview).
 pub fn regression_samples(
     r: &Log,
     env: &dyn Environment,
     model: &dyn SnapshotModel,
+) -> Vec<RegressionSample> {
+    regression_samples_with(r, env, model, 0.0)
+}
+
+/// [`regression_samples`] for a driver of preview time `preview_time`: each step's TD and
+/// K_s are the ideal driver's with that T_p (K_sen and TD_min do not change them).
+pub fn regression_samples_with(
+    r: &Log,
+    env: &dyn Environment,
+    model: &dyn SnapshotModel,
+    preview_time: f64,
 ) -> Vec<RegressionSample> {
     let n = r.len();
     if n < 2 {
@@ -607,7 +716,13 @@ pub fn regression_samples(
         .into_par_iter()
         .map_init(
             // One snapshot per rayon job, moved along its steps (the edges copied once a job).
-            || snapshot_at(r, 0, env, 0.0, DriverParameters::ideal(), Vec::new()),
+            || {
+                let driver = DriverParameters {
+                    preview_time,
+                    ..DriverParameters::ideal()
+                };
+                snapshot_at(r, 0, env, 0.0, driver, Vec::new())
+            },
             |snap, k| {
                 move_snapshot_to(snap, r, k, env, swa[k] / ratio);
                 let eval = model.evaluate_prepared(snap, &edges);

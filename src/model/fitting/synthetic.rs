@@ -201,6 +201,7 @@ impl SnapshotModel for SyntheticModel {
                 collision_point: None,
                 distance: 1.0,
                 closing_speed: 0.0,
+                edge_candidate: None,
             });
         }
         // Eq. 45 (per side), then eq. 49's cap, then the wheel limit (eq. 46).

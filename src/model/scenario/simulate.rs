@@ -14,7 +14,9 @@ use super::spec::{
 use crate::model::MODEL_VERSION;
 use crate::model::plant::{Controls, Kinematics, Plant, TIRE_NAMES, TireState};
 use crate::model::single_track::SingleTrack;
-use crate::model::snapshot::{self, EgoState, Evaluation, ObstacleState, RoadEdge, Snapshot};
+use crate::model::snapshot::{
+    self, EdgeCandidate, EgoState, Evaluation, ObstacleState, RoadEdge, Snapshot,
+};
 use crate::model::types::{BicycleParameters, Side, Vec2};
 use crate::model::vehicle::Vehicle;
 
@@ -313,6 +315,11 @@ impl Columns {
         for id in &ids {
             names.push(format!("task_difficulty_{id}"));
         }
+        // Which candidate gave each road edge's collision point ([`EdgeCandidate::code`]:
+        // 0 none, 1 a vertex, 2 the middle of a side, 3 a preview point).
+        for e in &spec.road_edges {
+            names.push(format!("edge_candidate_{}", e.id));
+        }
         Self {
             names,
             n_objects: ids.len(),
@@ -394,6 +401,13 @@ fn fill_row(row: &mut Vec<f64>, n_objects: usize, r: &RowInput<'_>) {
                 .and_then(|e| e.objects.get(i))
                 .map_or(0.0, |o| o.task_difficulty),
         );
+    }
+    for i in r.obstacles.len()..n_objects {
+        row.push(EdgeCandidate::code(
+            r.eval
+                .and_then(|e| e.objects.get(i))
+                .and_then(|o| o.edge_candidate),
+        ));
     }
 }
 

@@ -14,7 +14,10 @@ use serde_json::{Map, Value};
 use super::builtins::Builtin;
 use super::trajectory::Trajectory;
 use crate::model::single_track::SingleTrackParameters;
-use crate::model::types::{DEFAULT_SAMPLE_TIME, DriverParameters, RoadEdgeMethod, Side, Vec2};
+use crate::model::types::{
+    DECLARED_PREVIEW_TIME, DEFAULT_SAMPLE_TIME, DRIVER_PRESET_NAMES, DriverParameters, DriverPreset,
+    MAX_PREVIEW_TIME, RoadEdgeMethod, Side, Vec2,
+};
 use crate::model::vehicle::{VehicleError, VehicleParameters};
 
 /// Longest simulated duration, s.
@@ -127,10 +130,16 @@ pub enum DriverSpec {
     Parameters(DriverOverrides),
 }
 
-/// Driver parameters of a spec; absent ones are the ideal driver's (§3).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+/// Driver parameters of a spec; absent ones are the preset's, or without a preset the
+/// ideal driver's (§3). The 90° turn's default preview time is
+/// [`DECLARED_PREVIEW_TIME`] for every driver given without one.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DriverOverrides {
+    /// A named driver ([`DriverPreset`]: `ideal`, `table4_driver_1`, `_2`, `_3`) whose
+    /// parameters the other fields override.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preset: Option<String>,
     /// Sensitivity gain K_sen (eq. 48); default 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sensitivity_gain: Option<f64>,
@@ -140,6 +149,32 @@ pub struct DriverOverrides {
     /// Maximum steering-wheel rate (eq. 49), rad/s; default none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_steering_wheel_rate: Option<f64>,
+    /// Road-edge preview time T_p, s, within [0, 5]; default 0 (the 90° turn:
+    /// [`DECLARED_PREVIEW_TIME`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preview_time: Option<f64>,
+}
+
+/// The parameters a preset name stands for; an unknown name is an error at `pointer`
+/// listing the presets.
+pub fn driver_preset(name: &str, pointer: &str) -> Result<DriverParameters, FieldError> {
+    DriverPreset::from_name(name)
+        .map(DriverPreset::parameters)
+        .ok_or_else(|| {
+            FieldError::new(
+                pointer,
+                format!(
+                    "unknown driver preset {name:?}; expected one of {}",
+                    DRIVER_PRESET_NAMES.join(", ")
+                ),
+            )
+        })
+}
+
+/// The problem with a preview time, if any: it must lie within [0, [`MAX_PREVIEW_TIME`]] s.
+pub fn preview_time_problem(t: f64) -> Option<String> {
+    (!(t.is_finite() && (0.0..=MAX_PREVIEW_TIME).contains(&t)))
+        .then(|| format!("must be within [0, {MAX_PREVIEW_TIME}] s, got {t}"))
 }
 
 #[derive(Deserialize)]
@@ -509,17 +544,42 @@ impl ScenarioSpec {
         };
         errors.extend(scene_problems(&scene));
 
+        // The 90° turn drives every driver given without a preview time with the declared
+        // one (§4.3: the paper's drivers see the edges seconds before the turn).
+        let default_preview = match &builtin {
+            Some(Builtin::NinetyDegreeTurn(_)) => DECLARED_PREVIEW_TIME,
+            _ => 0.0,
+        };
         let (driver, driver_profile) = match &s.driver {
-            None => (DriverParameters::ideal(), None),
+            None => (
+                DriverParameters {
+                    preview_time: default_preview,
+                    ..DriverParameters::ideal()
+                },
+                None,
+            ),
             Some(DriverSpec::Parameters(o)) => {
-                let ideal = DriverParameters::ideal();
+                let base = match o.preset.as_deref() {
+                    None => DriverParameters {
+                        preview_time: default_preview,
+                        ..DriverParameters::ideal()
+                    },
+                    Some(name) => driver_preset(name, "/driver/preset").unwrap_or_else(|e| {
+                        errors.push(e);
+                        DriverParameters::ideal()
+                    }),
+                };
                 let d = DriverParameters {
-                    sensitivity_gain: o.sensitivity_gain.unwrap_or(ideal.sensitivity_gain),
-                    min_difficulty: o.min_difficulty.unwrap_or(ideal.min_difficulty),
+                    sensitivity_gain: o.sensitivity_gain.unwrap_or(base.sensitivity_gain),
+                    min_difficulty: o.min_difficulty.unwrap_or(base.min_difficulty),
                     max_steering_wheel_rate: o
                         .max_steering_wheel_rate
-                        .or(ideal.max_steering_wheel_rate),
+                        .or(base.max_steering_wheel_rate),
+                    preview_time: o.preview_time.unwrap_or(base.preview_time),
                 };
+                if let Some(m) = preview_time_problem(d.preview_time) {
+                    errors.push(FieldError::new("/driver/preview_time", m));
+                }
                 if !(d.sensitivity_gain.is_finite() && d.sensitivity_gain >= 0.0) {
                     errors.push(FieldError::new(
                         "/driver/sensitivity_gain",

@@ -720,6 +720,7 @@ mod tests {
             sensitivity_gain: 0.7,
             min_difficulty: 0.05,
             max_steering_wheel_rate: Some(4.0),
+            preview_time: 0.0,
         };
         let lookup = |id: &str| (id == "cautious").then_some(driver);
         let body = request(json!({"scenarios": [

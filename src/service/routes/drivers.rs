@@ -59,7 +59,7 @@ pub struct CreateDriver {
 }
 
 /// The human parameters of eqs. 48–49.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ParametersDto {
     /// Sensitivity gain K_sen, dimensionless.
     pub sensitivity_gain: f64,
@@ -67,6 +67,12 @@ pub struct ParametersDto {
     pub min_difficulty: f64,
     /// Maximum steering-wheel rate δ̇_max, rad/s of steering wheel; null for no cap.
     pub max_steering_wheel_rate: Option<f64>,
+    /// Road-edge preview time T_p, s; null when the logs could not tell it (the profile then
+    /// drives with 0).
+    pub preview_time: Option<f64>,
+    /// Why `preview_time` is null.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preview_time_reason: Option<String>,
 }
 
 impl From<DriverParameters> for ParametersDto {
@@ -75,6 +81,8 @@ impl From<DriverParameters> for ParametersDto {
             sensitivity_gain: p.sensitivity_gain,
             min_difficulty: p.min_difficulty,
             max_steering_wheel_rate: p.max_steering_wheel_rate,
+            preview_time: Some(p.preview_time),
+            preview_time_reason: None,
         }
     }
 }
@@ -254,10 +262,14 @@ fn driver_response(row: DriverRow, fits: Option<Vec<FitSummary>>) -> DriverRespo
         name: row.name,
         notes: row.notes,
         created_at: rfc3339(row.created_at_ms),
-        parameters: row
-            .parameters
-            .unwrap_or_else(DriverParameters::ideal)
-            .into(),
+        parameters: match row.parameters {
+            Some(p) => ParametersDto {
+                preview_time: row.preview_time,
+                preview_time_reason: row.preview_time_reason,
+                ..p.into()
+            },
+            None => DriverParameters::ideal().into(),
+        },
         current_fit: row.current_fit,
         fits,
     }
@@ -622,7 +634,11 @@ pub fn fit_logs(logs: Vec<ParsedLog>, options: &FitOptions) -> Result<FittedLogs
         id: None,
         driver_id: None,
         created_at: None,
-        parameters: r.parameters.into(),
+        parameters: ParametersDto {
+            preview_time: r.preview.preview_time,
+            preview_time_reason: r.preview.reason.clone(),
+            ..r.parameters.into()
+        },
         statistics: FitStatisticsDto {
             mean_abs_error_deg: closed.mean_abs_error_deg,
             std_error_deg: closed.std_error_deg,
@@ -890,12 +906,15 @@ pub async fn create_fit(
         sensitivity_gain: report.parameters.sensitivity_gain,
         min_difficulty: report.parameters.min_difficulty,
         max_steering_wheel_rate: report.parameters.max_steering_wheel_rate,
+        preview_time: report.parameters.preview_time.unwrap_or(0.0),
     };
     let new = NewFit {
         id: fit_id.clone(),
         driver_id: id.clone(),
         created_at_ms,
         parameters,
+        preview_time: report.parameters.preview_time,
+        preview_time_reason: report.parameters.preview_time_reason.clone(),
         plausible,
         result: result.clone(),
         series: series_json,

@@ -1,4 +1,5 @@
-//! Stored driver profiles, their fits and the logs behind the fits (migrations 0003, 0004).
+//! Stored driver profiles, their fits and the logs behind the fits (migrations 0003, 0004,
+//! 0006).
 //!
 //! Writes here are rare (a profile, a fit) and go straight through the pool, each in its own
 //! transaction; SQLite's busy timeout orders them with the evaluations' writer. Deleting a
@@ -34,6 +35,11 @@ pub struct DriverRow {
     pub parameters: Option<DriverParameters>,
     /// The fit those parameters come from.
     pub current_fit: Option<String>,
+    /// The current fit's preview time T_p, s; `None` when the fit could not tell it (then
+    /// `parameters` carry T_p = 0) or before any fit.
+    pub preview_time: Option<f64>,
+    /// Why `preview_time` is `None`, when a fit said so.
+    pub preview_time_reason: Option<String>,
 }
 
 /// A stored fit.
@@ -69,8 +75,13 @@ pub struct NewFit {
     pub driver_id: String,
     /// Milliseconds since the Unix epoch, UTC.
     pub created_at_ms: i64,
-    /// The fitted parameters; they become the profile's when `plausible`.
+    /// The fitted parameters; they become the profile's when `plausible` (T_p = 0 in them
+    /// when `preview_time` is `None`).
     pub parameters: DriverParameters,
+    /// The fitted preview time; `None` when the logs cannot tell it.
+    pub preview_time: Option<f64>,
+    /// Why `preview_time` is `None`.
+    pub preview_time_reason: Option<String>,
     /// Whether the fit passed the bounding conditions.
     pub plausible: bool,
     /// The fit's response JSON.
@@ -85,11 +96,14 @@ fn parameters_of(row: &SqliteRow) -> Result<Option<DriverParameters>, StoreError
     let k: Option<f64> = row.try_get("sensitivity_gain")?;
     let td: Option<f64> = row.try_get("min_difficulty")?;
     let rate: Option<f64> = row.try_get("max_steering_wheel_rate")?;
+    let preview: Option<f64> = row.try_get("preview_time")?;
     Ok(match (k, td) {
         (Some(sensitivity_gain), Some(min_difficulty)) => Some(DriverParameters {
             sensitivity_gain,
             min_difficulty,
             max_steering_wheel_rate: rate,
+            // A fit that could not tell T_p drives without preview.
+            preview_time: preview.unwrap_or(0.0),
         }),
         _ => None,
     })
@@ -104,6 +118,8 @@ fn driver_of(row: &SqliteRow) -> Result<DriverRow, StoreError> {
         created_at_ms: row.try_get("created_at")?,
         parameters: parameters_of(row)?,
         current_fit: row.try_get("current_fit")?,
+        preview_time: row.try_get("preview_time")?,
+        preview_time_reason: row.try_get("preview_time_reason")?,
     })
 }
 
@@ -122,7 +138,7 @@ fn fit_of(row: &SqliteRow) -> Result<FitRow, StoreError> {
 macro_rules! driver_columns {
     () => {
         "seq, id, name, notes, created_at, sensitivity_gain, min_difficulty, \
-         max_steering_wheel_rate, current_fit"
+         max_steering_wheel_rate, current_fit, preview_time, preview_time_reason"
     };
 }
 
@@ -261,12 +277,15 @@ pub async fn insert_fit(pool: &SqlitePool, fit: &NewFit) -> Result<bool, StoreEr
         let p = fit.parameters;
         sqlx::query(
             "UPDATE drivers SET sensitivity_gain = ?, min_difficulty = ?, \
-             max_steering_wheel_rate = ?, current_fit = ? WHERE id = ?",
+             max_steering_wheel_rate = ?, current_fit = ?, preview_time = ?, \
+             preview_time_reason = ? WHERE id = ?",
         )
         .bind(p.sensitivity_gain)
         .bind(p.min_difficulty)
         .bind(p.max_steering_wheel_rate)
         .bind(&fit.id)
+        .bind(fit.preview_time)
+        .bind(fit.preview_time_reason.as_deref())
         .bind(&fit.driver_id)
         .execute(&mut *tx)
         .await?;
