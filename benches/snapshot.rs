@@ -111,7 +111,10 @@ fn bench(c: &mut Criterion) {
         s.driver.preview_time = preview_time;
         s
     };
-    for (name, t) in [("turn_edges_preview_off", 0.0), ("turn_edges_preview_1.25s", 1.25)] {
+    for (name, t) in [
+        ("turn_edges_preview_off", 0.0),
+        ("turn_edges_preview_1.25s", 1.25),
+    ] {
         let s = turn(t);
         c.bench_function(&format!("snapshot/{name}"), |b| {
             b.iter(|| evaluate(black_box(&s)))

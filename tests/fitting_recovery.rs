@@ -37,13 +37,27 @@ fn driver(i: usize) -> DriverParameters {
         sensitivity_gain: k,
         min_difficulty: td,
         max_steering_wheel_rate: Some(rate.to_radians()),
+        // The paper's §2 driver: these recoveries are of the fit conditional on T_p = 0
+        // (the preview's recovery: the last tests).
+        preview_time: 0.0,
     }
 }
 
+/// The fit without the preview search (T_p assumed 0, as the drivers above).
+fn options() -> FitOptions {
+    let mut o = FitOptions::default();
+    o.preview.enabled = false;
+    o
+}
+
 fn environment() -> ScenarioEnvironment {
+    environment_at(SPEED_KMH)
+}
+
+fn environment_at(speed_kmh: f64) -> ScenarioEnvironment {
     let spec = ScenarioSpec::from_value(serde_json::json!({
         "builtin": "ninety_degree_turn",
-        "speed_kmh": SPEED_KMH,
+        "speed_kmh": speed_kmh,
     }))
     .expect("a valid built-in spec");
     ScenarioEnvironment::new(spec.resolve().expect("resolves")).expect("plant builds")
@@ -74,16 +88,12 @@ fn log_of(result: &RunResult, noise_deg: f64, seed: u64) -> Log {
 
 fn fit(env: &ScenarioEnvironment, log: Log, replay: bool) -> FitResult {
     if replay {
-        return fit_scenario_logs(vec![(log, env)], &FitOptions::default())
+        return fit_scenario_logs(vec![(log, env)], &options())
             .expect("the trace fits")
             .result;
     }
     let aligned = command_aligned(&log);
-    fitting::fit(
-        &[(aligned, env as &dyn Environment)],
-        &FitOptions::default(),
-    )
-    .expect("the trace fits")
+    fitting::fit(&[(aligned, env as &dyn Environment)], &options()).expect("the trace fits")
 }
 
 fn report(i: usize, label: &str, r: &FitResult, out: &mut String) {
@@ -211,6 +221,54 @@ fn noisy_traces_recover_k_sen_and_td_min_within_15_percent() {
                 i + 1
             ));
         }
+    }
+    println!("{out}");
+    assert!(failures.is_empty(), "{failures:?}\n{out}");
+}
+
+/// Issue 12: the preview time is fitted with K_sen, TD_min and δ̇_max. The Table 4 drivers
+/// with the declared preview on the turn at 60 km/h, noise-free; the 0.3° multi-seed
+/// figures come from `cargo run --release -- fit` on exported traces (docs/fidelity.md).
+#[test]
+fn noise_free_turn_at_60kmh_recovers_the_preview_time_with_k_sen_and_td_min() {
+    use tdsteer::model::types::DriverPreset;
+    let env = environment_at(60.0);
+    let mut out = String::new();
+    let mut failures = Vec::new();
+    for (i, preset) in [DriverPreset::Table4Driver1, DriverPreset::Table4Driver3]
+        .into_iter()
+        .enumerate()
+    {
+        let truth = preset.parameters();
+        let result = run(&env, &truth);
+        let aligned = command_aligned(&log_of(&result, 0.0, 0));
+        let r = fitting::fit(
+            &[(aligned, &env as &dyn Environment)],
+            &FitOptions::default(),
+        )
+        .expect("the trace fits");
+        let p = &r.parameters;
+        let _ = writeln!(
+            out,
+            "{}: K_sen {:.4} TD_min {:.4} T_p {:?} ± {:?}",
+            preset.name(),
+            p.sensitivity_gain,
+            p.min_difficulty,
+            r.preview.preview_time,
+            r.preview.uncertainty
+        );
+        let _ = i;
+        if (p.sensitivity_gain / truth.sensitivity_gain - 1.0).abs() > 0.005 {
+            failures.push(format!("{}: K_sen {}", preset.name(), p.sensitivity_gain));
+        }
+        if (p.min_difficulty - truth.min_difficulty).abs() > 0.01 {
+            failures.push(format!("{}: TD_min {}", preset.name(), p.min_difficulty));
+        }
+        match r.preview.preview_time {
+            Some(t) if (t - truth.preview_time).abs() <= 0.05 => {}
+            other => failures.push(format!("{}: T_p {other:?}", preset.name())),
+        }
+        assert_eq!(p.preview_time, r.preview.preview_time.unwrap_or(0.0));
     }
     println!("{out}");
     assert!(failures.is_empty(), "{failures:?}\n{out}");

@@ -877,7 +877,10 @@ fn ninety_degree_turn_presets_with_the_declared_preview_go_round_at_30_45_and_60
                 .iter()
                 .flat_map(|c| r.trace.column(c).expect("column").to_vec())
                 .collect();
-            assert!(won.contains(&3.0), "{preset} at {v} km/h: no preview point won");
+            assert!(
+                won.contains(&3.0),
+                "{preset} at {v} km/h: no preview point won"
+            );
         }
     }
 }
@@ -895,10 +898,16 @@ fn ninety_degree_turn_default_driver_is_the_ideal_driver_with_the_declared_previ
     // Elsewhere the default is no preview.
     let gap = resolve(json!({"builtin": "tight_gap"}));
     assert_eq!(gap.driver.preview_time, 0.0);
-    let d1 = resolve(json!({"builtin": "tight_gap", "driver": {"preset": "table4_driver_1",
-        "min_difficulty": 0.4}}));
+    let d1 = resolve(
+        json!({"builtin": "tight_gap", "driver": {"preset": "table4_driver_1",
+        "min_difficulty": 0.4}}),
+    );
     assert_eq!(
-        (d1.driver.sensitivity_gain, d1.driver.min_difficulty, d1.driver.preview_time),
+        (
+            d1.driver.sensitivity_gain,
+            d1.driver.min_difficulty,
+            d1.driver.preview_time
+        ),
         (0.73, 0.4, 1.25)
     );
     assert!((d1.driver.max_steering_wheel_rate.expect("rate") - 101f64.to_radians()).abs() < 1e-12);
@@ -907,9 +916,21 @@ fn ninety_degree_turn_default_driver_is_the_ideal_driver_with_the_declared_previ
 #[test]
 fn bad_preview_time_and_unknown_preset_name_their_fields() {
     for (driver, pointer, needle) in [
-        (json!({"preview_time": -0.1}), "/driver/preview_time", "within [0, 5]"),
-        (json!({"preview_time": 5.5}), "/driver/preview_time", "within [0, 5]"),
-        (json!({"preset": "driver_9"}), "/driver/preset", "table4_driver_1"),
+        (
+            json!({"preview_time": -0.1}),
+            "/driver/preview_time",
+            "within [0, 5]",
+        ),
+        (
+            json!({"preview_time": 5.5}),
+            "/driver/preview_time",
+            "within [0, 5]",
+        ),
+        (
+            json!({"preset": "driver_9"}),
+            "/driver/preset",
+            "table4_driver_1",
+        ),
     ] {
         let spec: ScenarioSpec =
             serde_json::from_value(json!({"builtin": "tight_gap", "driver": driver}))

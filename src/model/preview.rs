@@ -233,7 +233,11 @@ mod tests {
         let (cp, cm) = (at(delta + h), at(delta - h));
         assert_eq!(cp.collision_point, o.collision_point);
         let dc = (cp.capability - cm.capability) / (2.0 * h);
-        assert!((dc * k - 1.0).abs() < 1e-6, "dC/dδ {dc} vs 1/K_s {}", 1.0 / k);
+        assert!(
+            (dc * k - 1.0).abs() < 1e-6,
+            "dC/dδ {dc} vs 1/K_s {}",
+            1.0 / k
+        );
         // The lever arm is the preview point's: the derivative there differs from the
         // front vertex's (the yaw term a_vp·∂g/∂δ grows with a_vp).
         let v0 = evaluate(&scene(0.0, delta)).objects[0].clone();

@@ -126,8 +126,12 @@ pub enum DriverPreset {
 }
 
 /// The presets' names, as specs and requests spell them.
-pub const DRIVER_PRESET_NAMES: [&str; 4] =
-    ["ideal", "table4_driver_1", "table4_driver_2", "table4_driver_3"];
+pub const DRIVER_PRESET_NAMES: [&str; 4] = [
+    "ideal",
+    "table4_driver_1",
+    "table4_driver_2",
+    "table4_driver_3",
+];
 
 impl DriverPreset {
     /// Every preset, in the order of [`DRIVER_PRESET_NAMES`].

@@ -445,8 +445,7 @@ pub(crate) fn estimate_parameters_with(
         if informative == 0 {
             return Err(FitError::NoInformativeSamples);
         }
-        let unsaturated =
-            estimator::unsaturated_mask(&samples, selected_rate, &options.selection);
+        let unsaturated = estimator::unsaturated_mask(&samples, selected_rate, &options.selection);
         let saturated = informative - unsaturated.iter().filter(|m| **m).count();
         let run = |kind| estimator::estimate(kind, &samples, selected_rate, &options.selection);
         let (linear, dead_zone) = (run(EstimatorKind::Linear), run(EstimatorKind::DeadZone));

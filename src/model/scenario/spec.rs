@@ -15,8 +15,8 @@ use super::builtins::Builtin;
 use super::trajectory::Trajectory;
 use crate::model::single_track::SingleTrackParameters;
 use crate::model::types::{
-    DECLARED_PREVIEW_TIME, DEFAULT_SAMPLE_TIME, DRIVER_PRESET_NAMES, DriverParameters, DriverPreset,
-    MAX_PREVIEW_TIME, RoadEdgeMethod, Side, Vec2,
+    DECLARED_PREVIEW_TIME, DEFAULT_SAMPLE_TIME, DRIVER_PRESET_NAMES, DriverParameters,
+    DriverPreset, MAX_PREVIEW_TIME, RoadEdgeMethod, Side, Vec2,
 };
 use crate::model::vehicle::{VehicleError, VehicleParameters};
 
