@@ -40,6 +40,7 @@ fn truth() -> DriverParameters {
         sensitivity_gain: 0.73,
         min_difficulty: 0.52,
         max_steering_wheel_rate: Some(101f64.to_radians()),
+        preview_time: 0.0,
     }
 }
 

@@ -47,6 +47,7 @@ fn driver(k_sen: f64, td_min: f64, rate_deg_s: Option<f64>) -> DriverParameters 
         sensitivity_gain: k_sen,
         min_difficulty: td_min,
         max_steering_wheel_rate: rate_deg_s.map(f64::to_radians),
+        preview_time: 0.0,
     }
 }
 

@@ -421,7 +421,7 @@ prop_compose! {
         Snapshot {
             ego, obstacles, road_edges,
             driver: DriverParameters { sensitivity_gain: k_sen, min_difficulty: td_min,
-                max_steering_wheel_rate: rate },
+                max_steering_wheel_rate: rate, preview_time: 0.0 },
             sample_time: 1.0 / 24.0,
             road_edge_method: if rays { RoadEdgeMethod::Rays } else { RoadEdgeMethod::Perpendicular },
         }

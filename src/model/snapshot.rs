@@ -238,7 +238,7 @@ impl Candidate {
     }
 
     /// This candidate labelled as a road edge's `source`.
-    fn from_edge(self, source: EdgeCandidate) -> Self {
+    fn labelled(self, source: EdgeCandidate) -> Self {
         Self {
             edge_candidate: Some(source),
             ..self
@@ -446,7 +446,7 @@ fn preview_candidates(
     [Vec2::new(a, -b), Vec2::new(a, b)].map(|q| {
         let q_p = preview::predicted_body_point(&ego.body, q, preview_time);
         let p = r.centre + world_from_body(q_p, r.yaw);
-        perpendicular_candidate(edge, ego, p).map(|c| c.from_edge(EdgeCandidate::Preview))
+        perpendicular_candidate(edge, ego, p).map(|c| c.labelled(EdgeCandidate::Preview))
     })
 }
 
@@ -514,7 +514,7 @@ fn evaluate_indexed_road_edge(
     // The four vertices, then (perpendicular method, T_p > 0) the two preview points.
     let mut cands: [Option<Candidate>; 6] = [None; 6];
     for (slot, &p) in cands.iter_mut().zip(&vertices) {
-        *slot = candidate(p).map(|c| c.from_edge(EdgeCandidate::Vertex));
+        *slot = candidate(p).map(|c| c.labelled(EdgeCandidate::Vertex));
     }
     if method == RoadEdgeMethod::Perpendicular {
         let [a, b] = preview_candidates(indexed, ego, driver.preview_time);
@@ -547,7 +547,7 @@ fn evaluate_indexed_road_edge(
             // corners may tie while the middle of the side is farther away).
             perpendicular_candidate(indexed, ego, (first.ego_point + second.ego_point) * 0.5)
                 .filter(|c| (c.demand - best).abs() <= tol)
-                .map_or(first, |c| c.from_edge(EdgeCandidate::SideMidpoint))
+                .map_or(first, |c| c.labelled(EdgeCandidate::SideMidpoint))
         }
         _ => first,
     };
