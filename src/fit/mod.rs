@@ -460,7 +460,11 @@ fn report_of(
         id: None,
         driver_id: None,
         created_at: None,
-        parameters: r.parameters.into(),
+        parameters: ParametersDto {
+            preview_time: r.preview.preview_time,
+            preview_time_reason: r.preview.reason.clone(),
+            ..r.parameters.into()
+        },
         statistics: FitStatisticsDto {
             mean_abs_error_deg: closed.mean_abs_error_deg,
             std_error_deg: closed.std_error_deg,

@@ -8,7 +8,7 @@ use crate::model::fitting::{AccelerationSource, FitStatistics, SteeringTiming, T
 use crate::model::types::DriverParameters;
 
 /// The human parameters of eqs. 48–49.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ParametersDto {
     /// Sensitivity gain K_sen, dimensionless.
     pub sensitivity_gain: f64,
@@ -16,6 +16,12 @@ pub struct ParametersDto {
     pub min_difficulty: f64,
     /// Maximum steering-wheel rate δ̇_max, rad/s of steering wheel; null for no cap.
     pub max_steering_wheel_rate: Option<f64>,
+    /// Road-edge preview time T_p, s; null when the logs could not tell it (the profile then
+    /// drives with 0).
+    pub preview_time: Option<f64>,
+    /// Why `preview_time` is null.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preview_time_reason: Option<String>,
 }
 
 impl From<DriverParameters> for ParametersDto {
@@ -24,6 +30,8 @@ impl From<DriverParameters> for ParametersDto {
             sensitivity_gain: p.sensitivity_gain,
             min_difficulty: p.min_difficulty,
             max_steering_wheel_rate: p.max_steering_wheel_rate,
+            preview_time: Some(p.preview_time),
+            preview_time_reason: None,
         }
     }
 }
@@ -34,6 +42,7 @@ impl From<ParametersDto> for DriverParameters {
             sensitivity_gain: p.sensitivity_gain,
             min_difficulty: p.min_difficulty,
             max_steering_wheel_rate: p.max_steering_wheel_rate,
+            preview_time: p.preview_time.unwrap_or(0.0),
         }
     }
 }

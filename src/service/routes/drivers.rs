@@ -134,10 +134,14 @@ fn driver_response(row: DriverRow, fits: Option<Vec<FitSummary>>) -> DriverRespo
         name: row.name,
         notes: row.notes,
         created_at: rfc3339(row.created_at_ms),
-        parameters: row
-            .parameters
-            .unwrap_or_else(DriverParameters::ideal)
-            .into(),
+        parameters: match row.parameters {
+            Some(p) => ParametersDto {
+                preview_time: row.preview_time,
+                preview_time_reason: row.preview_time_reason,
+                ..p.into()
+            },
+            None => DriverParameters::ideal().into(),
+        },
         current_fit: row.current_fit,
         fits,
     }
@@ -506,12 +510,14 @@ pub async fn create_fit(
     let result = serde_json::to_vec(&report).context("serializing a fit")?;
     let series_json = serde_json::to_vec(&series).context("serializing the series")?;
     let plausible = report.status == FitStatusDto::Plausible;
-    let parameters = DriverParameters::from(report.parameters);
+    let parameters = DriverParameters::from(report.parameters.clone());
     let new = NewFit {
         id: fit_id.clone(),
         driver_id: id.clone(),
         created_at_ms,
         parameters,
+        preview_time: report.parameters.preview_time,
+        preview_time_reason: report.parameters.preview_time_reason.clone(),
         plausible,
         result: result.clone(),
         series: series_json,
