@@ -82,11 +82,14 @@ pub struct JobRecord {
     pub completed: u64,
     /// Runs that failed.
     pub failed: u64,
+    /// Runs dropped by a cancel before they started.
+    pub cancelled: u64,
     /// Milliseconds since the Unix epoch.
     pub created_at_ms: i64,
     /// When the first run was claimed.
     pub started_at_ms: Option<i64>,
-    /// When it reached a final state.
+    /// When its last run ended (for a cancelled job: when the runs in flight at the cancel
+    /// ended).
     pub finished_at_ms: Option<i64>,
     /// The first run error, for a failed job.
     pub error: Option<String>,
@@ -196,7 +199,9 @@ pub trait JobQueue: Send + Sync + std::fmt::Debug + 'static {
     ) -> QueueFuture<'a, bool>;
     /// Mark the run failed with `error`; `false` when the claim is void.
     fn fail_run<'a>(&'a self, claim: &'a ClaimedRun, error: &'a str) -> QueueFuture<'a, bool>;
-    /// Cancel the job's queued runs and the job (runs in flight finish and are kept).
+    /// Cancel the job's queued runs. Runs in flight finish and are kept. The job becomes
+    /// `cancelled` when at least one run was dropped; a job whose runs have all started is
+    /// left as it is and ends as its runs say.
     /// `None` when there is no such job.
     fn cancel(&self, id: Uuid) -> QueueFuture<'_, Option<JobRecord>>;
     /// Delete the job and everything stored for it; `false` when there is no such job.

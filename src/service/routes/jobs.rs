@@ -57,6 +57,8 @@ pub struct Progress {
     pub completed: u64,
     /// Runs that failed.
     pub failed: u64,
+    /// Runs dropped by a cancel before they started.
+    pub cancelled: u64,
     /// Runs in the job (a max-speed scan is one run).
     pub total: u64,
 }
@@ -74,7 +76,8 @@ pub struct JobDto {
     pub created_at: String,
     /// When its first run started.
     pub started_at: Option<String>,
-    /// When it reached a final state.
+    /// When its last run ended; for a cancelled job, when the runs that were in flight at
+    /// the cancel ended (null until then).
     pub finished_at: Option<String>,
     /// The first run error of a failed job.
     pub error: Option<String>,
@@ -88,6 +91,7 @@ impl From<&JobRecord> for JobDto {
             progress: Progress {
                 completed: j.completed,
                 failed: j.failed,
+                cancelled: j.cancelled,
                 total: j.total,
             },
             created_at: rfc3339(j.created_at_ms),
@@ -736,8 +740,13 @@ pub async fn get_plot(
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response())
 }
 
-/// Cancel a job: its queued runs are dropped, runs in flight finish and are kept, as are
-/// finished ones. Cancelling a finished job changes nothing.
+/// Cancel a job: its runs not yet started are dropped (`cancelled`); runs in flight finish
+/// and are kept, as are finished ones, and count in `completed` or `failed`.
+///
+/// The job becomes `cancelled` when at least one run was dropped; its `finished_at` is set
+/// once the runs in flight have ended. A job whose runs have all started is left running
+/// and ends `succeeded` or `failed` as they do, so a job's status never contradicts its
+/// runs. Cancelling a finished job changes nothing.
 #[utoipa::path(post, path = "/v1/jobs/{id}/cancel", tag = "jobs",
     params(("id" = String, Path, description = "The job's id")),
     responses(
@@ -824,7 +833,8 @@ pub async fn job_events(
                 yield Ok(job_event("progress", finished, &job));
                 sent = Some(finished);
             }
-            if job.status.is_final() {
+            // A cancelled job is done once its runs in flight have ended.
+            if job.status.is_final() && job.finished_at_ms.is_some() {
                 let last = job.total + 1;
                 if sent.is_none_or(|s| s < last) {
                     yield Ok(job_event("done", last, &job));

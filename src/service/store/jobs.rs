@@ -18,8 +18,11 @@ use crate::service::jobs::queue::{
 
 use super::evaluations::now_ms;
 
-const JOB_COLUMNS: &str =
-    "seq, id, status, total, completed, failed, created_at, started_at, finished_at, error";
+/// The job's columns, with the count of its cancelled runs (the primary key of `job_runs`
+/// starts with `job_seq`, so the count reads one job's rows).
+const JOB_COLUMNS: &str = "seq, id, status, total, completed, failed, \
+    (SELECT count(*) FROM job_runs r WHERE r.job_seq = jobs.seq AND r.status = 'cancelled') \
+    AS cancelled, created_at, started_at, finished_at, error";
 
 /// The job queue in the service's SQLite database.
 #[derive(Debug, Clone)]
@@ -58,6 +61,7 @@ fn job_of(row: &SqliteRow) -> Result<JobRecord, QueueError> {
         total: count("total")?,
         completed: count("completed")?,
         failed: count("failed")?,
+        cancelled: count("cancelled")?,
         created_at_ms: row.try_get("created_at")?,
         started_at_ms: row.try_get("started_at")?,
         finished_at_ms: row.try_get("finished_at")?,
@@ -80,7 +84,8 @@ async fn job_by_seq(
 }
 
 /// Count one finished run on its job and close the job when it was the last one.
-/// `succeeded` says which counter; a cancelled job stays cancelled.
+/// `succeeded` says which counter; a cancelled job stays cancelled, and its `finished_at`
+/// is set when the last of the runs that were in flight at the cancel ends.
 async fn count_finished(
     tx: &mut Transaction<'static, Sqlite>,
     job_seq: i64,
@@ -97,7 +102,9 @@ async fn count_finished(
                        AND completed + failed + 1 >= total \
                   THEN CASE WHEN failed + ?3 > 0 THEN 'failed' ELSE 'succeeded' END \
                   ELSE status END, \
-        finished_at = CASE WHEN finished_at IS NULL AND completed + failed + 1 >= total \
+        finished_at = CASE WHEN finished_at IS NULL AND completed + failed + 1 \
+                         + (SELECT count(*) FROM job_runs r \
+                            WHERE r.job_seq = ?1 AND r.status = 'cancelled') >= total \
                        THEN ?5 ELSE finished_at END \
         WHERE seq = ?1";
     sqlx::query(sql)
@@ -297,41 +304,42 @@ impl JobQueue for SqliteJobQueue {
         Box::pin(async move {
             let now = now_ms();
             let mut tx = self.write().await?;
-            let seq: Option<i64> = sqlx::query_scalar(
-                "UPDATE jobs SET status = 'cancelled', finished_at = ?2 \
-                 WHERE id = ?1 AND status IN ('queued', 'running') RETURNING seq",
-            )
-            .bind(id.to_string())
-            .bind(now)
-            .fetch_optional(&mut *tx)
-            .await?;
-            let seq = match seq {
-                Some(seq) => {
+            let row: Option<(i64, String)> =
+                sqlx::query_as("SELECT seq, status FROM jobs WHERE id = ?")
+                    .bind(id.to_string())
+                    .fetch_optional(&mut *tx)
+                    .await?;
+            let Some((seq, status)) = row else {
+                tx.rollback().await?;
+                return Ok(None);
+            };
+            // A final job is left as it is. Otherwise the runs not yet started are dropped;
+            // only when there was one is the job cancelled, so that its status never
+            // contradicts its runs (a job whose runs had all started ends as they do).
+            if !status_of(&status)?.is_final() {
+                let dropped = sqlx::query(
+                    "UPDATE job_runs SET status = 'cancelled', finished_at = ?2 \
+                     WHERE job_seq = ?1 AND status = 'queued'",
+                )
+                .bind(seq)
+                .bind(now)
+                .execute(&mut *tx)
+                .await?
+                .rows_affected();
+                if dropped > 0 {
                     sqlx::query(
-                        "UPDATE job_runs SET status = 'cancelled', finished_at = ?2 \
-                         WHERE job_seq = ?1 AND status = 'queued'",
+                        "UPDATE jobs SET status = 'cancelled', finished_at = \
+                           CASE WHEN EXISTS (SELECT 1 FROM job_runs \
+                                             WHERE job_seq = ?1 AND status = 'running') \
+                           THEN NULL ELSE ?2 END \
+                         WHERE seq = ?1",
                     )
                     .bind(seq)
                     .bind(now)
                     .execute(&mut *tx)
                     .await?;
-                    seq
                 }
-                None => {
-                    // Already final (or absent): cancelling is a no-op.
-                    let seq: Option<i64> = sqlx::query_scalar("SELECT seq FROM jobs WHERE id = ?")
-                        .bind(id.to_string())
-                        .fetch_optional(&mut *tx)
-                        .await?;
-                    match seq {
-                        Some(seq) => seq,
-                        None => {
-                            tx.rollback().await?;
-                            return Ok(None);
-                        }
-                    }
-                }
-            };
+            }
             let job = job_by_seq(&mut tx, seq).await?;
             tx.commit().await?;
             Ok(job)
