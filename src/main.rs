@@ -1,5 +1,7 @@
 //! The `tdsteer` binary: `serve`, `openapi`, and the model's command-line subcommands.
 
+use std::io::IsTerminal;
+
 use clap::{Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
@@ -15,8 +17,15 @@ struct Cli {
 enum Command {
     /// Run the HTTP service.
     Serve(tdsteer::service::Config),
-    /// Print the OpenAPI document (`cargo run -- openapi > openapi/openapi.json`).
+    /// Print the OpenAPI document (`cargo run --release -- openapi > openapi/openapi.json`).
     Openapi,
+    /// Exit 0 when the service at `--addr` answers `GET /readyz` with 200 (the container's
+    /// health check: the image has no curl).
+    Healthcheck {
+        /// The service's address (a wildcard address is probed on loopback).
+        #[arg(long, env = "TDSTEER_ADDR", default_value = "127.0.0.1:8080")]
+        addr: std::net::SocketAddr,
+    },
     #[command(flatten)]
     Other(tdsteer::cli::CliCommand),
 }
@@ -34,6 +43,8 @@ fn run() -> anyhow::Result<()> {
             EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        // Colour codes only for a terminal: a log redirected to a file stays plain text.
+        .with_ansi(std::io::stderr().is_terminal())
         .init();
     match Cli::parse().command {
         Command::Serve(config) => {
@@ -43,6 +54,7 @@ fn run() -> anyhow::Result<()> {
             println!("{}", tdsteer::service::openapi::document_json());
             Ok(())
         }
+        Command::Healthcheck { addr } => tdsteer::service::probe::check_ready(addr),
         Command::Other(command) => tdsteer::cli::run(command),
     }
 }

@@ -4,10 +4,12 @@
 pub mod config;
 pub mod dto;
 pub mod error;
+pub mod examples;
 pub mod extract;
 pub mod jobs;
 pub mod openapi;
 pub mod paging;
+pub mod probe;
 pub mod routes;
 pub mod state;
 pub mod store;
@@ -25,7 +27,8 @@ pub use state::AppState;
 /// The whole application: API routes, `/openapi.json`, the docs UI at `/docs`, problem+json
 /// fallbacks for unknown paths and methods, the body limit, tracing and panic capture.
 pub fn router(state: AppState) -> Router {
-    let (api, document) = openapi::api_router().split_for_parts();
+    let (api, mut document) = openapi::api_router().split_for_parts();
+    examples::add_examples(&mut document);
     api.merge(SwaggerUi::new(openapi::DOCS_PATH).url(openapi::OPENAPI_PATH, document))
         .fallback(routes::not_found)
         .method_not_allowed_fallback(routes::method_not_allowed)
@@ -35,15 +38,16 @@ pub fn router(state: AppState) -> Router {
         .with_state(state)
 }
 
-/// Run the service until Ctrl-C or SIGTERM; in-flight requests finish (and their
+/// Bind `config.addr`, then open the database and run the service until Ctrl-C or SIGTERM; in-flight requests finish (and their
 /// evaluations commit) before it returns.
 pub async fn serve(config: Config) -> anyhow::Result<()> {
     let addr = config.addr;
-    let state = AppState::start(config).await?;
-    state.jobs.start_workers(state.config.workers).await?;
+    // The address first: a port in use fails before the database is created or migrated.
     let listener = tokio::net::TcpListener::bind(addr)
         .await
         .with_context(|| format!("failed to listen on {addr}"))?;
+    let state = AppState::start(config).await?;
+    state.jobs.start_workers(state.config.workers).await?;
     tracing::info!(
         addr = %listener.local_addr().unwrap_or(addr),
         database = %state.config.database,
