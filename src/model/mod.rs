@@ -10,6 +10,7 @@
 pub mod bicycle;
 pub mod fitting;
 pub mod geometry;
+pub mod input;
 pub mod plant;
 pub mod scenario;
 pub mod single_track;

@@ -229,16 +229,49 @@ pub fn parse_tracked<T: DeserializeOwned>(raw: &[u8]) -> Result<T, ApiError> {
         .map_err(|e| ApiError::MalformedJson(e.to_string()))?;
     let mut de = serde_json::Deserializer::from_slice(raw);
     // Trailing characters were rejected by the first pass.
-    serde_path_to_error::deserialize(&mut de).map_err(|e| {
-        let pointer = pointer_of(e.path());
-        let inner = e.into_inner();
-        match inner.classify() {
-            serde_json::error::Category::Data => {
-                ApiError::Validation(vec![field_error(pointer, inner.to_string())])
+    let first = match serde_path_to_error::deserialize(&mut de) {
+        Ok(value) => return Ok(value),
+        Err(e) => {
+            let pointer = pointer_of(e.path());
+            let inner = e.into_inner();
+            match inner.classify() {
+                serde_json::error::Category::Data => field_error(pointer, inner.to_string()),
+                _ => return Err(ApiError::MalformedJson(inner.to_string())),
             }
-            _ => ApiError::MalformedJson(inner.to_string()),
         }
-    })
+    };
+    Err(ApiError::Validation(all_problems::<T>(raw, first)))
+}
+
+/// Bytes of body the listing of a body's problems may read in all (each read takes the
+/// whole body): a 2 MiB body gets 4 reads, a 4 KiB one the 200 of [`MAX_READS`], so that
+/// a large invalid body cannot hold a runtime thread for long.
+const READ_BUDGET: usize = 8 << 20;
+/// Most reads of one body when listing its problems.
+const MAX_READS: usize = 200;
+
+/// Every problem of a body that does not read as `T`, `first` (the typed pass's, which
+/// also catches a field given twice) first, then the others found by reading the body
+/// again past each one ([`crate::model::input::read_all`]); one entry per pointer.
+fn all_problems<T: DeserializeOwned>(raw: &[u8], first: FieldError) -> Vec<FieldError> {
+    let mut errors = vec![first];
+    let Ok(value) = serde_json::from_slice::<serde_json::Value>(raw) else {
+        return errors;
+    };
+    let reads = (READ_BUDGET / raw.len().max(1)).clamp(1, MAX_READS);
+    let read = |v: &serde_json::Value| {
+        serde_path_to_error::deserialize::<_, T>(v)
+            .map(|_| ())
+            .map_err(|e| (pointer_of(e.path()), e.into_inner().to_string()))
+    };
+    if let Err(problems) = crate::model::input::read_all(value, read, reads) {
+        for (pointer, detail) in problems {
+            if !errors.iter().any(|e| e.pointer == pointer) {
+                errors.push(FieldError::new(pointer, detail));
+            }
+        }
+    }
+    errors
 }
 
 /// The JSON pointer (RFC 6901) of a serde path.
@@ -274,13 +307,14 @@ fn field_error(pointer: String, message: String) -> FieldError {
     let named = ["missing field `", "duplicate field `"]
         .iter()
         .find_map(|prefix| message.strip_prefix(prefix));
+    let words = crate::model::input::api_words(&message);
     if let Some(rest) = named
         && let Some(end) = rest.find('`')
     {
         let name = &rest[..end];
-        return FieldError::new(format!("{pointer}/{}", escape(name)), message.clone());
+        return FieldError::new(format!("{pointer}/{}", escape(name)), words);
     }
-    FieldError::new(pointer, message)
+    FieldError::new(pointer, words)
 }
 
 #[cfg(test)]
@@ -321,6 +355,35 @@ mod tests {
         assert_eq!(p(r#"{"items":[{"x":"a"}"#).0, 400);
         assert_eq!(p(r#"{"items":[]} x"#).0, 400);
         assert!(parse::<Outer>(br#"{"items":[{"x":2.5}]}"#).is_ok());
+    }
+
+    #[test]
+    fn every_unknown_field_and_wrong_type_of_a_body_is_listed() {
+        let body = br#"{"items":[{"x":"a"},{"x":1,"z":2},{"y":3},{"x":{}}],"extra":1}"#;
+        let ApiError::Validation(errors) = parse::<Outer>(body).expect_err("invalid") else {
+            panic!("not a 422");
+        };
+        let mut found: Vec<(&str, &str)> = errors
+            .iter()
+            .map(|e| (e.pointer.as_str(), e.detail.as_str()))
+            .collect();
+        // The typed pass's problem first, then the others.
+        assert_eq!(
+            found[0],
+            ("/items/0/x", "expected a number, found the string \"a\"")
+        );
+        found.sort();
+        assert_eq!(
+            found,
+            vec![
+                ("/extra", "unknown field `extra`; allowed: items"),
+                ("/items/0/x", "expected a number, found the string \"a\""),
+                ("/items/1/z", "unknown field `z`; allowed: x"),
+                ("/items/2/x", "the required field `x` is missing"),
+                ("/items/2/y", "unknown field `y`; allowed: x"),
+                ("/items/3/x", "expected a number, found an object"),
+            ]
+        );
     }
 
     /// The plain pass and the tracked passes agree: the same value for a body both accept,
@@ -403,7 +466,10 @@ mod tests {
         assert!(detail.contains("grey"), "{detail}");
         assert_eq!(
             query_error("name=a&name=b"),
-            ("/name".to_owned(), "duplicate field `name`".to_owned())
+            (
+                "/name".to_owned(),
+                "the field `name` is given twice".to_owned()
+            )
         );
     }
 

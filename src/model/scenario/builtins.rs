@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 
 use super::spec::{
-    CustomScene, EdgeSpec, EgoSpec, FieldError, ObstacleSpec, SteeringProfile, from_value_at,
+    CustomScene, EdgeSpec, EgoSpec, FieldError, ObstacleSpec, SteeringProfile, from_value_all,
 };
 use super::trajectory::Trajectory;
 use crate::model::types::{SEDAN_LENGTH, SEDAN_WIDTH, Side, Vec2};
@@ -48,21 +48,21 @@ pub const BUILTIN_NAMES: [&str; 4] = [
 
 impl Builtin {
     /// Read a built-in's parameters (the spec without `builtin` and the settings).
-    pub fn from_params(name: &str, params: Map<String, Value>) -> Result<Self, FieldError> {
+    pub fn from_params(name: &str, params: Map<String, Value>) -> Result<Self, Vec<FieldError>> {
         let v = Value::Object(params);
         Ok(match name {
-            "tight_gap" => Builtin::TightGap(from_value_at(v, "")?),
-            "multi_obstacle" => Builtin::MultiObstacle(from_value_at(v, "")?),
-            "ninety_degree_turn" => Builtin::NinetyDegreeTurn(from_value_at(v, "")?),
-            "step_steer" => Builtin::StepSteer(from_value_at(v, "")?),
+            "tight_gap" => Builtin::TightGap(from_value_all(v, "")?),
+            "multi_obstacle" => Builtin::MultiObstacle(from_value_all(v, "")?),
+            "ninety_degree_turn" => Builtin::NinetyDegreeTurn(from_value_all(v, "")?),
+            "step_steer" => Builtin::StepSteer(from_value_all(v, "")?),
             other => {
-                return Err(FieldError::new(
+                return Err(vec![FieldError::new(
                     "/builtin",
                     format!(
                         "unknown built-in {other:?}; expected one of {}",
                         BUILTIN_NAMES.join(", ")
                     ),
-                ));
+                )]);
             }
         })
     }

@@ -399,6 +399,49 @@ pub(crate) fn from_value_at<T: DeserializeOwned>(
     })
 }
 
+/// The reads a value of a spec may take to list its problems ([`crate::model::input`]).
+const MAX_READS: usize = 200;
+
+/// Deserialize `value` into `T` like [`from_value_at`], and when it fails list every
+/// problem (unknown fields, wrong types, missing fields), in the API's words.
+pub(crate) fn from_value_all<T: DeserializeOwned>(
+    value: Value,
+    prefix: &str,
+) -> Result<T, Vec<FieldError>> {
+    crate::model::input::read_all(
+        value,
+        |v| from_value_at::<T>(v.clone(), "").map_err(|e| (e.pointer, e.message)),
+        MAX_READS,
+    )
+    .map_err(|problems| {
+        problems
+            .into_iter()
+            .map(|(pointer, message)| FieldError::new(format!("{prefix}{pointer}"), message))
+            .collect()
+    })
+}
+
+/// The fields of a custom scene (besides the settings).
+pub const CUSTOM_SCENE_KEYS: [&str; 4] = ["ego", "road_edges", "obstacles", "steering"];
+
+/// The names a spec's top level may have: `builtin` and the built-in's parameters, or the
+/// custom scene's fields; then the settings. `None` for an unknown built-in.
+fn top_level_names(builtin: Option<&str>) -> Option<Vec<String>> {
+    let mut names: Vec<String> = match builtin {
+        Some(name) => {
+            let b = super::builtins::list_builtins()
+                .into_iter()
+                .find(|b| b.name == name)?;
+            std::iter::once("builtin".to_owned())
+                .chain(b.parameters.into_iter().map(|p| p.name))
+                .collect()
+        }
+        None => CUSTOM_SCENE_KEYS.iter().map(|k| (*k).to_owned()).collect(),
+    };
+    names.extend(SETTINGS_KEYS.iter().map(|k| (*k).to_owned()));
+    Some(names)
+}
+
 impl ScenarioSpec {
     /// Parse a spec from JSON text.
     pub fn from_json(text: &str) -> Result<Self, ScenarioError> {
@@ -410,12 +453,31 @@ impl ScenarioSpec {
 
     /// Parse a spec from a JSON value. Collects the errors of the settings and the scene.
     pub fn from_value(value: Value) -> Result<Self, ScenarioError> {
-        let Value::Object(map) = value else {
+        let Value::Object(mut map) = value else {
             return Err(ScenarioError::Invalid(vec![FieldError::new(
                 "",
                 "a scenario spec must be a JSON object",
             )]));
         };
+        let mut errors = Vec::new();
+        // Unknown names at the top level are told about every name a spec of this kind
+        // takes: the scene's and the settings' (each part alone knows only its own).
+        let builtin = map
+            .get("builtin")
+            .and_then(Value::as_str)
+            .map(str::to_owned);
+        let has_builtin = map.contains_key("builtin");
+        if let Some(allowed) = top_level_names(builtin.as_deref())
+            && (builtin.is_some() || !has_builtin)
+        {
+            for (key, message) in crate::model::input::unknown_keys(&map, &allowed) {
+                map.remove(&key);
+                errors.push(FieldError::new(
+                    format!("/{}", key.replace('~', "~0").replace('/', "~1")),
+                    message,
+                ));
+            }
+        }
         let mut settings_map = Map::new();
         let mut scene_map = Map::new();
         for (k, v) in map {
@@ -425,11 +487,10 @@ impl ScenarioSpec {
                 scene_map.insert(k, v);
             }
         }
-        let mut errors = Vec::new();
-        let settings = match from_value_at::<Settings>(Value::Object(settings_map), "") {
+        let settings = match from_value_all::<Settings>(Value::Object(settings_map), "") {
             Ok(s) => Some(s),
             Err(e) => {
-                errors.push(e);
+                errors.extend(e);
                 None
             }
         };
@@ -438,7 +499,7 @@ impl ScenarioSpec {
                 Value::String(name) => match Builtin::from_params(&name, scene_map) {
                     Ok(b) => Some(Scene::Builtin(b)),
                     Err(e) => {
-                        errors.push(e);
+                        errors.extend(e);
                         None
                     }
                 },
@@ -448,10 +509,10 @@ impl ScenarioSpec {
                 }
             }
         } else {
-            match from_value_at::<CustomScene>(Value::Object(scene_map), "") {
+            match from_value_all::<CustomScene>(Value::Object(scene_map), "") {
                 Ok(c) => Some(Scene::Custom(c)),
                 Err(e) => {
-                    errors.push(e);
+                    errors.extend(e);
                     None
                 }
             }
@@ -688,7 +749,7 @@ pub fn overlay_parameters<T: Serialize + DeserializeOwned>(
     let mut base = serde_json::to_value(preset)
         .map_err(|e| vec![FieldError::new("/vehicle", e.to_string())])?;
     overlay(&mut base, vehicle);
-    from_value_at(base, "/vehicle").map_err(|e| vec![e])
+    from_value_all(base, "/vehicle")
 }
 
 /// The 14-DOF vehicle's parameters: the sedan preset overlaid with `vehicle`, validated.
