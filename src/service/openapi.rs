@@ -65,9 +65,11 @@ pub fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(drivers::steering_plot))
 }
 
-/// The generated OpenAPI document.
+/// The generated OpenAPI document, with the examples of [`super::examples`].
 pub fn document() -> utoipa::openapi::OpenApi {
-    api_router().into_openapi()
+    let mut document = api_router().into_openapi();
+    super::examples::add_examples(&mut document);
+    document
 }
 
 /// The generated document as pretty JSON, as committed in `openapi/openapi.json`.
