@@ -1,14 +1,21 @@
 //! Rendering of results (SVG plots, CSV): pure functions returning strings.
 //!
 //! [`trajectory_svg`] draws the scene as in the paper's Fig. 7 (road edges, the ego solid and
-//! the obstacles hollow at regular times), [`steering_svg`] the steering-wheel angle and its
-//! change per driver step (Figs. 11–13), [`task_difficulty_svg`] demand, capability and task
-//! difficulty per side (Figs. 8–10).
+//! the obstacles hollow at regular times, each ego outline marked with its time),
+//! [`steering_svg`] the steering-wheel angle and its change per driver step (Figs. 11–13),
+//! [`task_difficulty_svg`] demand, capability and task difficulty per side (Figs. 8–10).
+//!
+//! Every title says what was run ([`run_title`]: scenario, speed, driver); legends sit in a
+//! column right of the plot, never over the data. The capability C = 1/TTA reaches
+//! thousands of 1/s when an avoidance is nearly done (TTA → 0), which would flatten D and
+//! TD: the axis is scaled to D and TD and C is clipped at its top, the legend giving C's
+//! peak.
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::model::scenario::RunResult;
+use crate::model::types::DriverParameters;
 
 /// Plot size, pixels.
 const SIZE: (u32, u32) = (1000, 600);
@@ -69,6 +76,86 @@ fn corners(x: f64, y: f64, yaw: f64, length: f64, width: f64) -> Vec<(f64, f64)>
         .collect()
 }
 
+/// Width of the legend column right of the plots, pixels.
+const LEGEND_WIDTH: u32 = 220;
+
+/// How a legend entry is drawn.
+#[derive(Debug, Clone, Copy)]
+enum Mark {
+    /// A line (a time series, a road edge).
+    Line(RGBColor),
+    /// A filled box (the ego).
+    Filled(RGBColor),
+    /// A hollow box (an obstacle).
+    Hollow(RGBColor),
+    /// Text only.
+    Note,
+}
+
+/// Draw `entries` as a column in `area` (beside the plot), from `top` pixels down.
+fn draw_legend(area: &Area<'_>, top: i32, entries: &[(String, Mark)]) -> Result<(), String> {
+    let font = ("sans-serif", 15).into_font();
+    for (i, (label, mark)) in entries.iter().enumerate() {
+        let y = top + 24 * i as i32;
+        let (x0, x1) = (8, 32);
+        match *mark {
+            Mark::Line(c) => area
+                .draw(&PathElement::new(vec![(x0, y), (x1, y)], c.stroke_width(2)))
+                .map_err(err)?,
+            Mark::Filled(c) => area
+                .draw(&Rectangle::new(
+                    [(x0, y - 6), (x1, y + 6)],
+                    c.mix(0.6).filled(),
+                ))
+                .map_err(err)?,
+            Mark::Hollow(c) => area
+                .draw(&Rectangle::new(
+                    [(x0, y - 6), (x1, y + 6)],
+                    c.stroke_width(2),
+                ))
+                .map_err(err)?,
+            Mark::Note => {}
+        }
+        area.draw(&Text::new(label.clone(), (x1 + 8, y - 8), font.clone()))
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+/// The driver in words: the ideal one, or its parameters (eqs. 48–49).
+pub fn driver_words(d: &DriverParameters) -> String {
+    if *d == DriverParameters::ideal() {
+        return "ideal driver".to_owned();
+    }
+    let rate = d.max_steering_wheel_rate.map_or_else(
+        || "no rate cap".to_owned(),
+        |r| format!("δ̇max {r:.2} rad/s"),
+    );
+    format!(
+        "driver K_sen {:.2}, TD_min {:.2} 1/s, {rate}",
+        d.sensitivity_gain, d.min_difficulty
+    )
+}
+
+/// What was run: the scenario, its speed, the driver (and its profile when it came from
+/// one), and the plant when it is not the default.
+pub fn run_title(result: &RunResult) -> String {
+    let s = &result.summary.scenario;
+    let mut title = format!(
+        "{} at {:.0} km/h, {}",
+        s.name,
+        s.ego.speed_kmh,
+        driver_words(&s.driver)
+    );
+    if let Some(profile) = &s.driver_profile {
+        title.push_str(&format!(" (profile {profile})"));
+    }
+    if s.plant != crate::model::scenario::spec::DEFAULT_PLANT {
+        title.push_str(&format!(", {} plant", s.plant.name()));
+    }
+    title
+}
+
 /// The scene from above: road edges, the ego's path and box (solid) and the obstacles'
 /// boxes (hollow) at regular times, as in Fig. 7. When the scene is much longer than wide
 /// the lateral scale is exaggerated (said in the caption).
@@ -119,7 +206,7 @@ pub fn trajectory_svg(result: &RunResult) -> String {
     let (mut y_lo, mut y_hi) = padded(ys.iter().copied(), 0.1);
     let (mut x_lo, mut x_hi) = (x_lo, x_hi);
     // Equal scales when the aspect allows, else the lateral scale is exaggerated.
-    let plot_aspect = (SIZE.0 as f64 - 100.0) / (SIZE.1 as f64 - 110.0);
+    let plot_aspect = (SIZE.0 as f64 - LEGEND_WIDTH as f64 - 100.0) / (SIZE.1 as f64 - 110.0);
     let data_aspect = (x_hi - x_lo) / (y_hi - y_lo);
     let exaggerated = data_aspect > 4.0 * plot_aspect;
     if !exaggerated {
@@ -135,7 +222,7 @@ pub fn trajectory_svg(result: &RunResult) -> String {
     }
     let caption = format!(
         "{}: trajectory{}{}",
-        scenario.name,
+        run_title(result),
         if exaggerated {
             " (lateral scale exaggerated)"
         } else {
@@ -156,9 +243,15 @@ pub fn trajectory_svg(result: &RunResult) -> String {
         v.dedup();
         v
     };
+    let every = if snapshot_rows.len() > 1 {
+        t[snapshot_rows[1]] - t[snapshot_rows[0]]
+    } else {
+        0.0
+    };
     render(SIZE, |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(caption, ("sans-serif", 20))
+        let root = root.titled(&caption, ("sans-serif", 19)).map_err(err)?;
+        let (plot, side) = root.split_horizontally(SIZE.0 - LEGEND_WIDTH);
+        let mut chart = ChartBuilder::on(&plot)
             .margin(15)
             .x_label_area_size(40)
             .y_label_area_size(55)
@@ -170,6 +263,7 @@ pub fn trajectory_svg(result: &RunResult) -> String {
             .y_desc("y (m)")
             .draw()
             .map_err(err)?;
+        let mut legend = Vec::new();
         let edge_colors = [BLACK, RGBColor(120, 120, 120), RGBColor(90, 60, 20)];
         for (i, e) in scenario.road_edges.iter().enumerate() {
             let color = edge_colors[i % edge_colors.len()];
@@ -178,20 +272,16 @@ pub fn trajectory_svg(result: &RunResult) -> String {
                     e.points.iter().map(|p| (p.x, p.y)),
                     color.stroke_width(2),
                 ))
-                .map_err(err)?
-                .label(format!("edge {}", e.id))
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+                .map_err(err)?;
+            legend.push((format!("edge {}", e.id), Mark::Line(color)));
         }
         chart
             .draw_series(LineSeries::new(
                 x.iter().zip(y).map(|(a, b)| (*a, *b)),
                 BLUE.stroke_width(1),
             ))
-            .map_err(err)?
-            .label("ego")
-            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], BLUE.mix(0.6).filled()));
+            .map_err(err)?;
+        legend.push(("ego".to_owned(), Mark::Filled(BLUE)));
         let ego_style = BLUE.mix(0.45).filled();
         chart
             .draw_series(snapshot_rows.iter().map(|&i| {
@@ -213,26 +303,57 @@ pub fn trajectory_svg(result: &RunResult) -> String {
                     c.push(c[0]);
                     PathElement::new(c, color.stroke_width(2))
                 }))
-                .map_err(err)?
-                .label(o.id.clone())
-                .legend(move |(x, y)| {
-                    Rectangle::new([(x, y - 5), (x + 20, y + 5)], color.stroke_width(2))
-                });
+                .map_err(err)?;
+            legend.push((o.id.clone(), Mark::Hollow(color)));
         }
+        // Each ego outline's time, alternately above and below it (neighbours overlap when
+        // the ego is slow); the obstacles' outlines are at the same times.
+        let font = ("sans-serif", 12).into_font().color(&RGBColor(20, 20, 120));
         chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(err)
+            .draw_series(snapshot_rows.iter().enumerate().map(|(k, &i)| {
+                let dy = if k % 2 == 0 { -26 } else { 14 };
+                EmptyElement::at((x[i], y[i]))
+                    + Text::new(format!("{:.1} s", t[i]), (-12, dy), font.clone())
+            }))
+            .map_err(err)?;
+        legend.push((format!("outlines every {every:.2} s"), Mark::Note));
+        draw_legend(&side, 30, &legend)
     })
 }
 
-/// Time series panels: each is (title, y label, [(column, legend, color)]).
-type Panel<'a> = (&'a str, &'a str, Vec<(String, String, RGBColor, f64)>);
+/// One curve of a time-series panel.
+struct Curve {
+    /// The trace column.
+    column: String,
+    /// Its legend.
+    legend: String,
+    color: RGBColor,
+    /// Factor applied to the column (unit conversion).
+    scale: f64,
+    /// Left out of the axis range and clipped at its top (the capability's spikes).
+    clipped: bool,
+}
 
-fn series_svg(result: &RunResult, title: &str, panels: &[Panel<'_>]) -> String {
+impl Curve {
+    fn new(column: impl Into<String>, legend: impl Into<String>, color: RGBColor) -> Self {
+        Self {
+            column: column.into(),
+            legend: legend.into(),
+            color,
+            scale: 1.0,
+            clipped: false,
+        }
+    }
+}
+
+/// A time-series panel: its caption, y label and curves.
+struct Panel {
+    name: String,
+    ylabel: String,
+    curves: Vec<Curve>,
+}
+
+fn series_svg(result: &RunResult, title: &str, panels: &[Panel]) -> String {
     let tr = &result.trace;
     let Some(t) = tr.column("t") else {
         return render(SIZE, |_| Err("trace has no t".into()));
@@ -240,15 +361,43 @@ fn series_svg(result: &RunResult, title: &str, panels: &[Panel<'_>]) -> String {
     let (t_lo, t_hi) = padded(t.iter().copied(), 0.0);
     let height = SIZE.1 / 2 * panels.len() as u32 + 40;
     render((SIZE.0, height), |root| {
-        let root = root.titled(title, ("sans-serif", 22)).map_err(err)?;
+        let root = root.titled(title, ("sans-serif", 20)).map_err(err)?;
         let areas = root.split_evenly((panels.len(), 1));
-        for (area, (name, ylabel, series)) in areas.iter().zip(panels) {
-            let values = series.iter().flat_map(|(c, _, _, scale)| {
-                tr.column(c).unwrap_or(&[]).iter().map(move |v| v * scale)
-            });
-            let (y_lo, y_hi) = padded(values.chain([0.0]), 0.08);
-            let mut chart = ChartBuilder::on(area)
-                .caption(*name, ("sans-serif", 18))
+        for (area, panel) in areas.iter().zip(panels) {
+            let (plot, side) = area.split_horizontally(SIZE.0 - LEGEND_WIDTH);
+            let values = |c: &Curve| -> Vec<f64> {
+                tr.column(&c.column)
+                    .unwrap_or(&[])
+                    .iter()
+                    .map(|v| v * c.scale)
+                    .collect()
+            };
+            let ranged: Vec<f64> = panel
+                .curves
+                .iter()
+                .filter(|c| !c.clipped)
+                .flat_map(values)
+                .collect();
+            let (mut y_lo, mut y_hi) = padded(ranged.iter().copied().chain([0.0]), 0.08);
+            // With nothing but clipped curves to go by, scale to the most of their values:
+            // the 90th percentile, so that a spike still does not set the axis.
+            if ranged.iter().all(|v| v.abs() < 1e-12) {
+                let mut clipped: Vec<f64> = panel
+                    .curves
+                    .iter()
+                    .filter(|c| c.clipped)
+                    .flat_map(values)
+                    .filter(|v| v.is_finite())
+                    .collect();
+                clipped.sort_by(f64::total_cmp);
+                if let Some(&p90) = clipped.get(clipped.len() * 9 / 10)
+                    && p90 > 1e-12
+                {
+                    (y_lo, y_hi) = padded([0.0, p90].into_iter(), 0.08);
+                }
+            }
+            let mut chart = ChartBuilder::on(&plot)
+                .caption(&panel.name, ("sans-serif", 17))
                 .margin(10)
                 .x_label_area_size(35)
                 .y_label_area_size(60)
@@ -257,32 +406,51 @@ fn series_svg(result: &RunResult, title: &str, panels: &[Panel<'_>]) -> String {
             chart
                 .configure_mesh()
                 .x_desc("t (s)")
-                .y_desc(*ylabel)
+                .y_desc(&panel.ylabel)
                 .draw()
                 .map_err(err)?;
-            for (col, legend, color, scale) in series {
-                let Some(values) = tr.column(col) else {
+            let mut legend = Vec::new();
+            for curve in &panel.curves {
+                let Some(column) = tr.column(&curve.column) else {
                     continue;
                 };
-                let color = *color;
+                let color = curve.color;
+                let scaled = column.iter().map(|v| v * curve.scale);
+                let mut label = curve.legend.clone();
+                if curve.clipped {
+                    let peak = t
+                        .iter()
+                        .zip(scaled.clone())
+                        .filter(|(_, v)| v.is_finite())
+                        .max_by(|a, b| a.1.total_cmp(&b.1));
+                    if let Some((at, peak)) = peak
+                        && peak > y_hi
+                    {
+                        legend.push((label.clone(), Mark::Line(color)));
+                        label = format!("  clipped; peak {peak:.3} at {at:.2} s");
+                    }
+                }
                 chart
                     .draw_series(LineSeries::new(
-                        t.iter().zip(values).map(|(a, b)| (*a, b * scale)),
+                        t.iter().zip(scaled).map(|(a, b)| {
+                            let b = if curve.clipped {
+                                b.clamp(y_lo, y_hi)
+                            } else {
+                                b
+                            };
+                            (*a, b)
+                        }),
                         color.stroke_width(2),
                     ))
-                    .map_err(err)?
-                    .label(legend.clone())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                    });
+                    .map_err(err)?;
+                let mark = if label.starts_with("  clipped") {
+                    Mark::Note
+                } else {
+                    Mark::Line(color)
+                };
+                legend.push((label, mark));
             }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .position(SeriesLabelPosition::UpperRight)
-                .draw()
-                .map_err(err)?;
+            draw_legend(&side, 40, &legend)?;
         }
         Ok(())
     })
@@ -302,62 +470,55 @@ pub fn steering_svg(result: &RunResult) -> String {
                 .map(|(a, w)| w / a)
         })
         .unwrap_or(16.0);
-    let name = &result.summary.scenario.name;
+    let mut angle = Curve::new("steering_wheel_angle", "steering-wheel angle", BLUE);
+    angle.scale = deg;
+    let mut change = Curve::new("steering_change", "steering-wheel change", RED);
+    change.scale = deg * ratio;
     series_svg(
         result,
-        &format!("{name}: steering"),
+        &format!("{}: steering", run_title(result)),
         &[
-            (
-                "steering-wheel angle",
-                "angle (deg)",
-                vec![(
-                    "steering_wheel_angle".into(),
-                    "steering-wheel angle".into(),
-                    BLUE,
-                    deg,
-                )],
-            ),
-            (
-                "steering-wheel angle change per driver step",
-                "change (deg)",
-                vec![(
-                    "steering_change".into(),
-                    "steering-wheel change".into(),
-                    RED,
-                    deg * ratio,
-                )],
-            ),
+            Panel {
+                name: "steering-wheel angle".into(),
+                ylabel: "angle (deg)".into(),
+                curves: vec![angle],
+            },
+            Panel {
+                name: "steering-wheel angle change per driver step".into(),
+                ylabel: "change (deg)".into(),
+                curves: vec![change],
+            },
         ],
     )
 }
 
 /// Demand D, capability C and task difficulty TD of the most demanding object on each side
-/// against time, 1/s (Figs. 8–10).
+/// against time, 1/s (Figs. 8–10). The axis is scaled to D and TD; C, whose spikes reach
+/// thousands of 1/s as an avoidance completes, is clipped at the top (its peak is given).
 pub fn task_difficulty_svg(result: &RunResult) -> String {
-    let name = &result.summary.scenario.name;
     let side = |s: &str| {
+        let mut capability = Curve::new(format!("capability_{s}"), "capability C", BLUE);
+        capability.clipped = true;
         vec![
-            (format!("demand_{s}"), "demand D".to_string(), RED, 1.0),
-            (
-                format!("capability_{s}"),
-                "capability C".to_string(),
-                BLUE,
-                1.0,
-            ),
-            (
-                format!("task_difficulty_{s}"),
-                "task difficulty TD".to_string(),
-                BLACK,
-                1.0,
-            ),
+            Curve::new(format!("demand_{s}"), "demand D", RED),
+            capability,
+            Curve::new(format!("task_difficulty_{s}"), "task difficulty TD", BLACK),
         ]
     };
     series_svg(
         result,
-        &format!("{name}: task difficulty"),
+        &format!("{}: task difficulty", run_title(result)),
         &[
-            ("left side", "1/s", side("left")),
-            ("right side", "1/s", side("right")),
+            Panel {
+                name: "left side".into(),
+                ylabel: "1/s".into(),
+                curves: side("left"),
+            },
+            Panel {
+                name: "right side".into(),
+                ylabel: "1/s".into(),
+                curves: side("right"),
+            },
         ],
     )
 }
