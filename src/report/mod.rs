@@ -77,7 +77,7 @@ fn corners(x: f64, y: f64, yaw: f64, length: f64, width: f64) -> Vec<(f64, f64)>
 }
 
 /// Width of the legend column right of the plots, pixels.
-const LEGEND_WIDTH: u32 = 220;
+const LEGEND_WIDTH: u32 = 230;
 
 /// How a legend entry is drawn.
 #[derive(Debug, Clone, Copy)]
@@ -116,7 +116,13 @@ fn draw_legend(area: &Area<'_>, top: i32, entries: &[(String, Mark)]) -> Result<
                 .map_err(err)?,
             Mark::Note => {}
         }
-        area.draw(&Text::new(label.clone(), (x1 + 8, y - 8), font.clone()))
+        // A note is indented under the entry it qualifies.
+        let x = if matches!(mark, Mark::Note) {
+            x0 + 12
+        } else {
+            x1 + 8
+        };
+        area.draw(&Text::new(label.clone(), (x, y - 8), font.clone()))
             .map_err(err)?;
     }
     Ok(())
@@ -351,6 +357,9 @@ struct Panel {
     name: String,
     ylabel: String,
     curves: Vec<Curve>,
+    /// The axis reaches at least this high (a difficulty of 10⁻⁵ 1/s is no difficulty:
+    /// it is drawn as the flat line it is, not magnified to fill the panel).
+    min_top: f64,
 }
 
 fn series_svg(result: &RunResult, title: &str, panels: &[Panel]) -> String {
@@ -396,6 +405,7 @@ fn series_svg(result: &RunResult, title: &str, panels: &[Panel]) -> String {
                     (y_lo, y_hi) = padded([0.0, p90].into_iter(), 0.08);
                 }
             }
+            y_hi = y_hi.max(panel.min_top);
             let mut chart = ChartBuilder::on(&plot)
                 .caption(&panel.name, ("sans-serif", 17))
                 .margin(10)
@@ -427,7 +437,11 @@ fn series_svg(result: &RunResult, title: &str, panels: &[Panel]) -> String {
                         && peak > y_hi
                     {
                         legend.push((label.clone(), Mark::Line(color)));
-                        label = format!("  clipped; peak {peak:.3} at {at:.2} s");
+                        label = format!(
+                            "clipped: peak {} {} at {at:.2} s",
+                            short(peak),
+                            panel.ylabel
+                        );
                     }
                 }
                 chart
@@ -443,7 +457,7 @@ fn series_svg(result: &RunResult, title: &str, panels: &[Panel]) -> String {
                         color.stroke_width(2),
                     ))
                     .map_err(err)?;
-                let mark = if label.starts_with("  clipped") {
+                let mark = if label.starts_with("clipped") {
                     Mark::Note
                 } else {
                     Mark::Line(color)
@@ -482,14 +496,30 @@ pub fn steering_svg(result: &RunResult) -> String {
                 name: "steering-wheel angle".into(),
                 ylabel: "angle (deg)".into(),
                 curves: vec![angle],
+                min_top: 0.0,
             },
             Panel {
                 name: "steering-wheel angle change per driver step".into(),
                 ylabel: "change (deg)".into(),
                 curves: vec![change],
+                min_top: 0.0,
             },
         ],
     )
+}
+
+/// The least top of a task-difficulty axis, 1/s (the paper's drivers notice 0.05 to 0.7).
+const MIN_DIFFICULTY_TOP: f64 = 0.5;
+
+/// A number in a few digits.
+fn short(v: f64) -> String {
+    if v.abs() >= 100.0 {
+        format!("{v:.0}")
+    } else if v.abs() >= 1.0 {
+        format!("{v:.2}")
+    } else {
+        format!("{v:.3}")
+    }
 }
 
 /// Demand D, capability C and task difficulty TD of the most demanding object on each side
@@ -513,11 +543,13 @@ pub fn task_difficulty_svg(result: &RunResult) -> String {
                 name: "left side".into(),
                 ylabel: "1/s".into(),
                 curves: side("left"),
+                min_top: MIN_DIFFICULTY_TOP,
             },
             Panel {
                 name: "right side".into(),
                 ylabel: "1/s".into(),
                 curves: side("right"),
+                min_top: MIN_DIFFICULTY_TOP,
             },
         ],
     )
