@@ -2,7 +2,7 @@
 //! from JSON and multipart CSV logs (simulated traces of the 90° turn), every bad-log case
 //! with its row and column, `driver_id` in a snapshot and an implausible fit.
 
-mod common;
+use crate::common;
 
 use std::sync::OnceLock;
 

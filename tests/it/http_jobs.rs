@@ -1,7 +1,7 @@
 //! The jobs API end to end: the real router and workers on an ephemeral port over a real
 //! SQLite file, driven with reqwest. Short scenarios, coarse scans.
 
-mod common;
+use crate::common;
 
 use std::time::{Duration, Instant};
 

@@ -1,7 +1,7 @@
 //! The HTTP API end to end: the real router on an ephemeral port over a real SQLite file,
 //! driven with reqwest. One test per endpoint behaviour and per error case.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 
