@@ -282,8 +282,8 @@ fn expected_words(expected: &str) -> String {
 /// What serde's `found` part of an invalid type means.
 fn found_words(found: &str) -> String {
     let f = found.trim();
-    if f.starts_with("string ") {
-        format!("the string {}", &f["string ".len()..])
+    if let Some(text) = f.strip_prefix("string ") {
+        format!("the string {text}")
     } else if let Some(v) = f
         .strip_prefix("integer `")
         .or_else(|| f.strip_prefix("floating point `"))
