@@ -11,6 +11,7 @@
 pub mod bicycle;
 pub mod fitting;
 pub mod geometry;
+pub mod input;
 pub mod plant;
 pub mod preview;
 pub mod scenario;

@@ -2,7 +2,7 @@
 //! hold between steps, error replies that keep the stream open, storage paged back per
 //! session, the limits and the close on shutdown.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 

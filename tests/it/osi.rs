@@ -2,7 +2,7 @@
 //! (tests/fixtures/osi, made by make_fixtures.py with osi-python 3.8.0) give exactly the
 //! answer of the JSON snapshots they stand for; storage of the original; bad input.
 
-mod common;
+use crate::common;
 
 use common::{TestApp, pointers, problem};
 use prost::Message;
