@@ -2,7 +2,7 @@
 //! noisy 100 Hz log over five seeds), fitted back under `steering_timing: auto`, printed as
 //! a table with the K_sen, TD_min and rate errors and the seed RMS. Not a timing benchmark:
 //! `cargo bench --bench fit_recovery` prints the figures docs/fidelity.md records (also
-//! `cargo test --test fitting_logs -- --ignored --nocapture`, which includes this file).
+//! `cargo test --release --test it fitting_logs -- --ignored --nocapture`, which includes this file).
 //! `TDSTEER_VEHICLE_PAIR=1` prints the size of an unstated vehicle instead;
 //! `TDSTEER_WRITE_EXAMPLE=DIR` writes examples/fit/.
 

@@ -27,6 +27,8 @@ fn driver(k_sen: f64, td_min: f64, rate_deg_s: f64) -> DriverParameters {
         sensitivity_gain: k_sen,
         min_difficulty: td_min,
         max_steering_wheel_rate: Some(rate_deg_s.to_radians()),
+        // The paper's §2 driver: these are the logs of the turn without preview.
+        preview_time: 0.0,
     }
 }
 

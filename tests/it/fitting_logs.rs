@@ -132,12 +132,12 @@ fn a_noisy_100_hz_measured_log_without_accelerations_stays_within_the_seed_band(
     );
 }
 
-#[path = "../benches/fit_recovery.rs"]
+#[path = "../../benches/fit_recovery.rs"]
 #[allow(dead_code)]
 mod matrix;
 
 #[test]
-#[ignore = "the full matrix, a few minutes: cargo test --test fitting_logs -- --ignored --nocapture"]
+#[ignore = "the full matrix, a few minutes: cargo test --release --test it fitting_logs -- --ignored --nocapture"]
 fn recovery_matrix() {
     if let Ok(dir) = std::env::var("TDSTEER_WRITE_EXAMPLE") {
         matrix::write_example(&dir);
@@ -167,7 +167,7 @@ fn the_example_log_fits_back_to_its_driver() {
         Some(fit::AccelerationSourceDto::Differentiated)
     );
     let truth = recovery::cases()[2].driver;
-    assert_recovered("example", &r.parameters.into(), &truth, K_SEN_BAND);
+    assert_recovered("example", &r.parameters.clone().into(), &truth, K_SEN_BAND);
     assert_eq!(
         r.status,
         fit::FitStatusDto::Plausible,
