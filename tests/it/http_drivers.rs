@@ -393,12 +393,18 @@ async fn a_multipart_csv_fit_matches_the_json_one() {
         "min_difficulty",
         "max_steering_wheel_rate",
     ] {
-        let a = fit["parameters"][key].as_f64().expect("a number");
-        let b = json_fit["parameters"][key].as_f64().expect("a number");
-        assert!(
-            (a - b).abs() <= 1e-6 * a.abs().max(1.0),
-            "{key}: {a} vs {b}"
-        );
+        // δ̇_max is null for both when the log shows no cap (the driver never reached it).
+        match (
+            fit["parameters"][key].as_f64(),
+            json_fit["parameters"][key].as_f64(),
+        ) {
+            (Some(a), Some(b)) => assert!(
+                (a - b).abs() <= 1e-6 * a.abs().max(1.0),
+                "{key}: {a} vs {b}"
+            ),
+            (None, None) => {}
+            (a, b) => panic!("{key}: {a:?} vs {b:?}"),
+        }
     }
 }
 
@@ -557,7 +563,15 @@ async fn a_snapshot_with_driver_id_uses_the_profile() {
     explicit["driver"] = fit["parameters"].clone();
     let b: Value = app.evaluate(&explicit).await.json().await.expect("json");
     let ideal: Value = app.evaluate(&snapshot).await.json().await.expect("json");
-    assert_eq!(a["steering_change"], b["steering_change"]);
+    // Equal up to serde_json's parsing of the posted parameters (not correctly rounded).
+    let (sa, sb) = (
+        a["steering_change"].as_f64().expect("a number"),
+        b["steering_change"].as_f64().expect("a number"),
+    );
+    assert!(
+        (sa - sb).abs() <= 1e-12 * sa.abs().max(1e-3),
+        "{sa} vs {sb}"
+    );
     assert_ne!(
         a["steering_change"], ideal["steering_change"],
         "the profile changes the answer"

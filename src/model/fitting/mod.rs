@@ -571,13 +571,25 @@ pub(crate) fn estimate_parameters_with(
     {
         let samples = &conditional.samples;
         let rate = capped.max_steering_wheel_rate.unwrap_or(selected_rate);
-        let uncapped =
-            estimator::estimate(EstimatorKind::DeadZone, samples, NO_CAP_RATE, &options.selection);
+        let uncapped = estimator::estimate(
+            EstimatorKind::DeadZone,
+            samples,
+            NO_CAP_RATE,
+            &options.selection,
+        );
         if let Ok(mut u) = uncapped {
             let rss = |f: &EstimatorFit, cap: f64| {
-                estimator::angle_rss(samples, f.sensitivity_gain.value, f.min_difficulty.value, cap)
+                estimator::angle_rss(
+                    samples,
+                    f.sensitivity_gain.value,
+                    f.min_difficulty.value,
+                    cap,
+                )
             };
-            if rss(&u, f64::INFINITY) < rss(capped, rate) {
+            // A cap that never binds fits exactly as well as none: only a clearly better
+            // uncapped fit (beyond the last digits of the arithmetic) says the log shows no
+            // cap, so a tie keeps the cap the log does not contradict.
+            if rss(&u, f64::INFINITY) < rss(capped, rate) * (1.0 - 1e-9) {
                 u.max_steering_wheel_rate = None;
                 uncapped_wins = Some(u);
             }
