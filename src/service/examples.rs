@@ -22,6 +22,9 @@ pub const SWEEP_SPEC: &str = include_str!("../../examples/sweep.json");
 pub const FIT_ENVIRONMENT: &str = include_str!("../../examples/fit-environment.json");
 /// `examples/fit-samples.csv`: the log of that drive.
 pub const FIT_SAMPLES: &str = include_str!("../../examples/fit-samples.csv");
+/// The README's snapshot as an ASAM OSI GroundTruth in the protobuf JSON mapping (made by
+/// tests/fixtures/osi/make_fixtures.py, a copy of its `readme_example.osi.json`).
+pub const OSI_GROUNDTRUTH_JSON: &str = include_str!("../../examples/osi-groundtruth.json");
 
 /// One request body example of an operation.
 #[derive(Debug, Clone)]
@@ -110,7 +113,7 @@ const BUILTINS: [(&str, &str); 4] = [
     ),
     (
         "ninety_degree_turn",
-        "§4.3: a 90° left turn (the ideal driver leaves the road at 60 km/h)",
+        "§4.3: a 90° left turn at 60 km/h, every driver with the declared 1.25 s preview",
     ),
     ("step_steer", "open loop: a ramp to a road-wheel angle"),
 ];
@@ -159,6 +162,14 @@ pub fn request_examples() -> Vec<BodyExample> {
             value: snapshot_full(),
         },
     ];
+    out.push(BodyExample {
+        method: "post",
+        path: "/v1/snapshots/evaluate",
+        content_type: crate::service::osi::OSI_JSON,
+        name: "osi_groundtruth",
+        summary: "The README's snapshot as an ASAM OSI GroundTruth (protobuf JSON mapping)",
+        value: parse("osi-groundtruth.json", OSI_GROUNDTRUTH_JSON),
+    });
     for (name, summary) in BUILTINS {
         out.push(BodyExample {
             method: "post",

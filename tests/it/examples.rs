@@ -80,6 +80,11 @@ async fn every_example_in_the_document_is_accepted() {
                 continue;
             };
             for (content_type, media) in content {
+                // A protobuf body is binary, not a JSON example: tests/it/osi.rs posts the
+                // committed fixtures in that encoding.
+                if content_type.starts_with("application/x-protobuf") {
+                    continue;
+                }
                 let examples = media["examples"].as_object();
                 assert!(
                     examples.is_some_and(|e| !e.is_empty()),
@@ -94,7 +99,9 @@ async fn every_example_in_the_document_is_accepted() {
                     let request = if content_type == "multipart/form-data" {
                         request.multipart(form(value))
                     } else {
-                        request.json(value)
+                        request
+                            .header(reqwest::header::CONTENT_TYPE, content_type.as_str())
+                            .body(value.to_string())
                     };
                     let response = request.send().await.expect("sent");
                     let status = response.status();
