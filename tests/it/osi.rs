@@ -292,7 +292,14 @@ async fn bad_osi_input_names_the_field() {
         StatusCode::UNPROCESSABLE_ENTITY,
     )
     .await;
-    assert_eq!(pointers(&body), ["/hostVehicleId/value"]);
+    // Every problem of the body in one answer (the enum name is not OSI's either).
+    assert_eq!(
+        pointers(&body),
+        [
+            "/hostVehicleId/value",
+            "/laneBoundary/0/classification/type"
+        ]
+    );
     text["hostVehicleId"]["value"] = json!(9007199254740993u64);
     let body = problem(
         post(&app, "", text.to_string().into_bytes(), OSI_JSON).await,
