@@ -752,7 +752,7 @@ impl Log {
 }
 
 /// Unwrap an angle series: steps larger than π are taken the short way round.
-fn unwrap(angles: &[f64]) -> Vec<f64> {
+pub(crate) fn unwrap(angles: &[f64]) -> Vec<f64> {
     let mut out = Vec::with_capacity(angles.len());
     let mut acc = 0.0;
     for (i, &a) in angles.iter().enumerate() {

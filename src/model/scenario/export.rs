@@ -66,7 +66,7 @@ pub fn export_log(trace: &Trace, how: &LogExport) -> Result<Log, LogError> {
     for n in names {
         states.push(col(n)?);
     }
-    let yaw = unwrap(states[2]);
+    let yaw = crate::model::fitting::log::unwrap(states[2]);
     let swa = col("steering_wheel_angle")?;
     let acc = [col("ax")?, col("ay")?, col("yaw_acceleration")?];
     let n = t.len();
@@ -153,20 +153,4 @@ pub fn export_log(trace: &Trace, how: &LogExport) -> Result<Log, LogError> {
     } else {
         Log::from_samples(rows.into_iter().map(|(r, _)| r))
     }
-}
-
-fn unwrap(angles: &[f64]) -> Vec<f64> {
-    let mut out = Vec::with_capacity(angles.len());
-    let mut acc = 0.0;
-    for (i, &a) in angles.iter().enumerate() {
-        if i == 0 {
-            acc = a;
-        } else {
-            let d = a - angles[i - 1];
-            acc +=
-                (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-        }
-        out.push(acc);
-    }
-    out
 }
