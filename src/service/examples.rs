@@ -44,19 +44,26 @@ pub struct BodyExample {
 }
 
 /// One response example.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Deserialize)]
 pub struct ResponseExample {
     /// The operation's method, lower case.
-    pub method: &'static str,
+    pub method: String,
     /// The operation's path.
-    pub path: &'static str,
+    pub path: String,
     /// The status code.
-    pub status: &'static str,
+    pub status: String,
     /// The example's name.
-    pub name: &'static str,
+    pub name: String,
     /// The body.
     pub value: Value,
 }
+
+/// The answers of the other operations, as the service gave them to the request examples
+/// above, arrays of objects cut to two elements and numbers to six digits
+/// (`response-examples.json` beside this file). The integration test
+/// `examples::every_json_answer_has_an_example_of_its_shape` asks the real service the same
+/// and checks that each example has the answer's keys, recursively.
+const RECORDED_ANSWERS: &str = include_str!("response-examples.json");
 
 fn parse(name: &str, text: &str) -> Value {
     // The files are committed and checked by the tests; a broken one shows as its text.
@@ -288,38 +295,46 @@ fn problem_answer() -> Value {
     })
 }
 
-/// The response examples.
+/// The response examples: the computed ones, then the recorded answers.
 pub fn response_examples() -> Vec<ResponseExample> {
-    vec![
-        ResponseExample {
-            method: "post",
-            path: "/v1/snapshots/evaluate",
-            status: "200",
-            name: "car_and_kerb",
-            value: evaluate_answer(),
-        },
-        ResponseExample {
-            method: "post",
-            path: "/v1/snapshots/evaluate",
-            status: "422",
-            name: "typos",
-            value: problem_answer(),
-        },
-        ResponseExample {
-            method: "post",
-            path: "/v1/jobs",
-            status: "202",
-            name: "queued",
-            value: job_answer(),
-        },
-        ResponseExample {
-            method: "get",
-            path: "/v1/jobs/{id}",
-            status: "200",
-            name: "queued",
-            value: job_answer(),
-        },
-    ]
+    let computed =
+        |method: &str, path: &str, status: &str, name: &str, value: Value| ResponseExample {
+            method: method.to_owned(),
+            path: path.to_owned(),
+            status: status.to_owned(),
+            name: name.to_owned(),
+            value,
+        };
+    let mut out = vec![
+        computed(
+            "post",
+            "/v1/snapshots/evaluate",
+            "200",
+            "car_and_kerb",
+            evaluate_answer(),
+        ),
+        computed(
+            "post",
+            "/v1/snapshots/evaluate",
+            "422",
+            "typos",
+            problem_answer(),
+        ),
+        computed("post", "/v1/jobs", "202", "queued", job_answer()),
+        computed("get", "/v1/jobs/{id}", "200", "queued", job_answer()),
+    ];
+    // A broken file shows as one example saying so (the tests read every example).
+    match serde_json::from_str::<Vec<ResponseExample>>(RECORDED_ANSWERS) {
+        Ok(recorded) => out.extend(recorded),
+        Err(e) => out.push(computed(
+            "get",
+            "/healthz",
+            "200",
+            "unreadable_examples",
+            json!({ "error": e.to_string() }),
+        )),
+    }
+    out
 }
 
 fn example(summary: &str, value: Value) -> RefOr<Example> {
@@ -393,17 +408,21 @@ pub fn add_examples(doc: &mut OpenApi) {
         }
     }
     for e in response_examples() {
-        let Some(op) = operation(doc, e.method, e.path) else {
+        let Some(op) = operation(doc, &e.method, &e.path) else {
             continue;
         };
-        let Some(RefOr::T(response)) = op.responses.responses.get_mut(e.status) else {
+        let Some(RefOr::T(response)) = op.responses.responses.get_mut(&e.status) else {
             continue;
         };
-        for content in response.content.values_mut() {
+        // tdsteer's JSON only: an operation's CSV, SVG and OSI variants have other bodies.
+        for (media_type, content) in response.content.iter_mut() {
+            if media_type != "application/json" && media_type != "application/problem+json" {
+                continue;
+            }
             if let RefOr::T(content) = content {
                 content
                     .examples
-                    .insert(e.name.to_owned(), example(e.name, e.value.clone()));
+                    .insert(e.name.clone(), example(&e.name, e.value.clone()));
             }
         }
     }

@@ -91,7 +91,16 @@ async fn every_example_in_the_document_is_accepted() {
                     "{method} {path} {content_type} has no example"
                 );
                 for (name, example) in examples.into_iter().flatten() {
-                    let url = app.url(&path.replace("{id}", driver_id));
+                    // A job is validated in full but not run: its runs would hold the
+                    // process's one simulation pool, shared with the other tests, for
+                    // minutes on a loaded machine (a scan's started runs finish even when
+                    // cancelled). The next test submits and runs one.
+                    let query = if path == "/v1/jobs" {
+                        "?validate_only=true"
+                    } else {
+                        ""
+                    };
+                    let url = app.url(&format!("{}{query}", path.replace("{id}", driver_id)));
                     let method = reqwest::Method::from_bytes(method.to_uppercase().as_bytes())
                         .expect("a method");
                     let request = app.client.request(method.clone(), url);
@@ -110,12 +119,13 @@ async fn every_example_in_the_document_is_accepted() {
                         status.is_success(),
                         "{method} {path} example {name}: {status} {body}"
                     );
-                    // A response example of this status has the answer's shape.
-                    let answers = &op["responses"][status.as_str()]["content"]["application/json"]
-                        ["examples"];
-                    for (answer_name, answer) in answers.as_object().into_iter().flatten() {
+                    // The response example of this status and name has the answer's shape
+                    // (others answer other requests: a scene's objects are keys).
+                    let answer = &op["responses"][status.as_str()]["content"]["application/json"]["examples"]
+                        [name.as_str()];
+                    if !answer.is_null() {
                         if let Err(e) = same_shape(&answer["value"], &body, "") {
-                            panic!("{method} {path} response example {answer_name}: {e}");
+                            panic!("{method} {path} response example {name}: {e}");
                         }
                     }
                     posted.push(format!("{method} {path} {name}"));
@@ -177,4 +187,175 @@ fn the_committed_examples_are_valid() {
     let log = tdsteer::model::fitting::Log::from_csv(FIT_SAMPLES.as_bytes(), 100_000)
         .expect("examples/fit-samples.csv reads as a log");
     assert!(log.len() > 24, "at least a second of samples");
+}
+
+/// The first request example of `path`'s `method` in the document (by name when given).
+fn request_example(doc: &Value, method: &str, path: &str, name: Option<&str>) -> Value {
+    let examples =
+        doc["paths"][path][method]["requestBody"]["content"]["application/json"]["examples"]
+            .as_object()
+            .unwrap_or_else(|| panic!("{method} {path} has JSON request examples"));
+    let example = match name {
+        Some(name) => &examples[name],
+        None => examples.values().next().expect("one example"),
+    };
+    example["value"].clone()
+}
+
+/// POST `body` (none: an empty body) to `path`; the JSON answer, which must be a success.
+async fn post(app: &TestApp, path: &str, body: Option<Value>) -> Value {
+    let request = app.client.post(app.url(path));
+    let request = match body {
+        Some(body) => request.json(&body),
+        None => request,
+    };
+    let response = request.send().await.expect("sent");
+    let status = response.status();
+    let body: Value = response.json().await.expect("a JSON answer");
+    assert!(status.is_success(), "POST {path}: {status} {body}");
+    body
+}
+
+/// Every operation's JSON success answer has an example in the document, and every example
+/// has the keys of what the service answers the request examples (the same drive: a
+/// profile fitted to the example log, the README's snapshot, the sweep example run, the
+/// max-speed example cancelled).
+#[tokio::test]
+async fn every_json_answer_has_an_example_of_its_shape() {
+    let app = TestApp::spawn().await;
+    app.state
+        .jobs
+        .start_workers(1)
+        .await
+        .expect("a worker starts");
+    let doc: Value = app
+        .get("/openapi.json")
+        .await
+        .json()
+        .await
+        .expect("the document");
+    let driver = post(
+        &app,
+        "/v1/drivers",
+        Some(request_example(&doc, "post", "/v1/drivers", None)),
+    )
+    .await;
+    let driver_id = driver["id"].as_str().expect("a driver id").to_owned();
+    let fits_path = format!("/v1/drivers/{driver_id}/fits");
+    let fit = post(
+        &app,
+        &fits_path,
+        Some(request_example(
+            &doc,
+            "post",
+            "/v1/drivers/{id}/fits",
+            Some("json_log"),
+        )),
+    )
+    .await;
+    let fit_id = fit["id"].as_str().expect("a fit id").to_owned();
+    let evaluation = post(
+        &app,
+        "/v1/snapshots/evaluate",
+        Some(tdsteer::service::examples::snapshot()),
+    )
+    .await;
+    let evaluation_id = evaluation["id"].as_str().expect("an id").to_owned();
+    let sweep = request_example(&doc, "post", "/v1/jobs", Some("sweep"));
+    let job = post(&app, "/v1/jobs", Some(sweep.clone())).await;
+    let job_id = job["id"].as_str().expect("a job id").to_owned();
+    // Six short runs (seconds); a minute allowed for a busy machine.
+    let mut finished = Value::Null;
+    for _ in 0..1200 {
+        finished = app
+            .get(&format!("/v1/jobs/{job_id}"))
+            .await
+            .json()
+            .await
+            .expect("a job");
+        if finished["finished_at"].is_string() {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    assert_eq!(finished["status"], "succeeded", "{finished}");
+    let scan = request_example(&doc, "post", "/v1/jobs", Some("max_speed"));
+    let cancelled = post(&app, "/v1/jobs", Some(scan)).await;
+    let cancelled_id = cancelled["id"].as_str().expect("a job id").to_owned();
+
+    let mut checked = Vec::new();
+    for (path, item) in doc["paths"].as_object().expect("paths") {
+        for (method, op) in item.as_object().expect("operations") {
+            for (status, response) in op["responses"].as_object().expect("responses") {
+                if !status.starts_with('2') {
+                    continue;
+                }
+                let Some(media) = response["content"].get("application/json") else {
+                    continue;
+                };
+                let examples = media["examples"].as_object();
+                assert!(
+                    examples.is_some_and(|e| !e.is_empty()),
+                    "{method} {path} {status} has no answer example"
+                );
+                let id = if path.starts_with("/v1/drivers") {
+                    &driver_id
+                } else if path.starts_with("/v1/fits") {
+                    &fit_id
+                } else if path.starts_with("/v1/evaluations") {
+                    &evaluation_id
+                } else if path.ends_with("/cancel") {
+                    &cancelled_id
+                } else {
+                    &job_id
+                };
+                let url = path
+                    .replace("{id}", id)
+                    .replace("{index}", "0")
+                    .replace("{session}", "drive-42");
+                let answer = match (method.as_str(), path.as_str(), status.as_str()) {
+                    ("get", _, _) => {
+                        let response = app.get(&url).await;
+                        assert_eq!(response.status().as_str(), status, "GET {url}");
+                        response.json().await.expect("a JSON answer")
+                    }
+                    ("post", "/v1/jobs", "200") => {
+                        post(&app, "/v1/jobs?validate_only=true", Some(sweep.clone())).await
+                    }
+                    ("post", "/v1/jobs/{id}/cancel", _) => post(&app, &url, None).await,
+                    // The request examples' answers, checked by the test above; here only
+                    // that the ones posted for the ids have their examples' shape.
+                    ("post", "/v1/drivers", _) => driver.clone(),
+                    ("post", "/v1/drivers/{id}/fits", _) => fit.clone(),
+                    ("post", "/v1/snapshots/evaluate", _) => evaluation.clone(),
+                    ("post", "/v1/jobs", _) => job.clone(),
+                    ("post", _, _) => {
+                        // The request of the answer example's name (a scene's objects are
+                        // its answer's keys), else the first.
+                        let named = examples
+                            .into_iter()
+                            .flatten()
+                            .map(|(name, _)| name.as_str())
+                            .find(|name| {
+                                !doc["paths"][path]["post"]["requestBody"]["content"]
+                                    ["application/json"]["examples"][*name]
+                                    .is_null()
+                            });
+                        let body = request_example(&doc, "post", path, named);
+                        post(&app, &url, Some(body)).await
+                    }
+                    (method, path, _) => panic!("no request for {method} {path}"),
+                };
+                for (name, example) in examples.into_iter().flatten() {
+                    if let Err(e) = same_shape(&example["value"], &answer, "") {
+                        panic!("{method} {path} {status} example {name}: {e}");
+                    }
+                }
+                checked.push(format!("{method} {path} {status}"));
+            }
+        }
+    }
+    // Every JSON success of the document: 2 health, 6 drivers and fits, 2 evaluations, 2
+    // scenarios, 6 jobs.
+    assert!(checked.len() >= 18, "{checked:#?}");
 }
