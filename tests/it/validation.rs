@@ -166,3 +166,34 @@ fn the_custom_scene_keys_are_the_scenes_fields() {
     let listed: Vec<&str> = e.split('`').skip(3).step_by(2).collect();
     assert_eq!(listed, CUSTOM_SCENE_KEYS, "{e}");
 }
+
+#[tokio::test]
+async fn a_preview_time_outside_0_to_5_s_is_a_422_naming_the_field() {
+    // Issue 12: preview_time T_p is a driver's time, 0 (no preview) to 5 s inclusive; a
+    // negative or longer one is refused at /driver/preview_time over the real router.
+    let app = TestApp::spawn().await;
+    for bad in [-0.1, -1e-9, 5.000001, 12.0] {
+        let mut body = empty_snapshot();
+        body["driver"] = json!({"preview_time": bad});
+        let p = problem(app.evaluate(&body).await, StatusCode::UNPROCESSABLE_ENTITY).await;
+        let found = errors(&p);
+        assert_eq!(found.len(), 1, "{bad}: {found:?}");
+        assert_eq!(found[0].0, "/driver/preview_time", "{bad}");
+        assert!(found[0].1.contains("[0, 5]"), "{bad}: {}", found[0].1);
+    }
+    // A preset's preview overridden out of range is refused the same way.
+    let mut body = empty_snapshot();
+    body["driver"] = json!({"preset": "table4_driver_1", "preview_time": 6.0});
+    let p = problem(app.evaluate(&body).await, StatusCode::UNPROCESSABLE_ENTITY).await;
+    assert_eq!(
+        errors(&p).into_iter().map(|e| e.0).collect::<Vec<_>>(),
+        ["/driver/preview_time"]
+    );
+    // The ends of the range are accepted.
+    for good in [0.0, 5.0] {
+        let mut body = empty_snapshot();
+        body["driver"] = json!({"preview_time": good});
+        let r = app.evaluate(&body).await;
+        assert_eq!(r.status(), StatusCode::OK, "{good}");
+    }
+}
