@@ -70,21 +70,24 @@ fn ten_seconds(c: &mut Criterion) {
     }
 }
 
-/// 10 s of the 90° turn at 60 km/h (the straight and the first half of the arc) with the
-/// ideal driver, preview off (T_p 0) and on (the declared 1.25 s): interleaved, one group.
+/// 10 s of the 90° turn at 50 km/h (the 100 m straight and most of the arc) with the ideal
+/// driver, preview off (T_p 0) and on (the declared 1.25 s): interleaved, one group. At
+/// 50 km/h both stay on the road for the 10 s (at 60 km/h the preview-off driver leaves it
+/// at 7.56 s, which made the two runs simulate different times).
 fn turn_ten_seconds(c: &mut Criterion) {
     let mut g = c.benchmark_group("turn_10s_closed_loop");
     for (name, t) in [("preview_off", 0.0), ("preview_1.25s", 1.25)] {
         let spec = ScenarioSpec::from_json(&format!(
-            r#"{{"builtin": "ninety_degree_turn", "duration": 10, "straight_length": 100,
+            r#"{{"builtin": "ninety_degree_turn", "speed_kmh": 50, "duration": 10,
+                "straight_length": 100,
                 "driver": {{"preview_time": {t}}}}}"#
         ))
         .and_then(|s| s.resolve())
         .expect("the bench spec is valid");
         let check = simulate(&spec).expect("the 14-DOF is available");
         assert!(
-            check.summary.final_time >= 10.0 || check.summary.collided,
-            "the bench run lasts 10 s unless it leaves the road"
+            check.summary.final_time >= 10.0 && !check.summary.collided,
+            "the bench run stays on the road for 10 s"
         );
         g.bench_function(name, |b| {
             b.iter(|| simulate(std::hint::black_box(&spec)).expect("the 14-DOF is available"))
