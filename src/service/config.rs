@@ -46,7 +46,7 @@ pub struct Config {
 
     /// The jobs engine: queue bound, retention.
     #[command(flatten)]
-    pub jobs: crate::service::jobs::JobsConfig,
+    pub jobs: JobsConfig,
 }
 
 impl Config {
@@ -60,7 +60,32 @@ impl Config {
             max_body_bytes: DEFAULT_MAX_BODY_BYTES,
             stream_idle_timeout: Duration::from_secs(60),
             workers: default_workers(),
-            jobs: crate::service::jobs::JobsConfig::default(),
+            jobs: JobsConfig::default(),
+        }
+    }
+}
+
+/// Default bound on queued runs.
+pub const DEFAULT_MAX_QUEUED_RUNS: u64 = 100_000;
+
+/// Configuration of the jobs engine (flattened into the service's configuration).
+#[derive(Debug, Clone, clap::Args)]
+pub struct JobsConfig {
+    /// Most runs waiting in the queue; a submission past it is answered 429.
+    #[arg(long, env = "TDSTEER_MAX_QUEUED_RUNS", default_value_t = DEFAULT_MAX_QUEUED_RUNS)]
+    pub max_queued_runs: u64,
+
+    /// Delete finished jobs (and their results) this long after they finished (`7d`,
+    /// `12h`, ...). Unset: keep them.
+    #[arg(long, env = "TDSTEER_RETAIN_JOBS", value_parser = parse_duration)]
+    pub retain_jobs: Option<Duration>,
+}
+
+impl Default for JobsConfig {
+    fn default() -> Self {
+        Self {
+            max_queued_runs: DEFAULT_MAX_QUEUED_RUNS,
+            retain_jobs: None,
         }
     }
 }

@@ -9,6 +9,8 @@ use utoipa::ToSchema;
 pub const PROBLEM_JSON: &str = "application/problem+json";
 /// `Retry-After` of a 429 ([`ApiError::QueueFull`]), seconds.
 pub const RETRY_AFTER_SECONDS: u64 = 10;
+/// `Retry-After` of a 503 ([`ApiError::Unavailable`]: the database is unreachable), seconds.
+pub const UNAVAILABLE_RETRY_AFTER_SECONDS: u64 = 2;
 
 /// One offending field of a request.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
@@ -179,6 +181,33 @@ impl ApiError {
     }
 }
 
+/// A failing store: a corrupt row is a bug (500), a failing or unreachable database a 503
+/// with `Retry-After`. The one mapping for every route that reads or writes the store.
+impl From<crate::service::store::StoreError> for ApiError {
+    fn from(e: crate::service::store::StoreError) -> Self {
+        use crate::service::store::StoreError;
+        match e {
+            StoreError::Corrupt(_) => ApiError::Internal(e.into()),
+            StoreError::Database(_) | StoreError::WriterGone => {
+                ApiError::Unavailable(format!("the database is not available: {e}"))
+            }
+        }
+    }
+}
+
+/// The job queue's failures, mapped as the store's.
+impl From<crate::service::jobs::QueueError> for ApiError {
+    fn from(e: crate::service::jobs::QueueError) -> Self {
+        use crate::service::jobs::QueueError;
+        match e {
+            QueueError::Corrupt(_) => ApiError::Internal(e.into()),
+            QueueError::Database(_) => {
+                ApiError::Unavailable(format!("the database is not available: {e}"))
+            }
+        }
+    }
+}
+
 /// Render a [`Problem`] as a response with the problem+json media type.
 pub fn problem_response(problem: &Problem) -> Response {
     let status = StatusCode::from_u16(problem.status).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
@@ -206,6 +235,12 @@ impl IntoResponse for ApiError {
             response
                 .headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECONDS));
+        }
+        if let Self::Unavailable(_) = self {
+            response.headers_mut().insert(
+                header::RETRY_AFTER,
+                HeaderValue::from(UNAVAILABLE_RETRY_AFTER_SECONDS),
+            );
         }
         if let Self::UpgradeRequired(_) = self {
             let headers = response.headers_mut();

@@ -18,38 +18,13 @@ use futures::future::BoxFuture;
 use tokio::sync::Notify;
 
 use crate::model::types::DriverParameters;
-use crate::service::config::parse_duration;
+use crate::service::clock::now_ms;
+pub use crate::service::config::{DEFAULT_MAX_QUEUED_RUNS, JobsConfig};
 use crate::service::store::Store;
-use crate::service::store::evaluations::now_ms;
 use crate::service::store::jobs::SqliteJobQueue;
 
 pub use plan::{Limits, Plan, RunWork, SubmitJobRequest};
 pub use queue::{JobQueue, JobRecord, QueueError, Status, Submitted};
-
-/// Default bound on queued runs.
-pub const DEFAULT_MAX_QUEUED_RUNS: u64 = 100_000;
-
-/// Configuration of the jobs engine (flattened into the service's configuration).
-#[derive(Debug, Clone, clap::Args)]
-pub struct JobsConfig {
-    /// Most runs waiting in the queue; a submission past it is answered 429.
-    #[arg(long, env = "TDSTEER_MAX_QUEUED_RUNS", default_value_t = DEFAULT_MAX_QUEUED_RUNS)]
-    pub max_queued_runs: u64,
-
-    /// Delete finished jobs (and their results) this long after they finished (`7d`,
-    /// `12h`, ...). Unset: keep them.
-    #[arg(long, env = "TDSTEER_RETAIN_JOBS", value_parser = parse_duration)]
-    pub retain_jobs: Option<Duration>,
-}
-
-impl Default for JobsConfig {
-    fn default() -> Self {
-        Self {
-            max_queued_runs: DEFAULT_MAX_QUEUED_RUNS,
-            retain_jobs: None,
-        }
-    }
-}
 
 /// Where driver profiles named in specs (`"driver": {"profile": id}`) come from. The
 /// parameters are copied into the job at submission.

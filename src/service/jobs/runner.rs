@@ -7,11 +7,6 @@
 //! to the simulation; flate2's zlib-rs backend compresses poorly at level 1), and, unlike raw deflate, it carries a CRC-32 that catches a corrupt
 //! blob, and a blob copied out of the database is a `.csv.gz` any tool reads.
 
-use std::io::{Read, Write};
-
-use flate2::Compression;
-use flate2::read::GzDecoder;
-use flate2::write::GzEncoder;
 use rayon::prelude::*;
 use serde_json::{Value, json};
 
@@ -19,26 +14,7 @@ use super::plan::RunWork;
 use super::queue::RunOutput;
 use crate::model::scenario::table1::summarise_scan;
 use crate::model::scenario::{RunResult, ScenarioSpec, Trace, simulate};
-
-/// Gzip the trace's CSV.
-pub fn encode_trace(trace: &Trace) -> Vec<u8> {
-    let csv = trace.to_csv();
-    let mut encoder = GzEncoder::new(Vec::with_capacity(csv.len() / 4), Compression::default());
-    // Writing into a Vec cannot fail.
-    encoder
-        .write_all(csv.as_bytes())
-        .expect("writing to a Vec cannot fail");
-    encoder.finish().expect("writing to a Vec cannot fail")
-}
-
-/// Inflate a stored trace to its CSV text.
-pub fn decode_trace_csv(gz: &[u8]) -> Result<String, String> {
-    let mut text = String::new();
-    GzDecoder::new(gz)
-        .read_to_string(&mut text)
-        .map_err(|e| format!("cannot inflate a stored trace: {e}"))?;
-    Ok(text)
-}
+pub use crate::service::store::codec::{decode_trace_csv, encode_trace};
 
 /// Parse the CSV of [`Trace::to_csv`] back into a trace.
 pub fn parse_trace_csv(csv: &str) -> Result<Trace, String> {

@@ -121,13 +121,6 @@ pub struct ListQuery {
     pub page_token: Option<String>,
 }
 
-fn store_error(e: StoreError) -> ApiError {
-    match e {
-        StoreError::Corrupt(_) => ApiError::Internal(e.into()),
-        _ => ApiError::Unavailable(format!("the database is not available: {e}")),
-    }
-}
-
 fn driver_response(row: DriverRow, fits: Option<Vec<FitSummary>>) -> DriverResponse {
     DriverResponse {
         id: row.id,
@@ -195,7 +188,7 @@ pub async fn create_driver(
     let id = Uuid::new_v4().to_string();
     let row = store::create_driver(state.store.pool(), &id, &name, notes.as_deref(), now_ms())
         .await
-        .map_err(store_error)?;
+        .map_err(ApiError::from)?;
     let bytes = serde_json::to_vec(&driver_response(row, Some(Vec::new())))
         .context("serializing a profile")?;
     Ok(json_response(
@@ -233,7 +226,7 @@ pub async fn list_drivers(
         paging.fetch(),
     )
     .await
-    .map_err(store_error)?;
+    .map_err(ApiError::from)?;
     let next_page_token = paging.finish(&mut rows, |r| DriverToken(r.seq));
     let page = DriverPage {
         drivers: rows.into_iter().map(|r| driver_response(r, None)).collect(),
@@ -246,7 +239,7 @@ pub async fn list_drivers(
 async fn existing_driver(pool: &SqlitePool, id: &str) -> Result<DriverRow, ApiError> {
     store::get_driver(pool, id)
         .await
-        .map_err(store_error)?
+        .map_err(ApiError::from)?
         .ok_or_else(|| ApiError::NotFound(format!("no driver profile {id}")))
 }
 
@@ -282,7 +275,7 @@ pub async fn get_driver(
 ) -> Result<Response, ApiError> {
     let pool = state.store.pool();
     let row = existing_driver(pool, &id).await?;
-    let fits = summaries(store::list_fits(pool, &id).await.map_err(store_error)?)?;
+    let fits = summaries(store::list_fits(pool, &id).await.map_err(ApiError::from)?)?;
     let bytes = serde_json::to_vec(&driver_response(row, Some(fits))).context("serializing")?;
     Ok(json_response(StatusCode::OK, bytes, None))
 }
@@ -306,7 +299,7 @@ pub async fn delete_driver(
 ) -> Result<StatusCode, ApiError> {
     if store::delete_driver(state.store.pool(), &id)
         .await
-        .map_err(store_error)?
+        .map_err(ApiError::from)?
     {
         Ok(StatusCode::NO_CONTENT)
     } else {
@@ -529,7 +522,10 @@ pub async fn create_fit(
             })
             .collect(),
     };
-    if !store::insert_fit(&pool, &new).await.map_err(store_error)? {
+    if !store::insert_fit(&pool, &new)
+        .await
+        .map_err(ApiError::from)?
+    {
         return Err(ApiError::NotFound(format!(
             "no driver profile {id} (deleted during the fit)"
         )));
@@ -557,7 +553,7 @@ pub async fn list_fits(
 ) -> Result<Response, ApiError> {
     let pool = state.store.pool();
     existing_driver(pool, &id).await?;
-    let rows = store::list_fits(pool, &id).await.map_err(store_error)?;
+    let rows = store::list_fits(pool, &id).await.map_err(ApiError::from)?;
     let fits = rows
         .into_iter()
         .map(|f| {
@@ -587,7 +583,7 @@ pub async fn get_fit(
 ) -> Result<Response, ApiError> {
     let fit = store::get_fit(state.store.pool(), &id)
         .await
-        .map_err(store_error)?
+        .map_err(ApiError::from)?
         .ok_or_else(|| ApiError::NotFound(format!("no fit {id}")))?;
     Ok(json_response(StatusCode::OK, fit.result, None))
 }
@@ -609,7 +605,7 @@ pub async fn steering_plot(
 ) -> Result<Response, ApiError> {
     let bytes = store::get_fit_series(state.store.pool(), &id)
         .await
-        .map_err(store_error)?
+        .map_err(ApiError::from)?
         .ok_or_else(|| ApiError::NotFound(format!("no fit {id}")))?;
     let series: Vec<SteeringSeries> = serde_json::from_slice(&bytes)
         .context("stored series do not parse")
@@ -640,7 +636,7 @@ pub async fn resolve_driver_profiles(
 /// The current parameters of profile `id` for a snapshot's `driver_id`: 422 at
 /// `/driver_id` when unknown.
 pub async fn snapshot_driver(pool: &SqlitePool, id: &str) -> Result<DriverParameters, ApiError> {
-    match store::get_driver(pool, id).await.map_err(store_error)? {
+    match store::get_driver(pool, id).await.map_err(ApiError::from)? {
         Some(d) => Ok(d.parameters.unwrap_or_else(DriverParameters::ideal)),
         None => Err(ApiError::field(
             "/driver_id",

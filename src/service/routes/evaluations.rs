@@ -17,17 +17,10 @@ use crate::service::error::{ApiError, Problem};
 use crate::service::extract::{Format, Path, Query};
 use crate::service::paging::Paging;
 use crate::service::state::AppState;
-use crate::service::store::{Cursor, EvaluationRow, StoreError};
+use crate::service::store::{Cursor, EvaluationRow};
 
 /// Response header carrying the next page token of a CSV page.
 pub const NEXT_PAGE_TOKEN_HEADER: &str = "next-page-token";
-
-fn store_error(e: StoreError) -> ApiError {
-    match e {
-        StoreError::Corrupt(_) => ApiError::Internal(e.into()),
-        _ => ApiError::Unavailable(format!("the database failed: {e}")),
-    }
-}
 
 fn raw(bytes: Vec<u8>) -> Result<Box<RawValue>, ApiError> {
     let text = String::from_utf8(bytes).context("a stored body is not UTF-8")?;
@@ -86,13 +79,17 @@ pub async fn get_evaluation(
     // An id that is not a UUID cannot name a stored evaluation.
     let uuid = Uuid::parse_str(&id).map_err(|_| not_found())?;
     if query.original == Some(true) {
-        let original = state.store.get_original(uuid).await.map_err(store_error)?;
+        let original = state
+            .store
+            .get_original(uuid)
+            .await
+            .map_err(ApiError::from)?;
         let original = original.ok_or_else(not_found)?;
         let media_type = HeaderValue::from_str(&original.media_type)
             .context("a stored media type is not a header value")?;
         return Ok(([(header::CONTENT_TYPE, media_type)], original.bytes).into_response());
     }
-    let row = state.store.get(uuid).await.map_err(store_error)?;
+    let row = state.store.get(uuid).await.map_err(ApiError::from)?;
     Ok(Json(stored(row.ok_or_else(not_found)?)?).into_response())
 }
 
@@ -142,7 +139,7 @@ pub async fn list_session(
         .store
         .session_page(&session, paging.after, paging.fetch())
         .await
-        .map_err(store_error)?;
+        .map_err(ApiError::from)?;
     let next_page_token = paging.finish(&mut rows, |r| r.cursor);
 
     match format {

@@ -26,7 +26,7 @@ use crate::report;
 use crate::service::error::{ApiError, ApiResult, FieldError, Problem};
 use crate::service::extract::{Format, JsonBody, Path, Query};
 use crate::service::jobs::plan::{self, Plan, SubmitJobRequest};
-use crate::service::jobs::queue::{JobRecord, NewJob, QueueError, RunRecord, Status, Submitted};
+use crate::service::jobs::queue::{JobRecord, NewJob, RunRecord, Status, Submitted};
 use crate::service::jobs::{Jobs, runner};
 use crate::service::paging::{JobToken, PageToken, Paging, RunToken};
 use crate::service::state::AppState;
@@ -39,16 +39,6 @@ pub const MAX_IDEMPOTENCY_KEY: usize = 255;
 const INLINE_PLAN_LIMIT: usize = 32;
 /// How often an event stream looks at its job.
 const EVENT_POLL: Duration = Duration::from_millis(200);
-
-/// A failing queue: corrupt rows are a bug (500), a failing database is a 503.
-impl From<QueueError> for ApiError {
-    fn from(e: QueueError) -> Self {
-        match e {
-            QueueError::Corrupt(_) => ApiError::Internal(e.into()),
-            QueueError::Database(_) => ApiError::Unavailable(format!("the database failed: {e}")),
-        }
-    }
-}
 
 /// A job's progress: runs finished out of `total`.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]

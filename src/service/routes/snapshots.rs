@@ -15,7 +15,7 @@ use crate::service::extract::{JsonBody, parse_query};
 use crate::service::osi;
 use crate::service::state::AppState;
 use crate::service::store::evaluations::{compress, now_ms};
-use crate::service::store::{NewEvaluation, Original, StoreError};
+use crate::service::store::{NewEvaluation, Original};
 
 /// Snapshots larger than this (obstacles plus road-edge points) are evaluated on the
 /// blocking pool so they do not stall the runtime's workers.
@@ -210,11 +210,7 @@ pub(crate) async fn evaluate_and_store(
                 response: compress(&bytes),
                 original,
             })
-            .await
-            .map_err(|e| match e {
-                StoreError::Corrupt(_) => ApiError::Internal(e.into()),
-                _ => ApiError::Unavailable(format!("the evaluation could not be stored: {e}")),
-            })?;
+            .await?;
     }
     Ok(Answered {
         id,

@@ -8,16 +8,14 @@
 //! rather than the single writer; JSON keeps them readable by any tool after decompression,
 //! and the bytes are exactly what was received and sent.
 
-use std::io::Read;
-
-use flate2::read::DeflateDecoder;
-use flate2::{Compress, Compression, FlushCompress, Status};
 use sqlx::sqlite::{SqliteConnection, SqlitePool, SqliteRow};
 use sqlx::{Connection, Row};
 use tokio::sync::{mpsc, oneshot};
 use uuid::Uuid;
 
+pub use super::codec::{compress, decompress};
 use super::{Store, StoreError, TailCheckpoint};
+pub use crate::service::clock::now_ms;
 use crate::service::config::Retention;
 
 /// Most times the writer yields to the handlers to let a batch grow before it commits
@@ -102,42 +100,6 @@ pub struct Cursor {
     pub(crate) time: f64,
     /// The evaluation's insertion sequence number.
     pub(crate) seq: i64,
-}
-
-thread_local! {
-    /// One compressor per thread, reset between bodies: creating a deflate state allocates
-    /// and clears a few hundred kilobytes, which cost more than compressing a snapshot.
-    static COMPRESSOR: std::cell::RefCell<Compress> =
-        std::cell::RefCell::new(Compress::new(Compression::fast(), false));
-}
-
-/// Raw-deflate `bytes` at the fast level.
-pub fn compress(bytes: &[u8]) -> Vec<u8> {
-    COMPRESSOR.with(|cell| {
-        let mut compressor = cell.borrow_mut();
-        compressor.reset();
-        // Deflate never grows incompressible input by more than a few bytes per 16 KiB block.
-        let mut out = Vec::with_capacity(bytes.len() + bytes.len() / 1000 + 64);
-        loop {
-            let consumed = usize::try_from(compressor.total_in()).unwrap_or(usize::MAX);
-            let input = bytes.get(consumed..).unwrap_or_default();
-            match compressor.compress_vec(input, &mut out, FlushCompress::Finish) {
-                Ok(Status::StreamEnd) => break,
-                Ok(_) => out.reserve(out.capacity().max(64)),
-                Err(e) => unreachable!("deflating from memory to memory cannot fail: {e}"),
-            }
-        }
-        out
-    })
-}
-
-/// Inverse of [`compress`].
-pub fn decompress(bytes: &[u8]) -> Result<Vec<u8>, StoreError> {
-    let mut out = Vec::with_capacity(bytes.len() * 3);
-    DeflateDecoder::new(bytes)
-        .read_to_end(&mut out)
-        .map_err(|e| StoreError::Corrupt(format!("cannot inflate a body: {e}")))?;
-    Ok(out)
 }
 
 /// A row and the channel on which its commit is reported.
@@ -405,12 +367,6 @@ fn v7_lower_bound(ms: i64) -> [u8; 16] {
     let mut bytes = [0u8; 16];
     bytes[..6].copy_from_slice(&ms.to_be_bytes()[2..]);
     bytes
-}
-
-/// Milliseconds since the Unix epoch, UTC, now.
-pub fn now_ms() -> i64 {
-    let nanos = time::OffsetDateTime::now_utc().unix_timestamp_nanos();
-    i64::try_from(nanos / 1_000_000).unwrap_or(i64::MAX)
 }
 
 #[cfg(test)]

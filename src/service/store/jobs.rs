@@ -16,7 +16,7 @@ use crate::service::jobs::queue::{
     StoredTrace, Submitted,
 };
 
-use super::evaluations::now_ms;
+use crate::service::clock::now_ms;
 
 /// The job's columns, with the count of its cancelled runs (the primary key of `job_runs`
 /// starts with `job_seq`, so the count reads one job's rows).
