@@ -17,6 +17,8 @@ struct Cli {
 enum Command {
     /// Run the HTTP service.
     Serve(tdsteer::service::Config),
+    /// Run the runs of a shared PostgreSQL job queue (no HTTP); as many processes as wanted.
+    Worker(tdsteer::service::worker::WorkerConfig),
     /// Print the OpenAPI document (`cargo run --release -- openapi > openapi/openapi.json`).
     Openapi,
     /// Exit 0 when the service at `--addr` answers `GET /readyz` with 200 (the container's
@@ -49,6 +51,9 @@ fn run() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Serve(config) => {
             tokio::runtime::Runtime::new()?.block_on(tdsteer::service::serve(config))
+        }
+        Command::Worker(config) => {
+            tokio::runtime::Runtime::new()?.block_on(tdsteer::service::worker::run(config))
         }
         Command::Openapi => {
             println!("{}", tdsteer::service::openapi::document_json());

@@ -40,9 +40,19 @@ pub struct Config {
     #[arg(long, env = "TDSTEER_STREAM_IDLE_TIMEOUT", default_value = "60s", value_parser = parse_duration)]
     pub stream_idle_timeout: Duration,
 
-    /// Worker threads for the jobs engine; default: cores − 1, at least 1.
+    /// Worker threads for the jobs engine; default: cores − 1, at least 1. `0` serves the
+    /// API only (runs are left to `tdsteer worker` processes on the shared job database).
     #[arg(long, env = "TDSTEER_WORKERS", default_value_t = default_workers())]
     pub workers: usize,
+
+    /// PostgreSQL URL (`postgres://user:password@host/db`) of a job queue shared with other
+    /// `serve` and `tdsteer worker` processes. Unset: jobs live in `--database`.
+    #[arg(long, env = "TDSTEER_JOBS_DATABASE_URL")]
+    pub jobs_database: Option<String>,
+
+    /// The PostgreSQL schema of tdsteer's tables (created if missing).
+    #[arg(long, env = "TDSTEER_DATABASE_SCHEMA", default_value = crate::service::store::postgres::DEFAULT_SCHEMA)]
+    pub database_schema: String,
 
     /// The jobs engine: queue bound, retention.
     #[command(flatten)]
@@ -60,6 +70,8 @@ impl Config {
             max_body_bytes: DEFAULT_MAX_BODY_BYTES,
             stream_idle_timeout: Duration::from_secs(60),
             workers: default_workers(),
+            jobs_database: None,
+            database_schema: crate::service::store::postgres::DEFAULT_SCHEMA.to_owned(),
             jobs: JobsConfig::default(),
         }
     }
@@ -79,6 +91,15 @@ pub struct JobsConfig {
     /// `12h`, ...). Unset: keep them.
     #[arg(long, env = "TDSTEER_RETAIN_JOBS", value_parser = parse_duration)]
     pub retain_jobs: Option<Duration>,
+
+    /// Lease of a run claimed from a PostgreSQL queue (`30s`, `1500ms`): a run whose worker
+    /// stops renewing it for this long is claimed again by another.
+    #[arg(long, env = "TDSTEER_LEASE", default_value = "30s", value_parser = parse_duration)]
+    pub lease: Duration,
+
+    /// How often a worker renews its leases, and how soon a cancel reaches a run in flight.
+    #[arg(long, env = "TDSTEER_HEARTBEAT", default_value = "10s", value_parser = parse_duration)]
+    pub heartbeat: Duration,
 }
 
 impl Default for JobsConfig {
@@ -86,6 +107,8 @@ impl Default for JobsConfig {
         Self {
             max_queued_runs: DEFAULT_MAX_QUEUED_RUNS,
             retain_jobs: None,
+            lease: crate::service::store::pg_jobs::DEFAULT_LEASE,
+            heartbeat: crate::service::store::pg_jobs::DEFAULT_HEARTBEAT,
         }
     }
 }
@@ -127,26 +150,31 @@ impl FromStr for Retention {
     }
 }
 
-/// Parse `<integer><unit>` with unit `s`, `m`, `h` or `d` into a duration.
+/// Parse `<integer><unit>` with unit `ms`, `s`, `m`, `h` or `d` into a duration.
 pub fn parse_duration(s: &str) -> Result<Duration, String> {
     let s = s.trim();
     let split = s
         .find(|c: char| !c.is_ascii_digit())
-        .ok_or_else(|| format!("{s:?} has no unit (use s, m, h or d)"))?;
+        .ok_or_else(|| format!("{s:?} has no unit (use ms, s, m, h or d)"))?;
     let (digits, unit) = s.split_at(split);
     let value: u64 = digits
         .parse()
         .map_err(|_| format!("{s:?} does not start with a whole number"))?;
-    let seconds_per_unit = match unit {
-        "s" => 1,
-        "m" => 60,
-        "h" => 3600,
-        "d" => 86_400,
-        _ => return Err(format!("unknown unit {unit:?} in {s:?} (use s, m, h or d)")),
+    let millis_per_unit = match unit {
+        "ms" => 1,
+        "s" => 1000,
+        "m" => 60_000,
+        "h" => 3_600_000,
+        "d" => 86_400_000,
+        _ => {
+            return Err(format!(
+                "unknown unit {unit:?} in {s:?} (use ms, s, m, h or d)"
+            ));
+        }
     };
     value
-        .checked_mul(seconds_per_unit)
-        .map(Duration::from_secs)
+        .checked_mul(millis_per_unit)
+        .map(Duration::from_millis)
         .ok_or_else(|| format!("{s:?} is too long"))
 }
 
@@ -171,6 +199,7 @@ mod tests {
         assert!("0".parse::<Retention>().is_err());
         assert!("0h".parse::<Retention>().is_err());
         assert!("12x".parse::<Retention>().is_err());
+        assert_eq!(parse_duration("1500ms"), Ok(Duration::from_millis(1500)));
         assert!("h".parse::<Retention>().is_err());
         assert!("".parse::<Retention>().is_err());
     }

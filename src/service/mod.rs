@@ -15,6 +15,7 @@ pub mod probe;
 pub mod routes;
 pub mod state;
 pub mod store;
+pub mod worker;
 
 use anyhow::Context;
 use axum::Router;
@@ -53,6 +54,7 @@ pub async fn serve(config: Config) -> anyhow::Result<()> {
     tracing::info!(
         addr = %listener.local_addr().unwrap_or(addr),
         database = %state.config.database,
+        workers = state.config.workers,
         "tdsteer listening"
     );
     let streams = state.shutdown.clone();
@@ -76,7 +78,7 @@ pub async fn serve(config: Config) -> anyhow::Result<()> {
 /// message in hand and send their close frames.
 const STREAM_DRAIN: std::time::Duration = std::time::Duration::from_secs(5);
 
-async fn shutdown_signal() {
+pub(crate) async fn shutdown_signal() {
     let ctrl_c = async {
         if let Err(error) = tokio::signal::ctrl_c().await {
             tracing::warn!(%error, "cannot listen for Ctrl-C");

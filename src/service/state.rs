@@ -8,6 +8,10 @@ use tokio::sync::watch;
 use super::config::Config;
 use super::store::{self, Store};
 
+/// Connections to a shared PostgreSQL job database: one per worker thread at most, and the
+/// handlers'.
+const JOB_CONNECTIONS: u32 = 8;
+
 /// Everything a handler needs; cheap to clone.
 #[derive(Debug, Clone)]
 pub struct AppState {
@@ -54,6 +58,19 @@ impl AppState {
     /// Open the store (migrations applied, writer started) and start the retention task if
     /// the configuration asks for one. Needs a Tokio runtime.
     pub async fn start(config: Config) -> anyhow::Result<Self> {
+        if store::postgres::is_postgres_url(&config.database) {
+            anyhow::bail!(
+                "evaluations and driver profiles are not stored in PostgreSQL yet: keep \
+                 --database sqlite://… and give the PostgreSQL URL as --jobs-database"
+            );
+        }
+        // The shared job database first: an unreachable one fails before anything is created.
+        let jobs_pool = match &config.jobs_database {
+            Some(url) => {
+                Some(store::postgres::connect(url, &config.database_schema, JOB_CONNECTIONS).await?)
+            }
+            None => None,
+        };
         let store = Store::open(&config.database).await?;
         if let Some(retention) = config.retain_evaluations {
             tokio::spawn(store::retention_task(
@@ -62,7 +79,12 @@ impl AppState {
                 config.retention_interval,
             ));
         }
-        let jobs = crate::service::jobs::Jobs::sqlite(&store, config.jobs.clone());
+        let jobs = match jobs_pool {
+            Some(pool) => {
+                crate::service::jobs::Jobs::postgres(pool, Some(&store), config.jobs.clone())
+            }
+            None => crate::service::jobs::Jobs::sqlite(&store, config.jobs.clone()),
+        };
         Ok(Self {
             config: Arc::new(config),
             store,

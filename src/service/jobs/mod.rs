@@ -93,6 +93,26 @@ impl Jobs {
         }
     }
 
+    /// The engine over a PostgreSQL queue shared with other processes (leases and heartbeats
+    /// from `config`); driver profiles named in specs are still looked up in `store`.
+    pub fn postgres(pool: sqlx::PgPool, store: Option<&Store>, config: JobsConfig) -> Self {
+        let profiles: Arc<dyn DriverProfiles> = match store {
+            Some(store) => Arc::new(StoredProfiles(store.pool().clone())),
+            None => Arc::new(NoProfiles),
+        };
+        Self {
+            queue: Arc::new(crate::service::store::pg_jobs::PgJobQueue::new(
+                pool,
+                config.lease,
+                config.heartbeat,
+            )),
+            profiles,
+            wake: Arc::new(Notify::new()),
+            config,
+            limits: Limits::default(),
+        }
+    }
+
     /// Requeue what a previous process left running, then start `workers` workers and,
     /// when configured, the retention task. Call once per process.
     pub async fn start_workers(&self, workers: usize) -> anyhow::Result<()> {

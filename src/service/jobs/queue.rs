@@ -1,6 +1,7 @@
 //! The queue behind the jobs API: one small trait, so the handlers and the workers do not
-//! know which database holds it. [`crate::service::store::jobs::SqliteJobQueue`] is the one
-//! backend today; docs/scale-out.md describes a PostgreSQL one.
+//! know which database holds it: [`crate::service::store::jobs::SqliteJobQueue`] (one
+//! process) or [`crate::service::store::pg_jobs::PgJobQueue`] (shared by many processes,
+//! with leases).
 
 use futures::future::BoxFuture;
 use serde::{Deserialize, Serialize};
@@ -232,4 +233,15 @@ pub trait JobQueue: Send + Sync + std::fmt::Debug + 'static {
     fn run_status(&self, id: Uuid, index: u32) -> QueueFuture<'_, Option<Status>>;
     /// Delete jobs that finished before `before_ms`; returns how many.
     fn prune_finished(&self, before_ms: i64) -> QueueFuture<'_, u64>;
+    /// How often a worker renews the lease of a run it holds ([`JobQueue::heartbeat`]);
+    /// `None` for a queue without leases (SQLite: one process, runs requeued at start).
+    fn heartbeat_interval(&self) -> Option<std::time::Duration> {
+        None
+    }
+    /// Renew the lease of `claim`. `false` when the worker should drop the run: the claim is
+    /// void (its lease expired and another worker took it, or the job was deleted), or its
+    /// job was cancelled, in which case the run is marked cancelled.
+    fn heartbeat<'a>(&'a self, _claim: &'a ClaimedRun) -> QueueFuture<'a, bool> {
+        Box::pin(async { Ok(true) })
+    }
 }

@@ -8,6 +8,7 @@
 //! the share of a nice-10 one, so requests are served promptly while a batch saturates
 //! the machine.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
@@ -20,8 +21,11 @@ use super::runner;
 /// How long an idle worker sleeps before looking at the queue again when nobody woke it
 /// (another process may have queued work).
 const IDLE_POLL: Duration = Duration::from_millis(250);
-/// Back-off after a database failure.
-const ERROR_BACKOFF: Duration = Duration::from_secs(1);
+/// Back-off after a database failure: doubled after each failure in a row, up to
+/// [`MAX_BACKOFF`], and back to this after a success.
+const ERROR_BACKOFF: Duration = Duration::from_millis(250);
+/// Longest back-off between two claims while the database fails.
+const MAX_BACKOFF: Duration = Duration::from_secs(8);
 /// Tries to store a run's outcome before leaving it to the requeue at the next start.
 const STORE_ATTEMPTS: u32 = 5;
 
@@ -43,11 +47,24 @@ fn lower_priority() {
     }
 }
 
-/// The simulation pool (built on first use): one thread per core, low priority.
+/// Threads of the simulation pool when set before its first use (0: one per core).
+static SIMULATION_THREADS: AtomicUsize = AtomicUsize::new(0);
+
+/// Size the simulation pool (`tdsteer worker --threads N`); effective only before the pool's
+/// first use.
+pub fn set_simulation_threads(n: usize) {
+    SIMULATION_THREADS.store(n, Ordering::Relaxed);
+}
+
+/// The simulation pool (built on first use): one thread per core unless
+/// [`set_simulation_threads`] said otherwise, low priority.
 pub fn simulation_pool() -> &'static rayon::ThreadPool {
     static POOL: OnceLock<rayon::ThreadPool> = OnceLock::new();
     POOL.get_or_init(|| {
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = match SIMULATION_THREADS.load(Ordering::Relaxed) {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            n => n,
+        };
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .thread_name(|i| format!("tdsteer-sim-{i}"))
@@ -58,27 +75,72 @@ pub fn simulation_pool() -> &'static rayon::ThreadPool {
     })
 }
 
-/// Start `n` workers on the current runtime.
+/// Start `n` workers on the current runtime (none for 0).
 pub fn spawn_workers(queue: Arc<dyn JobQueue>, wake: Arc<Notify>, n: usize) -> Vec<JoinHandle<()>> {
-    (0..n.max(1))
+    (0..n)
         .map(|i| tokio::spawn(worker(i, queue.clone(), wake.clone())))
         .collect()
 }
 
 async fn worker(id: usize, queue: Arc<dyn JobQueue>, wake: Arc<Notify>) {
+    let mut backoff = ERROR_BACKOFF;
     loop {
         // Registered before the claim, so a submission between the claim and the wait
         // still wakes this worker.
         let woken = wake.notified();
         match queue.claim_next().await {
-            Ok(Some(claim)) => execute(id, queue.as_ref(), claim).await,
+            Ok(Some(claim)) => {
+                backoff = ERROR_BACKOFF;
+                execute(id, queue.as_ref(), claim).await;
+            }
             Ok(None) => {
+                backoff = ERROR_BACKOFF;
                 let _ = tokio::time::timeout(IDLE_POLL, woken).await;
             }
             Err(error) => {
-                tracing::warn!(worker = id, %error, "claiming a run failed; backing off");
-                tokio::time::sleep(ERROR_BACKOFF).await;
+                tracing::warn!(worker = id, %error, ?backoff, "claiming a run failed; backing off");
+                tokio::time::sleep(backoff).await;
+                backoff = (backoff * 2).min(MAX_BACKOFF);
             }
+        }
+    }
+}
+
+/// Wait for the simulation, renewing the claim's lease every heartbeat when the queue has
+/// leases; `None` when a heartbeat said to drop the run (claim void or job cancelled).
+async fn run_with_heartbeat<T>(
+    id: usize,
+    queue: &dyn JobQueue,
+    claim: &ClaimedRun,
+    simulation: JoinHandle<T>,
+) -> Option<Result<T, tokio::task::JoinError>> {
+    let Some(period) = queue.heartbeat_interval() else {
+        return Some(simulation.await);
+    };
+    tokio::pin!(simulation);
+    let mut ticker = tokio::time::interval(period);
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    // The first tick completes at once; the claim itself set the lease.
+    ticker.tick().await;
+    loop {
+        tokio::select! {
+            outcome = &mut simulation => return Some(outcome),
+            _ = ticker.tick() => match queue.heartbeat(claim).await {
+                Ok(true) => {}
+                Ok(false) => {
+                    // The simulation thread finishes on its own; its result is dropped.
+                    tracing::info!(
+                        worker = id,
+                        job = %claim.job_id,
+                        run = claim.index,
+                        "run dropped: its job was cancelled or its lease lost"
+                    );
+                    return None;
+                }
+                // The lease is kept while the run goes on; if the database stays away past
+                // the lease, the completion is refused and another worker runs it again.
+                Err(error) => tracing::warn!(worker = id, %error, "a heartbeat failed"),
+            },
         }
     }
 }
@@ -87,9 +149,11 @@ async fn execute(id: usize, queue: &dyn JobQueue, claim: ClaimedRun) {
     let work = claim.work.clone();
     // The blocking thread only waits; the run (and a scan's parallel speeds) executes on
     // the low-priority simulation pool.
-    let outcome =
-        tokio::task::spawn_blocking(move || simulation_pool().install(|| runner::execute(&work)))
-            .await;
+    let simulation =
+        tokio::task::spawn_blocking(move || simulation_pool().install(|| runner::execute(&work)));
+    let Some(outcome) = run_with_heartbeat(id, queue, &claim, simulation).await else {
+        return;
+    };
     // A failed store (database busy or briefly gone) is retried: the transaction either
     // committed or did not, and a replay of a committed one is refused by the claim check.
     let result = match outcome {
@@ -109,7 +173,7 @@ async fn execute(id: usize, queue: &dyn JobQueue, claim: ClaimedRun) {
         match stored {
             Err(error) if attempt < STORE_ATTEMPTS => {
                 tracing::warn!(worker = id, %error, attempt, "storing a run failed; retrying");
-                tokio::time::sleep(ERROR_BACKOFF).await;
+                tokio::time::sleep(ERROR_BACKOFF * 2u32.pow(attempt)).await;
             }
             other => break other,
         }
@@ -122,7 +186,8 @@ async fn execute(id: usize, queue: &dyn JobQueue, claim: ClaimedRun) {
             run = claim.index,
             "claim void (job cancelled, deleted or run requeued); result dropped"
         ),
-        // The run stays `running` and is requeued at the next start.
+        // The run stays `running`: requeued at the next start (SQLite) or claimable again
+        // once its lease expires (PostgreSQL).
         Err(error) => tracing::error!(
             worker = id,
             job = %claim.job_id,

@@ -6,6 +6,8 @@ pub mod codec;
 pub mod drivers;
 pub mod evaluations;
 pub mod jobs;
+pub mod pg_jobs;
+pub mod postgres;
 
 use std::collections::HashMap;
 use std::path::PathBuf;
