@@ -1,5 +1,10 @@
 //! The jobs API end to end: the real router and workers on an ephemeral port over a real
 //! SQLite file, driven with reqwest. Short scenarios, coarse scans.
+//!
+//! The same suite runs twice (tests/it/main.rs): with the jobs in the SQLite file, and with
+//! the jobs in a real PostgreSQL server started for each test (`http_jobs_postgres`), which
+//! is skipped with one line where no server can be started. `super::JOBS_ON_POSTGRES` says
+//! which.
 
 use crate::common;
 
@@ -17,6 +22,7 @@ struct App {
     client: reqwest::Client,
     state: AppState,
     _dir: tempfile::TempDir,
+    _postgres: Option<common::postgres::PgServer>,
 }
 
 struct Options {
@@ -35,10 +41,19 @@ impl Default for Options {
     }
 }
 
-async fn spawn_with(options: Options) -> App {
+/// The app, or `None` when the suite runs on PostgreSQL and no server can be started here
+/// (the test is then skipped; the harness printed why).
+async fn spawn_with(options: Options) -> Option<App> {
     let dir = tempfile::tempdir().expect("a temporary directory");
     let url = format!("sqlite://{}", dir.path().join("jobs.db").display());
     let mut config = Config::with_database(url);
+    let postgres = if super::JOBS_ON_POSTGRES {
+        let server = common::postgres::PgServer::start()?;
+        config.jobs_database = Some(server.url());
+        Some(server)
+    } else {
+        None
+    };
     config.jobs.max_queued_runs = options.max_queued_runs;
     config.jobs.retain_jobs = options.retain_jobs;
     let state = AppState::start(config).await.expect("the service starts");
@@ -51,20 +66,21 @@ async fn spawn_with(options: Options) -> App {
     let addr = listener.local_addr().expect("a bound address");
     let app = router(state.clone());
     tokio::spawn(async move { axum::serve(listener, app).await });
-    App {
+    Some(App {
         base: format!("http://{addr}"),
         client: reqwest::Client::new(),
         state,
         _dir: dir,
-    }
+        _postgres: postgres,
+    })
 }
 
-async fn spawn() -> App {
+async fn spawn() -> Option<App> {
     spawn_with(Options::default()).await
 }
 
 /// An app whose queue is never drained (no workers).
-async fn spawn_idle() -> App {
+async fn spawn_idle() -> Option<App> {
     spawn_with(Options {
         workers: None,
         ..Options::default()
@@ -123,7 +139,7 @@ fn short(speed_kmh: f64) -> Value {
 
 #[tokio::test]
 async fn a_job_runs_and_its_results_read_back() {
-    let app = spawn().await;
+    let Some(app) = spawn().await else { return };
     let r = app
         .post(
             "/v1/jobs",
@@ -204,7 +220,9 @@ async fn a_job_runs_and_its_results_read_back() {
 
 #[tokio::test]
 async fn a_bad_spec_at_index_3_is_422_with_its_pointer_and_queues_nothing() {
-    let app = spawn_idle().await;
+    let Some(app) = spawn_idle().await else {
+        return;
+    };
     let mut scenarios: Vec<Value> = (0..5).map(|i| short(30.0 + f64::from(i))).collect();
     scenarios[3] = json!({
         "ego": {"position": [0.0, 0.0], "yaw": 0.0, "speed_kmh": 50.0},
@@ -253,7 +271,9 @@ async fn a_bad_spec_at_index_3_is_422_with_its_pointer_and_queues_nothing() {
 
 #[tokio::test]
 async fn validate_only_resolves_and_queues_nothing() {
-    let app = spawn_idle().await;
+    let Some(app) = spawn_idle().await else {
+        return;
+    };
     let body = json!({
         "scenarios": [short(40.0)],
         "sweep": {"base": {"builtin": "tight_gap", "duration": 3.0},
@@ -295,7 +315,9 @@ async fn validate_only_resolves_and_queues_nothing() {
 
 #[tokio::test]
 async fn idempotency_key_same_body_same_job_different_body_422() {
-    let app = spawn_idle().await;
+    let Some(app) = spawn_idle().await else {
+        return;
+    };
     let body = json!({"scenarios": [short(40.0)]});
     let send = |body: Value, key: &'static str| {
         let request = app
@@ -335,7 +357,9 @@ async fn idempotency_key_same_body_same_job_different_body_422() {
 
 #[tokio::test]
 async fn cancel_stops_queued_runs_and_keeps_the_job() {
-    let app = spawn_idle().await;
+    let Some(app) = spawn_idle().await else {
+        return;
+    };
     let job = app
         .submit(&json!({"scenarios": [short(30.0), short(40.0), short(50.0)]}))
         .await;
@@ -376,7 +400,7 @@ async fn cancel_stops_queued_runs_and_keeps_the_job() {
 
 #[tokio::test]
 async fn cancelling_a_finished_job_keeps_its_results() {
-    let app = spawn().await;
+    let Some(app) = spawn().await else { return };
     let job = app.submit(&json!({"scenarios": [short(30.0)]})).await;
     let id = job["id"].as_str().expect("an id");
     assert_eq!(app.wait_final(id).await["status"], "succeeded");
@@ -394,7 +418,9 @@ async fn cancelling_a_finished_job_keeps_its_results() {
 
 #[tokio::test]
 async fn jobs_and_runs_are_paged() {
-    let app = spawn_idle().await;
+    let Some(app) = spawn_idle().await else {
+        return;
+    };
     let mut ids = Vec::new();
     for i in 0..5 {
         let job = app
@@ -500,7 +526,7 @@ async fn jobs_and_runs_are_paged() {
 
 #[tokio::test]
 async fn a_max_speed_job_is_one_run_per_cell_and_a_csv_table() {
-    let app = spawn().await;
+    let Some(app) = spawn().await else { return };
     let job = app
         .submit(&json!({
             "scenarios": [short(50.0)],
@@ -602,7 +628,7 @@ fn sse_events(text: &str) -> Vec<(String, String, Value)> {
 
 #[tokio::test]
 async fn events_stream_progress_and_end_with_the_final_status() {
-    let app = spawn().await;
+    let Some(app) = spawn().await else { return };
     let job = app
         .submit(&json!({"scenarios": [short(30.0), short(40.0), short(50.0)]}))
         .await;
@@ -641,12 +667,15 @@ async fn events_stream_progress_and_end_with_the_final_status() {
 
 #[tokio::test]
 async fn past_the_queue_bound_is_429_with_retry_after() {
-    let app = spawn_with(Options {
+    let Some(app) = spawn_with(Options {
         workers: None,
         max_queued_runs: 3,
         ..Options::default()
     })
-    .await;
+    .await
+    else {
+        return;
+    };
     app.submit(&json!({"scenarios": [short(30.0), short(40.0)]}))
         .await;
     let r = app
@@ -668,7 +697,9 @@ async fn past_the_queue_bound_is_429_with_retry_after() {
 
 #[tokio::test]
 async fn unknown_jobs_runs_and_plots_are_404() {
-    let app = spawn_idle().await;
+    let Some(app) = spawn_idle().await else {
+        return;
+    };
     let missing = "00000000-0000-4000-8000-000000000000";
     for path in [
         format!("/v1/jobs/{missing}"),
@@ -736,11 +767,14 @@ async fn unknown_jobs_runs_and_plots_are_404() {
 
 #[tokio::test]
 async fn finished_jobs_are_deleted_after_the_retention() {
-    let app = spawn_with(Options {
+    let Some(app) = spawn_with(Options {
         retain_jobs: Some(Duration::from_millis(100)),
         ..Options::default()
     })
-    .await;
+    .await
+    else {
+        return;
+    };
     let job = app.submit(&json!({"scenarios": [short(30.0)]})).await;
     let id = job["id"].as_str().expect("an id");
     let deadline = Instant::now() + Duration::from_secs(30);
@@ -757,7 +791,9 @@ async fn finished_jobs_are_deleted_after_the_retention() {
 
 #[tokio::test]
 async fn builtins_are_listed_with_their_defaults() {
-    let app = spawn_idle().await;
+    let Some(app) = spawn_idle().await else {
+        return;
+    };
     let list: Value = app
         .get("/v1/scenarios/builtins")
         .await
@@ -782,7 +818,9 @@ async fn builtins_are_listed_with_their_defaults() {
 
 #[tokio::test]
 async fn a_short_scenario_runs_at_once() {
-    let app = spawn_idle().await;
+    let Some(app) = spawn_idle().await else {
+        return;
+    };
     let r = app.post("/v1/scenarios/run", &short(50.0)).await;
     assert_eq!(r.status(), StatusCode::OK);
     let v: Value = r.json().await.expect("json");
@@ -817,7 +855,9 @@ async fn a_short_scenario_runs_at_once() {
 
 #[tokio::test]
 async fn a_job_copies_a_stored_driver_profile_and_rejects_an_unknown_one() {
-    let app = spawn_idle().await;
+    let Some(app) = spawn_idle().await else {
+        return;
+    };
     let r = app
         .post(
             "/v1/drivers",
@@ -859,7 +899,9 @@ async fn a_job_copies_a_stored_driver_profile_and_rejects_an_unknown_one() {
 #[tokio::test]
 async fn malformed_query_strings_and_path_parameters_are_422_problems() {
     use reqwest::Method;
-    let app = spawn_idle().await;
+    let Some(app) = spawn_idle().await else {
+        return;
+    };
     let job = app.submit(&json!({"scenarios": [short(30.0)]})).await;
     let id = job["id"].as_str().expect("an id");
     for (method, path, pointer) in [

@@ -5,6 +5,10 @@
 
 mod common;
 
+/// The suites run twice read this: here, at the crate's root, the SQLite instance
+/// (`http_jobs_postgres` sets its own).
+const JOBS_ON_POSTGRES: bool = false;
+
 mod crash_restart;
 mod examples;
 mod fidelity;
@@ -14,8 +18,10 @@ mod fitting_recovery;
 mod http;
 mod http_drivers;
 mod http_jobs;
+mod http_jobs_postgres;
 mod model_snapshot;
 mod osi;
+mod postgres_jobs;
 mod scenario;
 mod stream;
 mod surprises;
