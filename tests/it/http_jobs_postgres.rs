@@ -3,5 +3,7 @@
 
 const JOBS_ON_POSTGRES: bool = true;
 
+// The one file is compiled twice on purpose, once per backend (tests/it/main.rs).
+#[allow(clippy::duplicate_mod)]
 #[path = "http_jobs.rs"]
 mod suite;

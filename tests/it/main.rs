@@ -17,6 +17,8 @@ mod fitting_logs;
 mod fitting_recovery;
 mod http;
 mod http_drivers;
+// Also compiled as `http_jobs_postgres::suite`, on purpose.
+#[allow(clippy::duplicate_mod)]
 mod http_jobs;
 mod http_jobs_postgres;
 mod model_snapshot;

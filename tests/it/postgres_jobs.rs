@@ -310,7 +310,9 @@ async fn three_workers_one_killed_mid_run_the_job_completes_with_every_run_store
     let mut workers: Vec<Proc> = (0..3).map(|_| worker(&pg)).collect();
 
     let speeds: Vec<f64> = (0..CRASH_RUNS).map(|i| 40.0 + 0.1 * i as f64).collect();
-    let body = json!({"sweep": {"base": scenario(40.0, 8.0), "vary": {"speed_kmh": speeds}}});
+    // 20 s of simulated time: runs long next to the worker's three round trips, so a kill
+    // lands inside one (at 8 s, 300 runs took 3 s and a kill fell between runs).
+    let body = json!({"sweep": {"base": scenario(40.0, 20.0), "vary": {"speed_kmh": speeds}}});
     let r = client
         .post(format!("{base}/v1/jobs"))
         .json(&body)
@@ -517,8 +519,8 @@ async fn the_database_lost_is_503_with_retry_after_and_the_workers_resume() {
     let (_api, base) = serve(&pg, &dir.path().join("api.db"), 0);
     ready(&client, &base).await;
     let _worker = worker(&pg);
-    let speeds: Vec<f64> = (0..30).map(|i| 40.0 + i as f64).collect();
-    let body = json!({"sweep": {"base": scenario(40.0, 3.0), "vary": {"speed_kmh": speeds}}});
+    let speeds: Vec<f64> = (0..100).map(|i| 40.0 + 0.2 * i as f64).collect();
+    let body = json!({"sweep": {"base": scenario(40.0, 20.0), "vary": {"speed_kmh": speeds}}});
     let r = client
         .post(format!("{base}/v1/jobs"))
         .json(&body)
@@ -531,6 +533,18 @@ async fn the_database_lost_is_503_with_retry_after_and_the_workers_resume() {
         .expect("an id")
         .to_owned();
 
+    // The worker is up (it has stored a run) before the database goes: a worker that cannot
+    // reach it at start exits by design (tested above).
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let j = get_json(&client, format!("{base}/v1/jobs/{id}")).await;
+        if j["progress"]["completed"].as_u64().expect("progress") >= 1 {
+            assert_ne!(j["status"], "succeeded", "finished before the loss: {j}");
+            break;
+        }
+        assert!(Instant::now() < deadline, "no progress: {j}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
     pg.stop();
     let r = client
         .get(format!("{base}/v1/jobs/{id}"))
@@ -575,5 +589,5 @@ async fn the_database_lost_is_503_with_retry_after_and_the_workers_resume() {
         tokio::time::sleep(Duration::from_millis(100)).await;
     };
     assert_eq!(finished["status"], "succeeded", "{finished}");
-    assert_eq!(finished["progress"]["completed"], json!(30));
+    assert_eq!(finished["progress"]["completed"], json!(100));
 }
