@@ -1,6 +1,7 @@
 //! The HTTP service: configuration, state, errors, routes, the store and the OpenAPI
 //! document. Async and I/O live here; the model stays pure in [`crate::model`].
 
+pub mod clock;
 pub mod config;
 pub mod dto;
 pub mod error;
@@ -14,6 +15,7 @@ pub mod probe;
 pub mod routes;
 pub mod state;
 pub mod store;
+pub mod worker;
 
 use anyhow::Context;
 use axum::Router;
@@ -52,6 +54,7 @@ pub async fn serve(config: Config) -> anyhow::Result<()> {
     tracing::info!(
         addr = %listener.local_addr().unwrap_or(addr),
         database = %state.config.database,
+        workers = state.config.workers,
         "tdsteer listening"
     );
     let streams = state.shutdown.clone();
@@ -75,7 +78,7 @@ pub async fn serve(config: Config) -> anyhow::Result<()> {
 /// message in hand and send their close frames.
 const STREAM_DRAIN: std::time::Duration = std::time::Duration::from_secs(5);
 
-async fn shutdown_signal() {
+pub(crate) async fn shutdown_signal() {
     let ctrl_c = async {
         if let Err(error) = tokio::signal::ctrl_c().await {
             tracing::warn!(%error, "cannot listen for Ctrl-C");

@@ -5,6 +5,10 @@
 
 mod common;
 
+/// The suites run twice read this: here, at the crate's root, the SQLite instance
+/// (`http_jobs_postgres` sets its own).
+const JOBS_ON_POSTGRES: bool = false;
+
 mod crash_restart;
 mod examples;
 mod fidelity;
@@ -13,9 +17,13 @@ mod fitting_logs;
 mod fitting_recovery;
 mod http;
 mod http_drivers;
+// Also compiled as `http_jobs_postgres::suite`, on purpose.
+#[allow(clippy::duplicate_mod)]
 mod http_jobs;
+mod http_jobs_postgres;
 mod model_snapshot;
 mod osi;
+mod postgres_jobs;
 mod scenario;
 mod stream;
 mod surprises;

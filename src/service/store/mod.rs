@@ -2,9 +2,12 @@
 //! is needed to build). Writes go through one writer task that commits them in batches
 //! ([`evaluations`]); reads use a small pool.
 
+pub mod codec;
 pub mod drivers;
 pub mod evaluations;
 pub mod jobs;
+pub mod pg_jobs;
+pub mod postgres;
 
 use std::collections::HashMap;
 use std::path::PathBuf;
