@@ -37,6 +37,10 @@ COPY --from=build --chown=10001:10001 /out/data /data
 COPY --from=build /out/tdsteer /usr/local/bin/tdsteer
 USER tdsteer
 VOLUME ["/data"]
+# 0.0.0.0 is not loopback: `serve` refuses to start without API keys. Mount the keys file
+# as a secret and point TDSTEER_API_KEYS_FILE at it (docker/compose.yaml does), or pass
+# TDSTEER_API_KEYS; TDSTEER_INSECURE_NO_AUTH=true runs without keys (anyone who reaches
+# the port can then read and delete everything).
 ENV TDSTEER_DATABASE_URL=sqlite:///data/tdsteer.db \
     TDSTEER_ADDR=0.0.0.0:8080 \
     RUST_LOG=info

@@ -34,7 +34,11 @@ if [ "$bytes" -ge 50000000 ]; then
 fi
 
 name="tdsteer-check-$$"
-"$engine" run -d --rm --name "$name" -p 127.0.0.1::8080 "$tag" >/dev/null
+# A read key made here (what `tdsteer keys new` prints): the image refuses to serve
+# 0.0.0.0 without keys.
+key="tdsk_$(head -c 32 /dev/urandom | od -An -tx1 | tr -d ' \n')"
+line="read $(printf '%s' "$key" | sha256sum | cut -d' ' -f1) build-check"
+"$engine" run -d --rm --name "$name" -p 127.0.0.1::8080 -e TDSTEER_API_KEYS="$line" "$tag" >/dev/null
 trap '"$engine" rm -f "$name" >/dev/null 2>&1 || true' EXIT
 port=$("$engine" port "$name" 8080/tcp | head -n 1 | sed 's/.*://')
 for _ in $(seq 1 50); do
@@ -47,5 +51,10 @@ done
 if command -v curl >/dev/null 2>&1; then
     curl -fsS "http://127.0.0.1:$port/readyz"
     echo
+    curl -fsS -H "Authorization: Bearer $key" "http://127.0.0.1:$port/v1/jobs" >/dev/null
+    if curl -fsS "http://127.0.0.1:$port/v1/jobs" >/dev/null 2>&1; then
+        echo "docker/build.sh: the image answered a request without a key" >&2
+        exit 1
+    fi
 fi
 echo "docker/build.sh: $tag builds, serves and passes its healthcheck"

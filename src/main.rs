@@ -16,7 +16,7 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run the HTTP service.
-    Serve(tdsteer::service::Config),
+    Serve(Box<tdsteer::service::Config>),
     /// Print the OpenAPI document (`cargo run --release -- openapi > openapi/openapi.json`).
     Openapi,
     /// Exit 0 when the service at `--addr` answers `GET /readyz` with 200 (the container's
@@ -26,8 +26,28 @@ enum Command {
         #[arg(long, env = "TDSTEER_ADDR", default_value = "127.0.0.1:8080")]
         addr: std::net::SocketAddr,
     },
+    /// API keys.
+    Keys {
+        /// What to do.
+        #[command(subcommand)]
+        command: KeysCommand,
+    },
     #[command(flatten)]
     Other(tdsteer::cli::CliCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum KeysCommand {
+    /// Print a new random key (first line; give it to the client) and the line that admits
+    /// it (second line; append it to the keys file or `TDSTEER_API_KEYS`).
+    New {
+        /// What the key may do.
+        #[arg(long, value_enum, default_value = "read")]
+        scope: tdsteer::service::auth::Scope,
+        /// A label kept on the line (who holds the key).
+        #[arg(long, default_value = "")]
+        label: String,
+    },
 }
 
 fn main() {
@@ -48,13 +68,25 @@ fn run() -> anyhow::Result<()> {
         .init();
     match Cli::parse().command {
         Command::Serve(config) => {
-            tokio::runtime::Runtime::new()?.block_on(tdsteer::service::serve(config))
+            let runtime = tokio::runtime::Runtime::new()?;
+            let result = runtime.block_on(tdsteer::service::serve(*config));
+            // Dropping a runtime waits for its blocking threads without bound (a fit in
+            // progress); the shutdown bound has been spent already.
+            runtime.shutdown_timeout(std::time::Duration::from_secs(5));
+            result
         }
         Command::Openapi => {
             println!("{}", tdsteer::service::openapi::document_json());
             Ok(())
         }
         Command::Healthcheck { addr } => tdsteer::service::probe::check_ready(addr),
+        Command::Keys {
+            command: KeysCommand::New { scope, label },
+        } => {
+            let (key, line) = tdsteer::service::auth::new_key(scope, &label);
+            println!("{key}\n{line}");
+            Ok(())
+        }
         Command::Other(command) => tdsteer::cli::run(command),
     }
 }

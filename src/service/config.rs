@@ -47,6 +47,54 @@ pub struct Config {
     /// The jobs engine: queue bound, retention.
     #[command(flatten)]
     pub jobs: crate::service::jobs::JobsConfig,
+
+    /// File of admitted API keys, one `<scope> <sha256-hex> [label]` a line
+    /// (`tdsteer keys new` prints one). With keys, every request but the probes and the
+    /// docs needs `Authorization: Bearer <key>`.
+    #[arg(long, env = "TDSTEER_API_KEYS_FILE")]
+    pub api_keys_file: Option<std::path::PathBuf>,
+
+    /// Admitted API keys as the file's lines, separated by newlines or `;`.
+    #[arg(long, env = "TDSTEER_API_KEYS", hide_env_values = true)]
+    pub api_keys: Option<String>,
+
+    /// Serve without keys on an address other than loopback (anyone who reaches the port
+    /// may read and delete everything).
+    #[arg(long, env = "TDSTEER_INSECURE_NO_AUTH")]
+    pub insecure_no_auth: bool,
+
+    /// Host names the service answers for (`Host` header, port ignored), comma-separated;
+    /// `*` for any. Default: `localhost`, `127.0.0.1`, `::1` and the `--addr` host.
+    #[arg(long, env = "TDSTEER_ALLOWED_HOSTS", value_delimiter = ',')]
+    pub allowed_hosts: Vec<String>,
+
+    /// Longest wait for a whole request head, new or on a kept-alive connection (so also
+    /// the keep-alive idle timeout): `10s`, `500ms`.
+    #[arg(long, env = "TDSTEER_HEADER_READ_TIMEOUT", default_value = "10s", value_parser = parse_duration)]
+    pub header_read_timeout: Duration,
+
+    /// Longest wait for the next piece of a request body (408 beyond).
+    #[arg(long, env = "TDSTEER_BODY_READ_TIMEOUT", default_value = "10s", value_parser = parse_duration)]
+    pub body_read_timeout: Duration,
+
+    /// Longest time from a request's head to its response's head (a body still arriving:
+    /// 408; a handler still working: 503).
+    #[arg(long, env = "TDSTEER_REQUEST_TIMEOUT", default_value = "120s", value_parser = parse_duration)]
+    pub request_timeout: Duration,
+
+    /// Most connections open at once; 0: the open-descriptor limit less 128. At the cap the
+    /// longest-idle connection is closed for a new one.
+    #[arg(long, env = "TDSTEER_MAX_CONNECTIONS", default_value_t = 0)]
+    pub max_connections: usize,
+
+    /// Longest graceful shutdown after SIGTERM or Ctrl-C; what is left is then dropped.
+    #[arg(long, env = "TDSTEER_SHUTDOWN_TIMEOUT", default_value = "30s", value_parser = parse_duration)]
+    pub shutdown_timeout: Duration,
+
+    /// Browser origins allowed besides the service's own (`https://app.example`),
+    /// comma-separated.
+    #[arg(long, env = "TDSTEER_ALLOWED_ORIGINS", value_delimiter = ',')]
+    pub allowed_origins: Vec<String>,
 }
 
 impl Config {
@@ -61,6 +109,16 @@ impl Config {
             stream_idle_timeout: Duration::from_secs(60),
             workers: default_workers(),
             jobs: crate::service::jobs::JobsConfig::default(),
+            api_keys_file: None,
+            api_keys: None,
+            insecure_no_auth: false,
+            allowed_hosts: Vec::new(),
+            allowed_origins: Vec::new(),
+            header_read_timeout: Duration::from_secs(10),
+            body_read_timeout: Duration::from_secs(10),
+            request_timeout: Duration::from_secs(120),
+            max_connections: 0,
+            shutdown_timeout: Duration::from_secs(30),
         }
     }
 }
@@ -102,7 +160,7 @@ impl FromStr for Retention {
     }
 }
 
-/// Parse `<integer><unit>` with unit `s`, `m`, `h` or `d` into a duration.
+/// Parse `<integer><unit>` with unit `ms`, `s`, `m`, `h` or `d` into a duration.
 pub fn parse_duration(s: &str) -> Result<Duration, String> {
     let s = s.trim();
     let split = s
@@ -112,6 +170,9 @@ pub fn parse_duration(s: &str) -> Result<Duration, String> {
     let value: u64 = digits
         .parse()
         .map_err(|_| format!("{s:?} does not start with a whole number"))?;
+    if unit == "ms" {
+        return Ok(Duration::from_millis(value));
+    }
     let seconds_per_unit = match unit {
         "s" => 1,
         "m" => 60,
@@ -148,6 +209,8 @@ mod tests {
         assert!("12x".parse::<Retention>().is_err());
         assert!("h".parse::<Retention>().is_err());
         assert!("".parse::<Retention>().is_err());
+        assert_eq!(parse_duration("250ms"), Ok(Duration::from_millis(250)));
+        assert_eq!(parse_duration("5m"), Ok(Duration::from_secs(300)));
     }
 
     #[test]

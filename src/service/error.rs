@@ -9,6 +9,8 @@ use utoipa::ToSchema;
 pub const PROBLEM_JSON: &str = "application/problem+json";
 /// `Retry-After` of a 429 ([`ApiError::QueueFull`]), seconds.
 pub const RETRY_AFTER_SECONDS: u64 = 10;
+/// `Retry-After` of a 503 ([`ApiError::Unavailable`] and the server's own), seconds.
+pub const RETRY_AFTER_UNAVAILABLE_SECONDS: u64 = 5;
 
 /// One offending field of a request.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
@@ -96,6 +98,18 @@ pub enum ApiError {
     /// A dependency (the database) is not available.
     #[error("{0}")]
     Unavailable(String),
+    /// The request body stalled or arrived too slowly: 408, connection closed.
+    #[error("{0}")]
+    RequestTimeout(String),
+    /// No API key, or an unknown one: 401 with `WWW-Authenticate: Bearer`.
+    #[error("{0}")]
+    Unauthorized(String),
+    /// The key's scope is too small, or the request's `Origin` is not allowed.
+    #[error("{0}")]
+    Forbidden(String),
+    /// The `Host` is not one the service answers for (DNS rebinding): 421.
+    #[error("{0}")]
+    MisdirectedRequest(String),
     /// A bug or an unexpected failure; logged, not shown to the client in detail.
     #[error("internal error")]
     Internal(#[from] anyhow::Error),
@@ -133,6 +147,10 @@ impl ApiError {
             Self::QueueFull { .. } => StatusCode::TOO_MANY_REQUESTS,
             Self::UpgradeRequired(_) => StatusCode::UPGRADE_REQUIRED,
             Self::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
+            Self::RequestTimeout(_) => StatusCode::REQUEST_TIMEOUT,
+            Self::Unauthorized(_) => StatusCode::UNAUTHORIZED,
+            Self::Forbidden(_) => StatusCode::FORBIDDEN,
+            Self::MisdirectedRequest(_) => StatusCode::MISDIRECTED_REQUEST,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -151,6 +169,10 @@ impl ApiError {
             Self::QueueFull { .. } => ("queue-full", "Too many queued runs"),
             Self::UpgradeRequired(_) => ("upgrade-required", "Upgrade required"),
             Self::Unavailable(_) => ("unavailable", "Service unavailable"),
+            Self::RequestTimeout(_) => ("request-timeout", "Request timeout"),
+            Self::Unauthorized(_) => ("unauthorized", "API key required"),
+            Self::Forbidden(_) => ("forbidden", "Forbidden"),
+            Self::MisdirectedRequest(_) => ("misdirected-request", "Host not allowed"),
             Self::Internal(_) => ("internal", "Internal server error"),
         }
     }
@@ -206,6 +228,21 @@ impl IntoResponse for ApiError {
             response
                 .headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECONDS));
+        }
+        if let Self::Unavailable(_) = self {
+            response.headers_mut().insert(
+                header::RETRY_AFTER,
+                HeaderValue::from(RETRY_AFTER_UNAVAILABLE_SECONDS),
+            );
+            response
+                .extensions_mut()
+                .insert(super::metrics::DatabaseFailure);
+        }
+        if let Self::Unauthorized(_) = self {
+            response.headers_mut().insert(
+                header::WWW_AUTHENTICATE,
+                HeaderValue::from_static("Bearer realm=\"tdsteer\""),
+            );
         }
         if let Self::UpgradeRequired(_) = self {
             let headers = response.headers_mut();

@@ -40,6 +40,7 @@ pub fn api_router() -> OpenApiRouter<AppState> {
     OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(routes!(health::healthz))
         .routes(routes!(health::readyz))
+        .routes(routes!(super::metrics::metrics))
         .routes(routes!(snapshots::evaluate))
         .routes(routes!(evaluations::get_evaluation))
         .routes(routes!(evaluations::list_session))
@@ -70,6 +71,7 @@ pub fn api_router() -> OpenApiRouter<AppState> {
 pub fn document() -> utoipa::openapi::OpenApi {
     let mut document = api_router().into_openapi();
     super::examples::add_examples(&mut document);
+    super::contract::add_contract(&mut document);
     document
 }
 

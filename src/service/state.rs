@@ -19,6 +19,12 @@ pub struct AppState {
     pub jobs: crate::service::jobs::Jobs,
     /// Tells long-lived connections (WebSocket streams) that the service is stopping.
     pub shutdown: Shutdown,
+    /// API keys and the allowed hosts and origins.
+    pub access: Arc<super::auth::Access>,
+    /// The server's connection and timeout counters.
+    pub server: Arc<super::server::ServerStats>,
+    /// Request counts, latencies, the writer's and the jobs' figures.
+    pub metrics: Arc<super::metrics::Metrics>,
 }
 
 /// The shutdown signal of the long-lived connections: each WebSocket stream holds a
@@ -54,6 +60,8 @@ impl AppState {
     /// Open the store (migrations applied, writer started) and start the retention task if
     /// the configuration asks for one. Needs a Tokio runtime.
     pub async fn start(config: Config) -> anyhow::Result<Self> {
+        // The keys first: a bad keys file fails before the database is opened.
+        let access = Arc::new(super::auth::Access::from_config(&config)?);
         let store = Store::open(&config.database).await?;
         if let Some(retention) = config.retain_evaluations {
             tokio::spawn(store::retention_task(
@@ -68,6 +76,9 @@ impl AppState {
             store,
             jobs,
             shutdown: Shutdown::default(),
+            access,
+            server: Arc::default(),
+            metrics: Arc::default(),
         })
     }
 }

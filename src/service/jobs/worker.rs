@@ -84,6 +84,15 @@ async fn worker(id: usize, queue: Arc<dyn JobQueue>, wake: Arc<Notify>) {
 }
 
 async fn execute(id: usize, queue: &dyn JobQueue, claim: ClaimedRun) {
+    use crate::service::metrics::{RUNS_FINISHED, RUNS_RUNNING};
+    use std::sync::atomic::Ordering;
+    RUNS_RUNNING.fetch_add(1, Ordering::Relaxed);
+    execute_claim(id, queue, claim).await;
+    RUNS_RUNNING.fetch_sub(1, Ordering::Relaxed);
+    RUNS_FINISHED.fetch_add(1, Ordering::Relaxed);
+}
+
+async fn execute_claim(id: usize, queue: &dyn JobQueue, claim: ClaimedRun) {
     let work = claim.work.clone();
     // The blocking thread only waits; the run (and a scan's parallel speeds) executes on
     // the low-priority simulation pool.

@@ -22,18 +22,16 @@ pub async fn healthz() -> Json<Health> {
     Json(Health { status: "ok" })
 }
 
-/// Readiness: the database answers `SELECT 1`.
+/// Readiness: the database answers `SELECT 1` and the last write to it did not fail.
 #[utoipa::path(get, path = "/readyz", tag = "health",
     responses(
         (status = 200, description = "Ready to serve", body = Health),
-        (status = 503, description = "The database is unreachable", body = Problem,
-            content_type = "application/problem+json"),
+        (status = 503, description = "The database is unreachable, or the last write to it \
+            failed (disk full, locked past the busy timeout)", body = Problem,
+            content_type = "application/problem+json",
+            headers(("retry-after" = u64, description = "Seconds"))),
     ))]
 pub async fn readyz(State(state): State<AppState>) -> Result<Json<Health>, ApiError> {
-    state
-        .store
-        .ping()
-        .await
-        .map_err(|e| ApiError::Unavailable(format!("the database is unreachable: {e}")))?;
+    crate::service::metrics::readiness(&state).await?;
     Ok(Json(Health { status: "ok" }))
 }

@@ -2,6 +2,8 @@
 //! GroundTruth), stored before answering.
 
 use anyhow::Context;
+use std::sync::atomic::Ordering;
+
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
@@ -63,6 +65,7 @@ impl FromRequest<AppState> for SnapshotBody {
             });
         };
         let query: osi::OsiQuery = parse_query(req.uri().query().unwrap_or_default())?;
+        crate::service::extract::check_content_length(&req, state.config.max_body_bytes)?;
         let body = Bytes::from_request(req, state).await.map_err(|rejection| {
             if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
                 ApiError::PayloadTooLarge(state.config.max_body_bytes)
@@ -198,7 +201,9 @@ pub(crate) async fn evaluate_and_store(
     let bytes = serde_json::to_vec(&response).context("failed to serialize a response")?;
 
     if let Some(id) = id {
-        state
+        let metrics = &state.metrics;
+        metrics.evaluations_pending.fetch_add(1, Ordering::Relaxed);
+        let stored = state
             .store
             .insert(NewEvaluation {
                 id,
@@ -210,11 +215,19 @@ pub(crate) async fn evaluate_and_store(
                 response: compress(&bytes),
                 original,
             })
-            .await
-            .map_err(|e| match e {
-                StoreError::Corrupt(_) => ApiError::Internal(e.into()),
-                _ => ApiError::Unavailable(format!("the evaluation could not be stored: {e}")),
-            })?;
+            .await;
+        metrics.evaluations_pending.fetch_sub(1, Ordering::Relaxed);
+        match &stored {
+            Ok(()) => {
+                metrics.evaluations_stored.fetch_add(1, Ordering::Relaxed);
+                metrics.record_write(Ok(()));
+            }
+            Err(e) => metrics.record_write(Err(&e.to_string())),
+        }
+        stored.map_err(|e| match e {
+            StoreError::Corrupt(_) => ApiError::Internal(e.into()),
+            _ => ApiError::Unavailable(format!("the evaluation could not be stored: {e}")),
+        })?;
     }
     Ok(Answered {
         id,

@@ -27,7 +27,11 @@ pub struct TestApp {
 pub struct TestAppBuilder {
     retention: Option<Retention>,
     max_body_bytes: Option<usize>,
+    edits: Vec<ConfigEdit>,
 }
+
+/// A change to the configuration before the service starts.
+type ConfigEdit = Box<dyn FnOnce(&mut Config) + Send>;
 
 impl TestAppBuilder {
     /// Prune by this retention, every 50 ms.
@@ -42,6 +46,12 @@ impl TestAppBuilder {
         self
     }
 
+    /// Change the configuration further (keys, hosts, timeouts).
+    pub fn configure(mut self, edit: impl FnOnce(&mut Config) + Send + 'static) -> Self {
+        self.edits.push(Box::new(edit));
+        self
+    }
+
     /// Start the service.
     pub async fn spawn(self) -> TestApp {
         let dir = tempfile::tempdir().expect("a temporary directory");
@@ -52,13 +62,15 @@ impl TestAppBuilder {
         if let Some(n) = self.max_body_bytes {
             config.max_body_bytes = n;
         }
+        for edit in self.edits {
+            edit(&mut config);
+        }
         let state = AppState::start(config).await.expect("the service starts");
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
             .await
             .expect("an ephemeral port");
         let addr = listener.local_addr().expect("a bound address");
-        let app = router(state.clone());
-        tokio::spawn(async move { axum::serve(listener, app).await });
+        serve(listener, state.clone());
         TestApp {
             addr,
             client: reqwest::Client::new(),
@@ -117,6 +129,21 @@ impl TestApp {
             .await
             .expect("the request is sent")
     }
+}
+
+/// Serve `state` on `listener` with the service's own server (its timeouts and
+/// connection cap from the state's configuration) until the test ends.
+pub fn serve(listener: tokio::net::TcpListener, state: AppState) {
+    let limits = tdsteer::service::server::Limits::from_config(&state.config);
+    let stats = state.server.clone();
+    let app = router(state);
+    tokio::spawn(tdsteer::service::server::serve(
+        listener,
+        app,
+        limits,
+        stats,
+        std::future::pending(),
+    ));
 }
 
 /// A minimal valid snapshot: the ego at the origin at 20 m/s and nothing else.
