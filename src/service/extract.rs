@@ -38,6 +38,7 @@ impl<T: DeserializeOwned> FromRequest<AppState> for JsonBody<T> {
 
     async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
         check_content_type(&req)?;
+        check_content_length(&req, state.config.max_body_bytes)?;
         let raw = Bytes::from_request(req, state).await.map_err(|rejection| {
             if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
                 ApiError::PayloadTooLarge(state.config.max_body_bytes)
@@ -47,6 +48,19 @@ impl<T: DeserializeOwned> FromRequest<AppState> for JsonBody<T> {
         })?;
         let value = parse(&raw)?;
         Ok(Self { value, raw })
+    }
+}
+
+/// A declared `Content-Length` over `limit` is a 413 before any of the body is read.
+pub fn check_content_length(req: &Request, limit: usize) -> Result<(), ApiError> {
+    let declared = req
+        .headers()
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.trim().parse::<u64>().ok());
+    match declared {
+        Some(n) if n > limit as u64 => Err(ApiError::PayloadTooLarge(limit)),
+        _ => Ok(()),
     }
 }
 

@@ -5,6 +5,8 @@
 
 mod common;
 
+mod access;
+mod bodies;
 mod crash_restart;
 mod examples;
 mod fidelity;
@@ -15,9 +17,11 @@ mod http;
 mod http_drivers;
 mod http_jobs;
 mod model_snapshot;
+mod operability;
 mod osi;
 mod scenario;
 mod stream;
 mod surprises;
+mod timeouts;
 mod validation;
 mod vehicle;

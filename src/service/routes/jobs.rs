@@ -150,9 +150,13 @@ pub struct Validated {
     pub valid: bool,
     /// Runs the job would have.
     pub runs: usize,
-    /// Each run's scenario with every default filled (a scan's at its lowest speed).
-    #[schema(value_type = Vec<Object>)]
-    pub specs: Vec<Value>,
+    /// Simulations the job would run (a scan counts each of its speeds).
+    pub simulations: usize,
+    /// Each run's scenario with every default filled (a scan's at its lowest speed);
+    /// absent with `view=summary`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Vec<Object>>)]
+    pub specs: Option<Vec<Value>>,
 }
 
 fn parse_id(id: &str) -> ApiResult<Uuid> {
@@ -168,6 +172,7 @@ fn no_job(id: Uuid) -> ApiError {
 #[derive(Debug, Deserialize)]
 pub struct SubmitQuery {
     validate_only: Option<String>,
+    view: Option<String>,
 }
 
 fn idempotency_key(headers: &HeaderMap) -> ApiResult<Option<String>> {
@@ -213,6 +218,8 @@ async fn plan_request(jobs: &Jobs, request: SubmitJobRequest) -> ApiResult<Plan>
     request_body = SubmitJobRequest,
     params(
         ("validate_only" = Option<bool>, Query, description = "Validate and resolve only"),
+        ("view" = Option<String>, Query, description = "With validate_only: `full` (default) \
+            answers every resolved spec, `summary` only the counts (for large batches)"),
         ("Idempotency-Key" = Option<String>, Header, description = "Replays return the same job"),
     ),
     responses(
@@ -241,6 +248,11 @@ pub async fn submit(
             return Err(ApiError::field("/validate_only", "must be true or false"));
         }
     };
+    let summary = match query.view.as_deref() {
+        None | Some("full") => false,
+        Some("summary") => true,
+        Some(_) => return Err(ApiError::field("/view", "must be full or summary")),
+    };
     let key = idempotency_key(&headers)?;
     // The canonical body (keys sorted, whitespace dropped) decides "the same body".
     let canonical: Value = serde_json::from_slice(&body.raw)
@@ -262,22 +274,40 @@ pub async fn submit(
     };
 
     if validate_only {
-        let specs = planned
-            .resolved
-            .iter()
-            .map(serde_json::to_value)
-            .collect::<Result<Vec<_>, _>>()
-            .context("serializing resolved specs")
-            .map_err(ApiError::Internal)?;
+        let specs = if summary {
+            None
+        } else {
+            Some(
+                planned
+                    .resolved
+                    .iter()
+                    .map(serde_json::to_value)
+                    .collect::<Result<Vec<_>, _>>()
+                    .context("serializing resolved specs")
+                    .map_err(ApiError::Internal)?,
+            )
+        };
         return Ok(Json(Validated {
             valid: true,
             runs: planned.runs.len(),
+            simulations: planned.runs.iter().map(|r| r.speeds().len().max(1)).sum(),
             specs,
         })
         .into_response());
     }
 
     let adding = planned.runs.len() as u64;
+    let bound = jobs.config.max_queued_runs;
+    if adding > bound {
+        // However empty the queue, this job never fits: not a 429 to retry.
+        return Err(ApiError::field(
+            "",
+            format!(
+                "the job has {adding} runs and the queue holds at most {bound} \
+                 (--max-queued-runs): split it into jobs of at most {bound} runs"
+            ),
+        ));
+    }
     let job = NewJob {
         id: Uuid::new_v4(),
         idempotency_key: key.clone(),
@@ -285,7 +315,12 @@ pub async fn submit(
         runs: planned.runs,
         created_at_ms: now_ms(),
     };
-    let record = match jobs.queue.submit(job, jobs.config.max_queued_runs).await? {
+    let submitted = jobs.queue.submit(job, jobs.config.max_queued_runs).await;
+    match &submitted {
+        Ok(_) => state.metrics.record_write(Ok(())),
+        Err(e) => state.metrics.record_write(Err(&e.to_string())),
+    }
+    let record = match submitted? {
         Submitted::Created(record) => {
             jobs.wake.notify_waiters();
             record
