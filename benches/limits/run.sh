@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# The server's limits under slow and idle clients (docs/performance.md, "Slow and idle
+# clients"): starts a release `tdsteer serve` on a temporary database, runs
+# benches/limits/load.py against it, prints the figures and the machine's load.
+#
+#   benches/limits/run.sh slowloris   # 1,000 slowloris connections beside 1,000 req/s
+#   benches/limits/run.sh idle        # 5,000 idle connections, the server under nofile=1024
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+scenario="${1:-slowloris}"
+cargo build --release --bin tdsteer
+work="$(mktemp -d)"
+port="$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
+limit=65536
+[ "$scenario" = idle ] && limit=1024
+(
+    ulimit -n "$limit"
+    exec target/release/tdsteer serve --addr "127.0.0.1:$port" --database "sqlite://$work/l.db" \
+        --header-read-timeout 10s
+) >"$work/server.log" 2>&1 &
+pid=$!
+trap 'kill $pid 2>/dev/null || true; wait $pid 2>/dev/null || true; rm -rf "$work"' EXIT
+for _ in $(seq 1 100); do
+    python3 -c "import urllib.request,sys; urllib.request.urlopen(sys.argv[1], timeout=1)" \
+        "http://127.0.0.1:$port/readyz" 2>/dev/null && break
+    sleep 0.1
+done
+echo "load before: $(uptime)"
+shift || true
+python3 benches/limits/load.py "$scenario" --port "$port" "$@"
+echo "load after: $(uptime)"
+echo "server: nofile $limit; $(grep -c '"request"\|request_id' "$work/server.log" || true) log lines"
