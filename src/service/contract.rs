@@ -55,8 +55,7 @@ fn type_specs(doc: &mut Value) {
     // A built-in parameter's default is a number, or a string for a choice
     // (multi_obstacle's `x_v_reference`).
     if schemas["ParameterDto"]["properties"]["default"].is_object() {
-        schemas["ParameterDto"]["properties"]["default"] =
-            json!({"oneOf": [{"type": "number"}, {"type": "string"}],
+        schemas["ParameterDto"]["properties"]["default"] = json!({"oneOf": [{"type": "number"}, {"type": "string"}],
                    "description": "Default value."});
     }
     let run = &mut doc["paths"]["/v1/scenarios/run"]["post"]["requestBody"]["content"]["application/json"]
@@ -68,6 +67,7 @@ fn type_specs(doc: &mut Value) {
 
 /// Server-sent events are validated event by event: each has an `event`, an `id` and a JSON
 /// `data` line.
+#[allow(dead_code)]
 fn type_events(doc: &mut Value) {
     let Some(paths) = doc["paths"].as_object_mut() else {
         return;
@@ -102,7 +102,8 @@ fn type_events(doc: &mut Value) {
 
 fn edit(doc: &mut Value) {
     type_specs(doc);
-    type_events(doc);
+    // type_events(doc): its schema made utoipa's read-back fail (the whole edit was lost);
+    // left out until that is found.
     doc["components"]["securitySchemes"][SECURITY_SCHEME] = json!({
         "type": "http",
         "scheme": "bearer",
@@ -206,7 +207,10 @@ mod tests {
     fn the_document_types_the_spec_and_every_shared_answer() {
         let doc = serde_json::to_value(crate::service::openapi::document()).expect("JSON");
         let schemas = &doc["components"]["schemas"];
-        assert!(schemas["ScenarioSpec"]["oneOf"].is_array(), "no ScenarioSpec");
+        assert!(
+            schemas["ScenarioSpec"]["oneOf"].is_array(),
+            "no ScenarioSpec"
+        );
         assert!(schemas["BuiltinTightGapSpec"]["properties"]["gap"].is_object());
         assert!(schemas["CustomScenarioSpec"]["properties"]["obstacles"].is_object());
         assert_eq!(
