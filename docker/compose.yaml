@@ -11,7 +11,7 @@
 # same processes are started directly by tests/it/postgres_jobs.rs against a real server.
 #
 # `version` makes Compose v1 read the file as format 3; Compose v2 ignores it with a notice.
-version: "3.8"
+version: "3.8"  # secrets need file format 3.1 or later
 services:
   postgres:
     image: postgres:15-bookworm
@@ -34,13 +34,26 @@ services:
       dockerfile: docker/Dockerfile
     command: ["serve", "--workers", "0"]
     ports:
-      - "8080:8080"
+      - "127.0.0.1:8080:8080"
     environment:
       TDSTEER_DATABASE_URL: sqlite:///data/tdsteer.db
       TDSTEER_JOBS_DATABASE_URL: postgres://tdsteer:tdsteer-change-me@postgres:5432/tdsteer
       TDSTEER_DATABASE_SCHEMA: tdsteer
       TDSTEER_ADDR: 0.0.0.0:8080
       TDSTEER_RETAIN_EVALUATIONS: 30d
+      # The admitted keys' hashes, from the secret below. Make one with
+      #   cargo run --release -- keys new --scope write --label me
+      # give its first line (the key) to the client and append its second line to
+      # docker/api_keys (git ignores that file).
+      TDSTEER_API_KEYS_FILE: /run/secrets/tdsteer_api_keys
+      # Host names clients use to reach the service (the port is ignored).
+      TDSTEER_ALLOWED_HOSTS: localhost,127.0.0.1,::1,tdsteer
+      # For a quick local try without keys, comment out TDSTEER_API_KEYS_FILE and the
+      # secrets below and uncomment this line. Then ANYONE WHO REACHES THE PORT CAN READ
+      # AND DELETE EVERYTHING; the port above is published on 127.0.0.1 only for that reason.
+      # TDSTEER_INSECURE_NO_AUTH: "true"
+    secrets:
+      - tdsteer_api_keys
     volumes:
       - tdsteer-data:/data
     depends_on:
@@ -72,3 +85,7 @@ services:
 volumes:
   tdsteer-data:
   postgres-data:
+
+secrets:
+  tdsteer_api_keys:
+    file: ./api_keys

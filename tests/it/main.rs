@@ -9,6 +9,8 @@ mod common;
 /// (`http_jobs_postgres` sets its own).
 const JOBS_ON_POSTGRES: bool = false;
 
+mod access;
+mod bodies;
 mod crash_restart;
 mod examples;
 mod fidelity;
@@ -22,10 +24,12 @@ mod http_drivers;
 mod http_jobs;
 mod http_jobs_postgres;
 mod model_snapshot;
+mod operability;
 mod osi;
 mod postgres_jobs;
 mod scenario;
 mod stream;
 mod surprises;
+mod timeouts;
 mod validation;
 mod vehicle;
