@@ -10,6 +10,7 @@
 
 pub mod recovery;
 pub mod report;
+pub mod stream;
 
 use serde::Deserialize;
 use serde_json::Value;
@@ -135,7 +136,7 @@ struct FitBody<'a> {
 }
 
 /// The accepted values of `steering_timing`.
-const TIMINGS: &str = "`commanded`, `measured` or `auto`";
+pub(crate) const TIMINGS: &str = "`commanded`, `measured` or `auto`";
 
 /// Parse a `steering_timing` value (a multipart field, a CLI flag): an error at
 /// `/steering_timing` naming the accepted values.
@@ -294,6 +295,9 @@ pub struct FittedLogs {
     pub series: Vec<SteeringSeries>,
     /// The logs back, each with its environment JSON, for storage.
     pub logs: Vec<(String, Log)>,
+    /// Wall-clock seconds of the estimation and of the closed-loop replay
+    /// ([`ScenarioFit::phase_seconds`]).
+    pub phase_seconds: [f64; 2],
 }
 
 /// The closed-loop replay's normalised mean |error| above which a fit is implausible
@@ -373,6 +377,7 @@ pub fn fit_logs(logs: Vec<ParsedLog>, options: &FitOptions) -> Result<FittedLogs
         report,
         series: fitted.series,
         logs,
+        phase_seconds: fitted.phase_seconds,
     })
 }
 

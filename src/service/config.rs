@@ -8,6 +8,14 @@ use std::time::Duration;
 /// and road edges of many points) with margin.
 pub const DEFAULT_MAX_BODY_BYTES: usize = 2 * 1024 * 1024;
 
+/// Default body limit of a fit (`POST /v1/drivers/{id}/fits`), bytes: a 100 Hz log of
+/// about three hours as CSV.
+pub const DEFAULT_MAX_FIT_BODY_BYTES: usize = 128 * 1024 * 1024;
+
+/// Default number of fits running at once (each holds its parsed log, about 90 bytes a
+/// row, and its resampled copies).
+pub const DEFAULT_MAX_CONCURRENT_FITS: usize = 2;
+
 /// Configuration of `tdsteer serve`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Config {
@@ -36,6 +44,18 @@ pub struct Config {
     #[arg(long, env = "TDSTEER_MAX_BODY_BYTES", default_value_t = DEFAULT_MAX_BODY_BYTES)]
     pub max_body_bytes: usize,
 
+    /// Largest accepted fit body (`POST /v1/drivers/{id}/fits`, JSON or multipart), bytes:
+    /// a declared `Content-Length` over it is refused (413) before the body is read, a
+    /// streamed body as soon as it passes it.
+    #[arg(long, env = "TDSTEER_MAX_FIT_BODY_BYTES", default_value_t = DEFAULT_MAX_FIT_BODY_BYTES)]
+    pub max_fit_body_bytes: usize,
+
+    /// Fits running at once; a fit over the cap is answered 503 with `Retry-After` before
+    /// its body is read.
+    #[arg(long, env = "TDSTEER_MAX_CONCURRENT_FITS", default_value_t = DEFAULT_MAX_CONCURRENT_FITS,
+          value_parser = parse_positive)]
+    pub max_concurrent_fits: usize,
+
     /// A WebSocket stream that receives no message for this long is closed (`30s`, `5m`).
     #[arg(long, env = "TDSTEER_STREAM_IDLE_TIMEOUT", default_value = "60s", value_parser = parse_duration)]
     pub stream_idle_timeout: Duration,
@@ -58,10 +78,21 @@ impl Config {
             retain_evaluations: None,
             retention_interval: Duration::from_secs(60),
             max_body_bytes: DEFAULT_MAX_BODY_BYTES,
+            max_fit_body_bytes: DEFAULT_MAX_FIT_BODY_BYTES,
+            max_concurrent_fits: DEFAULT_MAX_CONCURRENT_FITS,
             stream_idle_timeout: Duration::from_secs(60),
             workers: default_workers(),
             jobs: crate::service::jobs::JobsConfig::default(),
         }
+    }
+}
+
+/// A count of at least 1.
+fn parse_positive(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        Ok(_) => Err("must be at least 1".to_owned()),
+        Err(e) => Err(format!("not a count: {e}")),
     }
 }
 

@@ -10,6 +10,10 @@ pub const PROBLEM_JSON: &str = "application/problem+json";
 /// `Retry-After` of a 429 ([`ApiError::QueueFull`]), seconds.
 pub const RETRY_AFTER_SECONDS: u64 = 10;
 
+/// `Retry-After` of a 503 for a fit over the concurrency cap ([`ApiError::FitsBusy`]),
+/// seconds: about one fit of a long log.
+pub const FIT_RETRY_AFTER_SECONDS: u64 = 2;
+
 /// One offending field of a request.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
 pub struct FieldError {
@@ -96,6 +100,10 @@ pub enum ApiError {
     /// A dependency (the database) is not available.
     #[error("{0}")]
     Unavailable(String),
+    /// As many fits as the cap allows are running: 503 with `Retry-After`, answered before
+    /// the body is read.
+    #[error("{0} fits are running, the most allowed at once (--max-concurrent-fits): retry later")]
+    FitsBusy(usize),
     /// A bug or an unexpected failure; logged, not shown to the client in detail.
     #[error("internal error")]
     Internal(#[from] anyhow::Error),
@@ -132,7 +140,7 @@ impl ApiError {
             Self::IdempotencyKeyReused(_) => StatusCode::UNPROCESSABLE_ENTITY,
             Self::QueueFull { .. } => StatusCode::TOO_MANY_REQUESTS,
             Self::UpgradeRequired(_) => StatusCode::UPGRADE_REQUIRED,
-            Self::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
+            Self::Unavailable(_) | Self::FitsBusy(_) => StatusCode::SERVICE_UNAVAILABLE,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -151,6 +159,7 @@ impl ApiError {
             Self::QueueFull { .. } => ("queue-full", "Too many queued runs"),
             Self::UpgradeRequired(_) => ("upgrade-required", "Upgrade required"),
             Self::Unavailable(_) => ("unavailable", "Service unavailable"),
+            Self::FitsBusy(_) => ("fits-busy", "Too many fits running"),
             Self::Internal(_) => ("internal", "Internal server error"),
         }
     }
@@ -206,6 +215,12 @@ impl IntoResponse for ApiError {
             response
                 .headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_SECONDS));
+        }
+        if let Self::FitsBusy(_) = self {
+            response.headers_mut().insert(
+                header::RETRY_AFTER,
+                HeaderValue::from(FIT_RETRY_AFTER_SECONDS),
+            );
         }
         if let Self::UpgradeRequired(_) = self {
             let headers = response.headers_mut();

@@ -168,7 +168,7 @@ impl Format {
 }
 
 /// Accept `application/json` and any `application/*+json`, with parameters.
-fn check_content_type(req: &Request) -> Result<(), ApiError> {
+pub(crate) fn check_content_type(req: &Request) -> Result<(), ApiError> {
     let found = req
         .headers()
         .get(header::CONTENT_TYPE)

@@ -58,9 +58,9 @@ pub fn api_router() -> OpenApiRouter<AppState> {
         .merge(
             OpenApiRouter::new()
                 .routes(routes!(drivers::create_fit, drivers::list_fits))
-                .layer(axum::extract::DefaultBodyLimit::max(
-                    drivers::FIT_BODY_LIMIT,
-                )),
+                // The handler bounds the body by `--max-fit-body-bytes` itself (the declared
+                // length first, then the bytes as they arrive).
+                .layer(axum::extract::DefaultBodyLimit::disable()),
         )
         .routes(routes!(drivers::get_fit))
         .routes(routes!(drivers::steering_plot))

@@ -19,6 +19,8 @@ pub struct AppState {
     pub jobs: crate::service::jobs::Jobs,
     /// Tells long-lived connections (WebSocket streams) that the service is stopping.
     pub shutdown: Shutdown,
+    /// Permits of the fits running at once (`--max-concurrent-fits`).
+    pub fits: Arc<tokio::sync::Semaphore>,
 }
 
 /// The shutdown signal of the long-lived connections: each WebSocket stream holds a
@@ -63,7 +65,11 @@ impl AppState {
             ));
         }
         let jobs = crate::service::jobs::Jobs::sqlite(&store, config.jobs.clone());
+        let fits = Arc::new(tokio::sync::Semaphore::new(
+            config.max_concurrent_fits.max(1),
+        ));
         Ok(Self {
+            fits,
             config: Arc::new(config),
             store,
             jobs,

@@ -612,7 +612,7 @@ async fn the_fit_route_takes_bodies_over_the_general_limit() {
         StatusCode::PAYLOAD_TOO_LARGE
     );
     // And the fit route's own limit is enforced.
-    let over = vec![b' '; tdsteer::service::routes::drivers::FIT_BODY_LIMIT + 1];
+    let over = vec![b' '; tdsteer::service::routes::drivers::DEFAULT_MAX_FIT_BODY_BYTES + 1];
     let r = app
         .client
         .post(app.url(&format!("/v1/drivers/{id}/fits")))

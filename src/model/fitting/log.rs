@@ -782,6 +782,40 @@ struct Ctx<'a> {
     max_rows: usize,
 }
 
+/// A JSON `samples` array deserialized straight into `log`'s columns, for a caller that
+/// reads a larger document (a fit request holding environments and options beside the
+/// samples) in one streaming pass. A bad row stores its error (row, column and a pointer
+/// relative to the log, `/samples/12/t`) in `error` and aborts the deserialization with a
+/// generic serde error, which the caller replaces by the stored one. Validation is that of
+/// [`Log::from_json`]; [`Log::check_has_rows`] afterwards.
+pub struct JsonSamples<'a> {
+    /// The log written into.
+    pub log: &'a mut Log,
+    /// Where a bad row's error goes.
+    pub error: &'a mut Option<LogError>,
+    /// Most rows.
+    pub max_rows: usize,
+}
+
+impl<'de> DeserializeSeed<'de> for JsonSamples<'_> {
+    type Value = ();
+    fn deserialize<D: de::Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+        SamplesSeed(Ctx {
+            log: self.log,
+            error: self.error,
+            max_rows: self.max_rows,
+        })
+        .deserialize(d)
+    }
+}
+
+impl Log {
+    /// An error when the log has no rows (the parsers' last check).
+    pub fn check_has_rows(&self) -> Result<(), LogError> {
+        self.require_rows()
+    }
+}
+
 struct RootSeed<'a> {
     ctx: Ctx<'a>,
     found: &'a mut bool,

@@ -254,6 +254,9 @@ pub struct ScenarioFit {
     pub timings_coincide: bool,
     /// How each log was read, in order.
     pub preparation: Vec<LogPreparation>,
+    /// Wall-clock seconds of the phases: the estimation (every timing tried, the T_p
+    /// profile, the open-loop replay) and the closed-loop replay (0 when not run).
+    pub phase_seconds: [f64; 2],
 }
 
 /// One closed-loop replay's steering-wheel angles, or why it failed.
@@ -303,6 +306,7 @@ pub fn fit_scenario_logs_with(
     closed_loop: bool,
 ) -> Result<ScenarioFit, FitError> {
     let replay_closed_loop = closed_loop;
+    let started = std::time::Instant::now();
     let envs: Vec<&ScenarioEnvironment> = logs.iter().map(|(_, e)| *e).collect();
     let pairs: Vec<(Log, &dyn Environment)> = logs
         .into_iter()
@@ -381,6 +385,7 @@ pub fn fit_scenario_logs_with(
         return Err(first_error.unwrap_or(FitError::NoLogs));
     };
     let driver = estimated.parameters;
+    let estimated_at = started.elapsed().as_secs_f64();
     let closed_loop: Vec<Replayed> = estimated
         .resampled
         .par_iter()
@@ -430,7 +435,16 @@ pub fn fit_scenario_logs_with(
     if replay_closed_loop {
         result.closed_loop = Some(fitting::statistics(&model, &logged)?);
     }
+    let phase_seconds = [
+        estimated_at,
+        if replay_closed_loop {
+            started.elapsed().as_secs_f64() - estimated_at
+        } else {
+            0.0
+        },
+    ];
     Ok(ScenarioFit {
+        phase_seconds,
         result,
         series,
         logs: pairs.into_iter().map(|(l, _)| l).collect(),

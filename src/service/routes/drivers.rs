@@ -42,8 +42,7 @@ use crate::service::store::StoreError;
 use crate::service::store::drivers::{self as store, DriverRow, NewFit, NewLog};
 use crate::service::store::evaluations::now_ms;
 
-/// Body limit of the fit route, bytes: a 100 Hz log of about three hours as CSV.
-pub const FIT_BODY_LIMIT: usize = 128 * 1024 * 1024;
+pub use crate::service::config::DEFAULT_MAX_FIT_BODY_BYTES;
 /// Longest name, bytes.
 const MAX_NAME_BYTES: usize = 200;
 /// Longest notes, bytes.
@@ -349,12 +348,110 @@ impl Read for ChannelReader {
     }
 }
 
-fn multipart_error(e: axum::extract::multipart::MultipartError) -> ApiError {
-    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-        ApiError::PayloadTooLarge(FIT_BODY_LIMIT)
-    } else {
-        ApiError::MalformedJson(format!("malformed multipart body: {}", e.body_text()))
+/// A fit's body as it arrives, cut off with an error once it passes `limit` bytes (the
+/// `Content-Length` was checked before; this catches chunked bodies and lying lengths).
+/// [`BodyLimit::tripped`] tells afterwards whether a read failed for that reason.
+#[derive(Debug, Clone)]
+struct BodyLimit {
+    limit: usize,
+    tripped: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl BodyLimit {
+    fn new(limit: usize) -> Self {
+        Self {
+            limit,
+            tripped: Default::default(),
+        }
     }
+
+    fn wrap(&self, body: axum::body::Body) -> axum::body::Body {
+        use futures::StreamExt;
+        let limit = self.limit;
+        let tripped = self.tripped.clone();
+        let mut seen = 0usize;
+        axum::body::Body::from_stream(body.into_data_stream().map(move |chunk| {
+            let chunk = chunk.map_err(axum::BoxError::from)?;
+            seen = seen.saturating_add(chunk.len());
+            if seen > limit {
+                tripped.store(true, std::sync::atomic::Ordering::Relaxed);
+                return Err(axum::BoxError::from(format!(
+                    "the body exceeds the limit of {limit} bytes"
+                )));
+            }
+            Ok(chunk)
+        }))
+    }
+
+    fn tripped(&self) -> bool {
+        self.tripped.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// A failed read as the client's error: 413 when the limit cut it, else `other`.
+    fn or(&self, other: ApiError) -> ApiError {
+        if self.tripped() {
+            ApiError::PayloadTooLarge(self.limit)
+        } else {
+            other
+        }
+    }
+
+    fn multipart_error(&self, e: axum::extract::multipart::MultipartError) -> ApiError {
+        self.or(ApiError::MalformedJson(format!(
+            "malformed multipart body: {}",
+            e.body_text()
+        )))
+    }
+}
+
+/// Parse a JSON fit body as it arrives: the chunks go to [`fit::stream::parse_json_stream`]
+/// on the blocking pool, so the body is never held whole (only the parsed columns are).
+async fn parse_json_streaming(
+    request: Request,
+    limit: &BodyLimit,
+) -> Result<(Vec<ParsedLog>, FitOptions), ApiError> {
+    use futures::StreamExt;
+    crate::service::extract::check_content_type(&request)?;
+    let (tx, rx) = tokio::sync::mpsc::channel(16);
+    let parser = tokio::task::spawn_blocking(move || {
+        fit::stream::parse_json_stream(
+            ChannelReader {
+                rx,
+                current: Bytes::new(),
+            },
+            MAX_LOG_ROWS,
+        )
+    });
+    let mut body = request.into_body().into_data_stream();
+    let mut failure = None;
+    while let Some(chunk) = body.next().await {
+        match chunk {
+            Ok(chunk) => {
+                // The parser stopped early (a bad row): the rest is not needed.
+                if tx.send(Ok(chunk)).await.is_err() {
+                    break;
+                }
+            }
+            Err(e) => {
+                let _ = tx
+                    .send(Err(std::io::Error::other("the upload failed")))
+                    .await;
+                failure = Some(limit.or(ApiError::MalformedJson(format!(
+                    "the body could not be read: {e}"
+                ))));
+                break;
+            }
+        }
+    }
+    drop(tx);
+    let parsed = parser
+        .await
+        .context("the JSON log parser failed")
+        .map_err(ApiError::Internal)?;
+    if let Some(f) = failure {
+        return Err(f);
+    }
+    Ok(parsed?)
 }
 
 /// Parse a multipart fit body: parts `environment` (JSON spec), `samples` (CSV, parsed
@@ -362,7 +459,9 @@ fn multipart_error(e: axum::extract::multipart::MultipartError) -> ApiError {
 /// `auto`).
 async fn parse_multipart(
     mut multipart: Multipart,
+    limit: &BodyLimit,
 ) -> Result<(Vec<ParsedLog>, FitOptions), ApiError> {
+    let multipart_error = |e| limit.multipart_error(e);
     let mut options = FitOptions::default();
     let mut timing_error = None;
     let mut environment: Option<Result<(String, ScenarioEnvironment), Vec<ScenarioFieldError>>> =
@@ -454,53 +553,71 @@ async fn parse_multipart(
             content_type = "application/problem+json"),
         (status = 404, description = "No such profile", body = Problem,
             content_type = "application/problem+json"),
-        (status = 413, description = "The body is over the limit", body = Problem,
+        (status = 413, description = "The body is over `--max-fit-body-bytes` (a declared \
+            `Content-Length` is refused before the body is read)", body = Problem,
             content_type = "application/problem+json"),
         (status = 415, description = "Neither JSON nor multipart", body = Problem,
             content_type = "application/problem+json"),
         (status = 422, description = "A bad log: the row and column, or the environment's \
             fields; or an invalid path parameter", body = Problem,
             content_type = "application/problem+json"),
+        (status = 503, description = "As many fits as `--max-concurrent-fits` are running: \
+            answered before the body is read, with `Retry-After`", body = Problem,
+            content_type = "application/problem+json",
+            headers(("retry-after" = u64, description = "Seconds to wait"))),
     ))]
 pub async fn create_fit(
     State(state): State<AppState>,
     Path(id): Path<String>,
     request: Request,
 ) -> Result<Response, ApiError> {
+    // Before a byte of the body is read: its declared length, then the cap on fits at once.
+    let max_bytes = state.config.max_fit_body_bytes;
+    let declared = request
+        .headers()
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.trim().parse::<u64>().ok());
+    if declared.is_some_and(|n| n > max_bytes as u64) {
+        return Err(ApiError::PayloadTooLarge(max_bytes));
+    }
+    let _permit = state
+        .fits
+        .clone()
+        .try_acquire_owned()
+        .map_err(|_| ApiError::FitsBusy(state.config.max_concurrent_fits))?;
     let pool = state.store.pool().clone();
     existing_driver(&pool, &id).await?;
+    let limit = BodyLimit::new(max_bytes);
+    let (parts, body) = request.into_parts();
+    let request = Request::from_parts(parts, limit.wrap(body));
     let content_type = request
         .headers()
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
         .unwrap_or_default()
         .to_ascii_lowercase();
+    let started = std::time::Instant::now();
     let (logs, options) = if content_type.starts_with("multipart/form-data") {
         let multipart = Multipart::from_request(request, &state)
             .await
             .map_err(|e| ApiError::MalformedJson(e.body_text()))?;
-        parse_multipart(multipart).await?
+        parse_multipart(multipart, &limit).await?
     } else {
-        let body = JsonBody::<serde::de::IgnoredAny>::from_request(request, &state)
-            .await
-            .map_err(|e| match e {
-                ApiError::PayloadTooLarge(_) => ApiError::PayloadTooLarge(FIT_BODY_LIMIT),
-                other => other,
-            })?;
-        let raw = body.raw;
-        tokio::task::spawn_blocking(move || fit::parse_json_logs(&raw))
-            .await
-            .context("the log parser failed")
-            .map_err(ApiError::Internal)??
+        parse_json_streaming(request, &limit).await?
     };
+    let parsed_at = started.elapsed().as_secs_f64();
+    let rows: usize = logs.iter().map(|l| l.log.len()).sum();
     let FittedLogs {
         mut report,
         series,
         logs,
+        phase_seconds: [estimate_s, replay_s],
     } = tokio::task::spawn_blocking(move || fit::fit_logs(logs, &options))
         .await
         .context("the fit failed")
         .map_err(ApiError::Internal)??;
+    let fitted_at = started.elapsed().as_secs_f64();
 
     let fit_id = Uuid::new_v4().to_string();
     let created_at_ms = now_ms();
@@ -534,6 +651,15 @@ pub async fn create_fit(
             "no driver profile {id} (deleted during the fit)"
         )));
     }
+    tracing::info!(
+        rows,
+        parse_s = parsed_at,
+        estimate_s,
+        closed_loop_replay_s = replay_s,
+        fit_s = fitted_at - parsed_at,
+        store_s = started.elapsed().as_secs_f64() - fitted_at,
+        "fit phase timings"
+    );
     Ok(json_response(
         StatusCode::CREATED,
         result,

@@ -27,7 +27,11 @@ pub struct TestApp {
 pub struct TestAppBuilder {
     retention: Option<Retention>,
     max_body_bytes: Option<usize>,
+    configure: Option<Configure>,
 }
+
+/// A change of the configuration before the start.
+type Configure = Box<dyn FnOnce(&mut Config)>;
 
 impl TestAppBuilder {
     /// Prune by this retention, every 50 ms.
@@ -42,6 +46,12 @@ impl TestAppBuilder {
         self
     }
 
+    /// Change any other setting of the configuration.
+    pub fn configure(mut self, f: impl FnOnce(&mut Config) + 'static) -> Self {
+        self.configure = Some(Box::new(f));
+        self
+    }
+
     /// Start the service.
     pub async fn spawn(self) -> TestApp {
         let dir = tempfile::tempdir().expect("a temporary directory");
@@ -51,6 +61,9 @@ impl TestAppBuilder {
         config.retention_interval = Duration::from_millis(50);
         if let Some(n) = self.max_body_bytes {
             config.max_body_bytes = n;
+        }
+        if let Some(f) = self.configure {
+            f(&mut config);
         }
         let state = AppState::start(config).await.expect("the service starts");
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
