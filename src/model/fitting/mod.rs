@@ -47,7 +47,7 @@ pub use estimator::{
     BoundingCondition, Driving, Estimate, EstimationError, EstimatorFit, EstimatorKind, FitDomain,
     FitStatus, Implausibility, RateMethod, RegressionSample, SelectionOptions,
 };
-pub use log::{ACCELERATION_COLUMNS, Column, Log, LogError, LogSample};
+pub use log::{ACCELERATION_COLUMNS, Column, JsonSamples, Log, LogError, LogSample};
 pub use prepare::{AccelerationSource, SteeringTiming};
 pub use preview::{PreviewSearch, ProfilePoint};
 pub use statistics::{FitStatistics, StatisticsError, statistics};
@@ -259,6 +259,16 @@ pub struct PreviewFit {
     pub reason: Option<String>,
     /// The profile's grid: the conditional fit's residual RMS at each T_p.
     pub profile: Vec<ProfilePoint>,
+    /// The profile took every `profile_stride`-th step (1: all; see [`preview`]).
+    #[serde(default = "one")]
+    pub profile_stride: usize,
+    /// Samples the profile's fit used at its minimum.
+    #[serde(default)]
+    pub profile_samples_used: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// Why a fit failed.
@@ -476,10 +486,16 @@ pub(crate) fn estimate_parameters_with(
     }
 
     // The fit of K_sen, TD_min (and δ̇_max) given T_p; T_p by its profile ([`preview`]).
-    let estimate_at = |preview_time: f64| -> Result<Conditional, FitError> {
+    let estimate_at = |preview_time: f64, stride: usize| -> Result<Conditional, FitError> {
         let mut samples = Vec::new();
         for (r, (_, env)) in resampled.iter().zip(logs) {
-            samples.extend(regression_samples_with(r, *env, model, preview_time));
+            samples.extend(regression_samples_strided(
+                r,
+                *env,
+                model,
+                preview_time,
+                stride,
+            ));
         }
         let informative = samples.iter().filter(|s| s.is_informative()).count();
         if informative == 0 {
@@ -508,18 +524,37 @@ pub(crate) fn estimate_parameters_with(
         uncertainty: None,
         reason: Some(reason.to_owned()),
         profile: Vec::new(),
+        profile_stride: 1,
+        profile_samples_used: 0,
     };
     let preview_fit = if !options.preview.enabled {
         not_told("not fitted (the fit's options assume no preview)")
     } else if !has_edges {
         not_told("the environment has no road edges: the log cannot tell the preview time")
     } else {
-        let cost = |t: f64| {
-            estimate_at(t)
+        // The profile's stride (see [`preview`]) and its memo: the grid, the golden section
+        // and the interval ask for some T_p more than once.
+        let steps: usize = resampled.iter().map(|r| r.len().saturating_sub(1)).sum();
+        let stride = steps
+            .div_ceil(options.preview.max_profile_steps.max(1))
+            .max(1);
+        let memo = std::cell::RefCell::new(Vec::<(f64, Option<(f64, usize)>)>::new());
+        let evaluate = |t: f64| -> Option<(f64, usize)> {
+            if let Some((_, v)) = memo
+                .borrow()
+                .iter()
+                .find(|(x, _)| x.to_bits() == t.to_bits())
+            {
+                return *v;
+            }
+            let v = estimate_at(t, stride)
                 .ok()
                 .and_then(|c| chosen_of(&c).ok())
-                .map(|f| f.residual_std)
+                .map(|f| (f.residual_std, f.samples_used));
+            memo.borrow_mut().push((t, v));
+            v
         };
+        let cost = |t: f64| evaluate(t).map(|(c, _)| c);
         match preview::minimize_profile(&cost, &options.preview) {
             None => not_told("the conditional fit fails at every preview time"),
             Some(m) if m.flat => PreviewFit {
@@ -531,10 +566,7 @@ pub(crate) fn estimate_parameters_with(
             },
             Some(m) => {
                 // The 1σ profile interval: c² ≤ c_min²·(1 + 1/(n − p)), p = 3.
-                let used = estimate_at(m.preview_time)
-                    .ok()
-                    .and_then(|c| chosen_of(&c).ok())
-                    .map_or(0, |f| f.samples_used);
+                let used = evaluate(m.preview_time).map_or(0, |(_, n)| n);
                 let dof = used.saturating_sub(3).max(1) as f64;
                 let level = m.cost * (1.0 + 1.0 / dof).sqrt();
                 let half = preview::profile_half_width(
@@ -547,15 +579,26 @@ pub(crate) fn estimate_parameters_with(
                 );
                 PreviewFit {
                     preview_time: Some(m.preview_time),
+                    // Scaled to the whole log below when the profile was strided.
                     uncertainty: Some(half),
                     reason: None,
                     profile: m.grid,
+                    profile_stride: stride,
+                    profile_samples_used: used,
                 }
             }
         }
     };
+    let mut preview_fit = preview_fit;
     let preview_time = preview_fit.preview_time.unwrap_or(0.0);
-    let mut conditional = estimate_at(preview_time)?;
+    let mut conditional = estimate_at(preview_time, 1)?;
+    if preview_fit.profile_stride > 1
+        && let (Some(h), Ok(full)) = (preview_fit.uncertainty, chosen_of(&conditional))
+        && full.samples_used > 0
+    {
+        let ratio = preview_fit.profile_samples_used as f64 / full.samples_used as f64;
+        preview_fit.uncertainty = Some(h * ratio.min(1.0).sqrt());
+    }
     // Whether the log shows a rate cap at all (at the chosen preview time). The censored fit
     // puts a cap at the rate estimate into the model; for a driver without one (the ideal
     // driver) that cap sits below the log's own peaks and the fitted profile then steers less
@@ -790,10 +833,24 @@ pub fn regression_samples_with(
     model: &dyn SnapshotModel,
     preview_time: f64,
 ) -> Vec<RegressionSample> {
+    regression_samples_strided(r, env, model, preview_time, 1)
+}
+
+/// [`regression_samples_with`] at every `stride`-th step only (steps 0, stride, 2·stride,
+/// …): each sample is its own step's (state k, angles k and k + 1), so a stride takes an
+/// evenly spread subset of the same samples.
+pub fn regression_samples_strided(
+    r: &Log,
+    env: &dyn Environment,
+    model: &dyn SnapshotModel,
+    preview_time: f64,
+    stride: usize,
+) -> Vec<RegressionSample> {
     let n = r.len();
     if n < 2 {
         return Vec::new();
     }
+    let stride = stride.max(1);
     let p = env.bicycle_parameters();
     let ratio = p.steering_ratio;
     let ts = env.sample_time();
@@ -801,6 +858,7 @@ pub fn regression_samples_with(
     let edges = PreparedEdges::new(env.road_edges());
     (0..n - 1)
         .into_par_iter()
+        .step_by(stride)
         .map_init(
             // One snapshot per rayon job, moved along its steps (the edges copied once a job).
             || {

@@ -11,6 +11,14 @@
 //! squares (Δχ² = 1 with σ² = SSR_min/(n − p)); in RMS terms c² = c_min²·(1 + 1/(n − p)).
 //! The interval is found by bisection on each side; its half-width is reported.
 //!
+//! A long log's profile runs on an evenly strided subset of its steps (every m-th, at most
+//! `max_profile_steps`): each step's sample is its own (its state and its two angles), so
+//! the subset is a smaller sample of the same regression, its profile has the same minimum
+//! in expectation, and its interval is wider by √(n/n_sub) for n_sub of n samples used
+//! (the half-width of a least-squares profile interval goes as 1/√n); the fit scales it by
+//! √(n_sub/n) back to the whole log. The T_p of a 10,000 s log at 24 Hz (240,000 steps)
+//! then comes from 20,000 of them, and the final fit at that T_p from all of them.
+//!
 //! Pure: the cost is a closure, nothing here knows logs or snapshots.
 
 use serde::{Deserialize, Serialize};
@@ -27,6 +35,12 @@ pub struct PreviewSearch {
     pub grid_step: f64,
     /// Golden-section tolerance on T_p, s. Default 0.002.
     pub tolerance: f64,
+    /// Most regression steps the profile evaluates at each T_p. A longer log's profile
+    /// takes every m-th step (m the smallest stride within the bound, an evenly spread
+    /// subset), and the final fit of K_sen, TD_min and δ̇_max at the chosen T_p uses every
+    /// step; the uncertainty is scaled to the whole log (module doc). Default 20,000
+    /// (about 14 minutes at T_s = 1/24 s).
+    pub max_profile_steps: usize,
 }
 
 impl Default for PreviewSearch {
@@ -36,6 +50,7 @@ impl Default for PreviewSearch {
             max: 2.5,
             grid_step: 0.25,
             tolerance: 0.002,
+            max_profile_steps: 20_000,
         }
     }
 }
