@@ -226,50 +226,63 @@ fn noisy_traces_recover_k_sen_and_td_min_within_15_percent() {
     assert!(failures.is_empty(), "{failures:?}\n{out}");
 }
 
-/// Issue 12: the preview time is fitted with K_sen, TD_min and δ̇_max. The Table 4 drivers
-/// with the declared preview on the turn at 60 km/h, noise-free; the 0.3° multi-seed
-/// figures come from `cargo run --release -- fit` on exported traces (docs/fidelity.md).
+/// Issue 12: the preview time is fitted with K_sen, TD_min and δ̇_max. Table 4's three
+/// drivers with the declared preview on the turn at 60 km/h, noise-free, through the whole
+/// pipeline (`benches/fit_preview.rs`, closed-loop replay included); the 0.3° five-seed
+/// figures and Table 3 come from that bench's `preview_matrix` (docs/fidelity.md).
 #[test]
 fn noise_free_turn_at_60kmh_recovers_the_preview_time_with_k_sen_and_td_min() {
-    use tdsteer::model::types::DriverPreset;
-    let env = environment_at(60.0);
+    let env = preview::environment();
     let mut out = String::new();
     let mut failures = Vec::new();
-    for (i, preset) in [DriverPreset::Table4Driver1, DriverPreset::Table4Driver3]
-        .into_iter()
-        .enumerate()
-    {
+    for preset in preview::DRIVERS {
         let truth = preset.parameters();
-        let result = run(&env, &truth);
-        let aligned = command_aligned(&log_of(&result, 0.0, 0));
-        let r = fitting::fit(
-            &[(aligned, &env as &dyn Environment)],
-            &FitOptions::default(),
-        )
-        .expect("the trace fits");
+        let result = preview::run(&env, &truth);
+        assert!(
+            !result.summary.collided,
+            "{} leaves the road",
+            preset.name()
+        );
+        let f = preview::fit(&env, preview::log_of(&result, 0.0, 0));
+        let r = &f.result;
         let p = &r.parameters;
         let _ = writeln!(
             out,
-            "{}: K_sen {:.4} TD_min {:.4} T_p {:?} ± {:?}",
+            "{}: K_sen {:.4} TD_min {:.4} T_p {:?} ± {:?} rate {:?}",
             preset.name(),
             p.sensitivity_gain,
             p.min_difficulty,
             r.preview.preview_time,
-            r.preview.uncertainty
+            r.preview.uncertainty,
+            p.max_steering_wheel_rate.map(f64::to_degrees),
         );
-        let _ = i;
-        if (p.sensitivity_gain / truth.sensitivity_gain - 1.0).abs() > 0.005 {
+        let (k, td, tp) = preview::errors(&f, &truth);
+        if k.abs() > 0.005 {
             failures.push(format!("{}: K_sen {}", preset.name(), p.sensitivity_gain));
         }
-        if (p.min_difficulty - truth.min_difficulty).abs() > 0.01 {
+        if td.abs() > 0.01 {
             failures.push(format!("{}: TD_min {}", preset.name(), p.min_difficulty));
         }
-        match r.preview.preview_time {
-            Some(t) if (t - truth.preview_time).abs() <= 0.05 => {}
-            other => failures.push(format!("{}: T_p {other:?}", preset.name())),
+        if tp.is_none_or(|e| e.abs() > 0.05) {
+            failures.push(format!(
+                "{}: T_p {:?}",
+                preset.name(),
+                r.preview.preview_time
+            ));
         }
         assert_eq!(p.preview_time, r.preview.preview_time.unwrap_or(0.0));
     }
     println!("{out}");
     assert!(failures.is_empty(), "{failures:?}\n{out}");
+}
+
+#[path = "../../benches/fit_preview.rs"]
+#[allow(dead_code)]
+mod preview;
+
+/// The five-seed matrix of `benches/fit_preview.rs` from the warm test binary.
+#[test]
+#[ignore = "the preview recovery matrix, minutes: cargo test --release --test it fitting_recovery::preview_matrix -- --ignored --nocapture"]
+fn preview_matrix() {
+    preview::print_matrix();
 }
