@@ -9,10 +9,14 @@
 use tdsteer::fit::recovery::{self, Variant};
 use tdsteer::model::fitting::TimingChoice;
 
-/// Write examples/fit/: Table 4's driver 3 on the built-in turn at 50 km/h, logged at
-/// 100 Hz with the measured angle and no acceleration columns, and its environment.
+/// Write examples/fit/: Table 4's driver 3 without preview on the built-in turn at 50 km/h
+/// (as committed), logged at 100 Hz with the measured angle and no acceleration columns,
+/// and its environment.
 pub fn write_example(dir: &str) {
-    let case = &recovery::cases()[2];
+    let mut case = recovery::cases().swap_remove(2);
+    case.driver.preview_time = 0.0;
+    case.environment = serde_json::json!({"builtin": "ninety_degree_turn", "speed_kmh": 50.0});
+    let case = &case;
     let trace = recovery::simulate_case(case);
     let how = tdsteer::model::scenario::export::LogExport {
         rate_hz: 100.0,
@@ -37,12 +41,13 @@ pub fn write_example(dir: &str) {
     std::fs::write(format!("{dir}/environment.json"), env + "\n").expect("written");
 }
 
-/// The size of an unstated vehicle: Table 4's driver 3 logged on a car with steering ratio
+/// The size of an unstated vehicle: Table 4's driver 3 (the preset) at 60 km/h logged on a
+/// car with steering ratio
 /// 14 (otherwise the sedan), fitted once with the environment stating that car and once
 /// stating none (the default sedan, ratio 16).
 pub fn vehicle_pair() {
     let mut case = recovery::cases().swap_remove(2);
-    let logged_on = serde_json::json!({"builtin": "ninety_degree_turn", "speed_kmh": 50.0,
+    let logged_on = serde_json::json!({"builtin": "ninety_degree_turn", "speed_kmh": 60.0,
                                        "vehicle": {"steering_ratio": 14.0}});
     let sedan = case.environment.clone();
     case.environment = logged_on;

@@ -27,31 +27,35 @@ fn driver(k_sen: f64, td_min: f64, rate_deg_s: f64) -> DriverParameters {
         sensitivity_gain: k_sen,
         min_difficulty: td_min,
         max_steering_wheel_rate: Some(rate_deg_s.to_radians()),
-        // The paper's §2 driver: these are the logs of the turn without preview.
+        // The paper's §2 driver, no preview: the two drivers outside Table 4.
         preview_time: 0.0,
     }
 }
 
-/// The five cases: Table 4's drivers 1–3 and a driver (K_sen 1.05, TD_min 0.25 1/s,
-/// 110°/s) on the built-in 90° turn at 50 km/h, and a driver (0.85, 0.15 1/s, 250°/s) on a
-/// turn of inner radius 15 m (road 8 m wide, as the built-in's) at 35 km/h.
+/// The five cases: Table 4's drivers 1–3 as the presets (their parameters and the declared
+/// preview, 1.25 s) on the built-in 90° turn at 60 km/h, the paper's speed; a driver
+/// (K_sen 1.05, TD_min 0.25 1/s, 110°/s, no preview) on the built-in turn at 50 km/h; and a
+/// driver (0.85, 0.15 1/s, 250°/s, no preview) on a turn of inner radius 15 m (road 8 m
+/// wide, as the built-in's) at 35 km/h.
 pub fn cases() -> Vec<Case> {
+    use crate::model::types::DriverPreset;
     let turn_50 = json!({"builtin": "ninety_degree_turn", "speed_kmh": 50.0});
+    let turn_60 = json!({"builtin": "ninety_degree_turn", "speed_kmh": 60.0});
     vec![
         Case {
             name: "table4_driver1",
-            driver: driver(0.73, 0.52, 101.0),
-            environment: turn_50.clone(),
+            driver: DriverPreset::Table4Driver1.parameters(),
+            environment: turn_60.clone(),
         },
         Case {
             name: "table4_driver2",
-            driver: driver(1.23, 0.71, 121.0),
-            environment: turn_50.clone(),
+            driver: DriverPreset::Table4Driver2.parameters(),
+            environment: turn_60.clone(),
         },
         Case {
             name: "table4_driver3",
-            driver: driver(0.92, 0.05, 141.0),
-            environment: turn_50.clone(),
+            driver: DriverPreset::Table4Driver3.parameters(),
+            environment: turn_60,
         },
         Case {
             name: "k1.05_td0.25_110",
@@ -154,7 +158,7 @@ pub fn fit_variant(
     fit_scenario_logs_with(vec![(log, env)], &options, false)
 }
 
-/// Relative errors of a fit against the truth: (K_sen, TD_min absolute 1/s, rate relative;
+/// Errors of a fit against the truth: (K_sen relative, TD_min absolute 1/s, rate relative;
 /// the rate `None` when the fit found no cap).
 pub fn errors(fit: &DriverParameters, truth: &DriverParameters) -> (f64, f64, Option<f64>) {
     (
