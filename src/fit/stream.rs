@@ -396,7 +396,7 @@ mod tests {
             assert_eq!(pointers(&streamed), vec![pointer.to_owned()], "{body}");
             assert_eq!(pointers(&buffered), pointers(&streamed), "{body}");
         }
-        let not_json = parse_json_stream(&b"{\"samples\": [1,"[..], 1_000);
+        let not_json = parse_json_stream(&b"{\"environment\": nope}"[..], 1_000);
         assert!(matches!(not_json, Err(FitInputError::Syntax(_))));
     }
 
