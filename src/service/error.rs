@@ -13,6 +13,10 @@ pub const RETRY_AFTER_SECONDS: u64 = 10;
 /// write failed; and the server's own), seconds.
 pub const RETRY_AFTER_UNAVAILABLE_SECONDS: u64 = 5;
 
+/// `Retry-After` of a 503 for a fit over the concurrency cap ([`ApiError::FitsBusy`]),
+/// seconds: about one fit of a long log.
+pub const FIT_RETRY_AFTER_SECONDS: u64 = 2;
+
 /// One offending field of a request.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
 pub struct FieldError {
@@ -111,6 +115,10 @@ pub enum ApiError {
     /// The `Host` is not one the service answers for (DNS rebinding): 421.
     #[error("{0}")]
     MisdirectedRequest(String),
+    /// As many fits as the cap allows are running: 503 with `Retry-After`, answered before
+    /// the body is read.
+    #[error("{0} fits are running, the most allowed at once (--max-concurrent-fits): retry later")]
+    FitsBusy(usize),
     /// A bug or an unexpected failure; logged, not shown to the client in detail.
     #[error("internal error")]
     Internal(#[from] anyhow::Error),
@@ -147,7 +155,7 @@ impl ApiError {
             Self::IdempotencyKeyReused(_) => StatusCode::UNPROCESSABLE_ENTITY,
             Self::QueueFull { .. } => StatusCode::TOO_MANY_REQUESTS,
             Self::UpgradeRequired(_) => StatusCode::UPGRADE_REQUIRED,
-            Self::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
+            Self::Unavailable(_) | Self::FitsBusy(_) => StatusCode::SERVICE_UNAVAILABLE,
             Self::RequestTimeout(_) => StatusCode::REQUEST_TIMEOUT,
             Self::Unauthorized(_) => StatusCode::UNAUTHORIZED,
             Self::Forbidden(_) => StatusCode::FORBIDDEN,
@@ -174,6 +182,7 @@ impl ApiError {
             Self::Unauthorized(_) => ("unauthorized", "API key required"),
             Self::Forbidden(_) => ("forbidden", "Forbidden"),
             Self::MisdirectedRequest(_) => ("misdirected-request", "Host not allowed"),
+            Self::FitsBusy(_) => ("fits-busy", "Too many fits running"),
             Self::Internal(_) => ("internal", "Internal server error"),
         }
     }
@@ -270,6 +279,12 @@ impl IntoResponse for ApiError {
             response.headers_mut().insert(
                 header::WWW_AUTHENTICATE,
                 HeaderValue::from_static("Bearer realm=\"tdsteer\""),
+            );
+        }
+        if let Self::FitsBusy(_) = self {
+            response.headers_mut().insert(
+                header::RETRY_AFTER,
+                HeaderValue::from(FIT_RETRY_AFTER_SECONDS),
             );
         }
         if let Self::UpgradeRequired(_) = self {

@@ -29,6 +29,8 @@ pub struct AppState {
     pub server: Arc<super::server::ServerStats>,
     /// Request counts, latencies, the writer's and the jobs' figures.
     pub metrics: Arc<super::metrics::Metrics>,
+    /// Permits of the fits running at once (`--max-concurrent-fits`).
+    pub fits: Arc<tokio::sync::Semaphore>,
 }
 
 /// The shutdown signal of the long-lived connections: each WebSocket stream holds a
@@ -93,7 +95,11 @@ impl AppState {
             }
             None => crate::service::jobs::Jobs::sqlite(&store, config.jobs.clone()),
         };
+        let fits = Arc::new(tokio::sync::Semaphore::new(
+            config.max_concurrent_fits.max(1),
+        ));
         Ok(Self {
+            fits,
             config: Arc::new(config),
             store,
             jobs,

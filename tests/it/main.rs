@@ -14,6 +14,7 @@ mod bodies;
 mod crash_restart;
 mod examples;
 mod fidelity;
+mod fit_limits;
 mod fitting;
 mod fitting_logs;
 mod fitting_recovery;
@@ -23,6 +24,7 @@ mod http_drivers;
 #[allow(clippy::duplicate_mod)]
 mod http_jobs;
 mod http_jobs_postgres;
+mod long_drive;
 mod model_snapshot;
 mod operability;
 mod osi;
