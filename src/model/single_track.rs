@@ -209,6 +209,22 @@ impl SingleTrack {
         }
     }
 
+    /// The same plant moving at body-frame velocity (`u`, `v`) with yaw rate `r` (rad/s):
+    /// a measured state (an assessment starts from a snapshot, [`crate::model::assess`]).
+    pub fn with_motion(mut self, u: f64, v: f64, r: f64) -> Self {
+        self.state[U] = u;
+        self.state[V] = v;
+        self.state[R] = r;
+        self
+    }
+
+    /// The same plant as if `controls` had been applied last (the accelerations
+    /// [`Plant::kinematics`] reports are those under the last controls).
+    pub fn with_controls(mut self, controls: Controls) -> Self {
+        self.last_controls = controls;
+        self
+    }
+
     /// The parameters.
     pub fn parameters(&self) -> &SingleTrackParameters {
         &self.params

@@ -115,6 +115,17 @@ pub fn shifted(trajectory: &Trajectory, t0: f64) -> Trajectory {
             midpoint: midpoint - t0,
             yaw,
         },
+        Trajectory::ConstantAcceleration { yaw, yaw_rate, .. } => {
+            // The state at t0 extrapolates the same way (the motion is its own flow).
+            let m = trajectory.state(t0);
+            Trajectory::ConstantAcceleration {
+                position: m.position,
+                velocity: m.velocity,
+                acceleration: m.acceleration,
+                yaw_rate,
+                yaw: yaw.map(|_| m.yaw),
+            }
+        }
         Trajectory::Waypoints { mut points, yaw } => {
             for p in &mut points {
                 p.t -= t0;

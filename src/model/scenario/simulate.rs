@@ -17,7 +17,7 @@ use crate::model::single_track::SingleTrack;
 use crate::model::snapshot::{
     self, EdgeCandidate, EgoState, Evaluation, ObstacleState, RoadEdge, Snapshot,
 };
-use crate::model::types::{BicycleParameters, Side, Vec2};
+use crate::model::types::{BicycleParameters, DriverParameters, Side, Vec2};
 use crate::model::vehicle::Vehicle;
 
 /// Largest interval between two collision checks, s.
@@ -450,7 +450,7 @@ impl SpeedHold {
 }
 
 /// Running maxima of the summary.
-#[derive(Default)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct Maxima {
     task_difficulty: f64,
     steering_wheel_angle: f64,
@@ -484,6 +484,109 @@ pub fn run_keeping(
     progress: Option<&dyn Fn(f64)>,
     keep: Option<&[&str]>,
 ) -> RunResult {
+    run_with(
+        spec,
+        plant,
+        &RunOptions {
+            progress,
+            keep,
+            ..RunOptions::default()
+        },
+    )
+    .result
+}
+
+/// A switch of driver during a run: from driver step `step` (t = step·T_s) on, the driver
+/// has `driver`'s parameters (a takeover, [`crate::model::assess`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Takeover {
+    /// The first driver step with the new driver.
+    pub step: usize,
+    /// The new driver.
+    pub driver: DriverParameters,
+}
+
+/// What [`RunOptions::checkpoint`] calls.
+pub type Checkpoint<'a, P> = &'a dyn Fn(&Resume, &P);
+
+/// How [`run_with`] runs beyond the spec, on a plant of type `P`.
+pub struct RunOptions<'a, P: ?Sized = dyn Plant> {
+    /// Called with the fraction done.
+    pub progress: Option<&'a dyn Fn(f64)>,
+    /// Only these trace columns ([`run_keeping`]); `None`: all.
+    pub keep: Option<&'a [&'a str]>,
+    /// The road-wheel angle held before the first driver step, rad (the driver's δ of the
+    /// step before, eq. 33); `None`: 0 (or the open-loop profile's).
+    pub initial_steering: Option<f64>,
+    /// The ego's acceleration (world frame, m/s²) and yaw acceleration (rad/s²) the driver
+    /// sees at the first step, where measured ones are known (an assessment's snapshot);
+    /// `None`: the plant's.
+    pub initial_acceleration: Option<(Option<Vec2>, Option<f64>)>,
+    /// Check for collision and clearance at t = 0 too (a run from a measured state may start
+    /// in contact); the scenarios' runs start at their first step.
+    pub check_at_start: bool,
+    /// A change of driver during the run.
+    pub takeover: Option<Takeover>,
+    /// Called at the top of every driver step with the loop's state and the plant, before
+    /// the driver acts: what [`RunOptions::resume`] needs to go on from there.
+    pub checkpoint: Option<Checkpoint<'a, P>>,
+    /// Go on from a checkpoint (the plant passed in must be the checkpoint's): the run is
+    /// then the original run from that step on, with the original's minima and maxima so
+    /// far. The trace starts at that step.
+    pub resume: Option<&'a Resume>,
+}
+
+impl<P: ?Sized> Default for RunOptions<'_, P> {
+    fn default() -> Self {
+        Self {
+            progress: None,
+            keep: None,
+            initial_steering: None,
+            initial_acceleration: None,
+            check_at_start: false,
+            takeover: None,
+            checkpoint: None,
+            resume: None,
+        }
+    }
+}
+
+/// The closed loop's own state at the top of a driver step (the plant's is the plant's).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Resume {
+    step: usize,
+    delta: f64,
+    integral: f64,
+    maxima: Maxima,
+    min_clearance: Vec<f64>,
+    min_clearance_time: Vec<f64>,
+}
+
+impl Resume {
+    /// The driver step it was taken at.
+    pub fn step(&self) -> usize {
+        self.step
+    }
+}
+
+/// What [`run_with`] returns: the run, and when each object's minimum clearance occurred.
+#[derive(Debug, Clone)]
+pub struct RunOutput {
+    /// The run.
+    pub result: RunResult,
+    /// Time of each minimum clearance, s, in the order obstacles then road edges (the
+    /// summary's `min_clearance` is keyed by id); the first time for ties.
+    pub min_clearance_time: Vec<f64>,
+}
+
+/// [`run`] with the options of [`RunOptions`].
+pub fn run_with<P: Plant + ?Sized>(
+    spec: &ResolvedScenario,
+    plant: &mut P,
+    options: &RunOptions<'_, P>,
+) -> RunOutput {
+    let progress = options.progress;
+    let keep = options.keep;
     let ts = spec.sample_time;
     let n_driver = ((spec.duration / ts) - 1e-9).ceil().max(1.0) as usize;
     let rows_per_step = spec
@@ -519,6 +622,7 @@ pub fn run_keeping(
         .chain(spec.road_edges.iter().map(|e| e.id.clone()))
         .collect();
     let mut min_clearance = vec![f64::INFINITY; ids.len()];
+    let mut min_clearance_time = vec![0.0; ids.len()];
     let mut distances = Vec::with_capacity(ids.len());
 
     let kin0 = plant.kinematics();
@@ -550,14 +654,54 @@ pub fn run_keeping(
         integral: 0.0,
     };
     let mut maxima = Maxima::default();
-    let mut delta = spec.open_loop_steering.map_or(0.0, |p| p.angle(0.0));
+    let mut delta = options
+        .initial_steering
+        .unwrap_or_else(|| spec.open_loop_steering.map_or(0.0, |p| p.angle(0.0)));
     let mut eval: Option<Evaluation> = None;
     let mut collision: Option<Collision> = None;
     let mut controls: Controls;
     let mut t = 0.0;
+    let mut first = 0;
+    if let Some(r) = options.resume {
+        first = r.step;
+        delta = r.delta;
+        hold.integral = r.integral;
+        maxima = r.maxima;
+        min_clearance.clone_from(&r.min_clearance);
+        min_clearance_time.clone_from(&r.min_clearance_time);
+    } else if options.check_at_start {
+        world.distances(&kin0, &snap.obstacles, &mut distances);
+        min_clearance.copy_from_slice(&distances);
+        if let Some(i) = distances.iter().position(|d| *d <= 0.0) {
+            collision = Some(Collision {
+                time: 0.0,
+                object: ids[i].clone(),
+            });
+        }
+    }
+    // A run that starts in contact has its first row and stops.
+    let n_driver = if collision.is_some() { 0 } else { n_driver };
 
-    'outer: for k in 0..=n_driver {
+    'outer: for k in first..=n_driver {
         t = k as f64 * ts;
+        if let Some(checkpoint) = options.checkpoint {
+            checkpoint(
+                &Resume {
+                    step: k,
+                    delta,
+                    integral: hold.integral,
+                    maxima,
+                    min_clearance: min_clearance.clone(),
+                    min_clearance_time: min_clearance_time.clone(),
+                },
+                plant,
+            );
+        }
+        if let Some(takeover) = &options.takeover
+            && takeover.step == k
+        {
+            snap.driver = takeover.driver;
+        }
         let kin = plant.kinematics();
         update_obstacles(spec, &mut snap.obstacles, t, &kin);
         // The driver acts (closed loop) or the profile is read (open loop).
@@ -565,6 +709,12 @@ pub fn run_keeping(
         match &spec.open_loop_steering {
             None => {
                 snap.ego = ego_state(&kin, delta, footprint, bicycle);
+                if k == first
+                    && let Some((a, yaw_a)) = options.initial_acceleration
+                {
+                    snap.ego.acceleration = a.or(snap.ego.acceleration);
+                    snap.ego.yaw_acceleration = yaw_a.or(snap.ego.yaw_acceleration);
+                }
                 let e = snapshot::evaluate_with_edges(&snap, &edges);
                 delta = e
                     .steering_angle
@@ -635,8 +785,15 @@ pub fn run_keeping(
             }
             update_obstacles(spec, &mut snap.obstacles, t_after, &kin);
             world.distances(&kin, &snap.obstacles, &mut distances);
-            for (m, d) in min_clearance.iter_mut().zip(&distances) {
-                *m = m.min(*d);
+            for ((m, when), d) in min_clearance
+                .iter_mut()
+                .zip(&mut min_clearance_time)
+                .zip(&distances)
+            {
+                if *d < *m {
+                    *m = *d;
+                    *when = t_after;
+                }
             }
             let hit = distances.iter().position(|d| *d <= 0.0);
             let row_due = (j + 1) % chunks_per_row == 0 && j + 1 < chunks;
@@ -671,7 +828,7 @@ pub fn run_keeping(
     if let Some(p) = progress {
         p(1.0);
     }
-    RunResult {
+    let result = RunResult {
         summary: Summary {
             collided: collision.is_some(),
             collision,
@@ -691,6 +848,10 @@ pub fn run_keeping(
             scenario: spec.clone(),
         },
         trace,
+    };
+    RunOutput {
+        result,
+        min_clearance_time,
     }
 }
 

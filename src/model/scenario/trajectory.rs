@@ -62,6 +62,29 @@ pub enum Trajectory {
         #[serde(default)]
         yaw: Option<f64>,
     },
+    /// The extrapolation of a measured state (an assessment's obstacles,
+    /// [`crate::model::assess`]): the velocity turns at the constant rate `yaw_rate` ω while
+    /// its rotating-frame part grows linearly, v(t) = e^{iωt}·(v₀ + b·t) in complex notation
+    /// with b = a₀ − iω·v₀, so that v(0) = v₀ and v̇(0) = a₀ (constant acceleration for
+    /// ω = 0; constant speed on a circle of radius |v₀|/ω for a₀ = iω·v₀, the centripetal
+    /// acceleration alone). The yaw is `yaw` + ω·t.
+    ConstantAcceleration {
+        /// Position at t = 0, m (`[x, y]` or `{x, y}`).
+        #[serde(deserialize_with = "super::point::one")]
+        position: Vec2,
+        /// Velocity at t = 0, m/s.
+        #[serde(default = "zero_vec")]
+        velocity: Vec2,
+        /// Acceleration at t = 0, m/s².
+        #[serde(default = "zero_vec")]
+        acceleration: Vec2,
+        /// Yaw rate ω, rad/s (default 0).
+        #[serde(default)]
+        yaw_rate: f64,
+        /// Yaw at t = 0, rad; absent: along the velocity (0 when standing).
+        #[serde(default)]
+        yaw: Option<f64>,
+    },
     /// A C¹ path through timed waypoints (cubic Hermite with Catmull-Rom tangents), held at
     /// the end tangents' constant velocity outside the time span.
     Waypoints {
@@ -189,6 +212,13 @@ impl Trajectory {
                 ]
             }
             Trajectory::Waypoints { points, .. } => hermite(points, t),
+            Trajectory::ConstantAcceleration {
+                position,
+                velocity,
+                acceleration,
+                yaw_rate,
+                ..
+            } => turning(*position, *velocity, *acceleration, *yaw_rate, t),
         }
     }
 
@@ -196,7 +226,8 @@ impl Trajectory {
         match self {
             Trajectory::ConstantVelocity { yaw, .. }
             | Trajectory::Sigmoid { yaw, .. }
-            | Trajectory::Waypoints { yaw, .. } => *yaw,
+            | Trajectory::Waypoints { yaw, .. }
+            | Trajectory::ConstantAcceleration { yaw, .. } => *yaw,
         }
     }
 
@@ -205,9 +236,17 @@ impl Trajectory {
     /// ψ̈ = (Ṅ·Q − N·Q̇)/Q² with Ṅ = ẋ·y⃛ − ẏ·x⃛ (the ẍÿ terms cancel), Q̇ = 2(ẋẍ + ẏÿ).
     pub fn state(&self, t: f64) -> MotionState {
         let [p, v, a, j] = self.derivatives(t);
-        let (yaw, yaw_rate, yaw_acceleration) = match self.fixed_yaw() {
-            Some(yaw) => (yaw, 0.0, 0.0),
-            None => {
+        let (yaw, yaw_rate, yaw_acceleration) = match (self, self.fixed_yaw()) {
+            (
+                Trajectory::ConstantAcceleration {
+                    yaw_rate: w,
+                    yaw: Some(yaw),
+                    ..
+                },
+                _,
+            ) => (yaw + w * t, *w, 0.0),
+            (_, Some(yaw)) => (yaw, 0.0, 0.0),
+            (_, None) => {
                 let q = v.norm_squared();
                 if q < 1e-12 {
                     (0.0, 0.0, 0.0)
@@ -268,6 +307,26 @@ impl Trajectory {
                     out.push(("/midpoint".into(), "must be finite".into()));
                 }
             }
+            Trajectory::ConstantAcceleration {
+                position,
+                velocity,
+                acceleration,
+                yaw_rate,
+                ..
+            } => {
+                for (name, v) in [
+                    ("position", position),
+                    ("velocity", velocity),
+                    ("acceleration", acceleration),
+                ] {
+                    if !finite(v) {
+                        out.push((format!("/{name}"), "must be finite".into()));
+                    }
+                }
+                if !yaw_rate.is_finite() {
+                    out.push(("/yaw_rate".into(), "must be finite".into()));
+                }
+            }
             Trajectory::Waypoints { points, .. } => {
                 if points.len() < 2 {
                     out.push(("/points".into(), "needs at least two waypoints".into()));
@@ -289,6 +348,45 @@ impl Trajectory {
         }
         out
     }
+}
+
+/// Position and its first three derivatives of [`Trajectory::ConstantAcceleration`], in
+/// complex notation (x + iy): with z = e^{iωt} and b = a₀ − iω·v₀,
+/// v = z·(v₀ + b·t), a = z·(iω·(v₀ + b·t) + b), j = z·(−ω²·(v₀ + b·t) + 2iω·b) and
+/// p = p₀ + v₀·E₁ + b·E₂, E₁ = ∫₀ᵗ e^{iωs} ds, E₂ = ∫₀ᵗ s·e^{iωs} ds. The integrals are
+/// summed as power series for |ωt| < 1 (where the closed forms cancel), else
+/// E₁ = (z − 1)/(iω), E₂ = t·z/(iω) + (z − 1)/ω².
+fn turning(p0: Vec2, v0: Vec2, a0: Vec2, w: f64, t: f64) -> [Vec2; 4] {
+    use nalgebra::Complex;
+    let c = |v: Vec2| Complex::new(v.x, v.y);
+    let back = |z: Complex<f64>| Vec2::new(z.re, z.im);
+    let i = Complex::new(0.0, 1.0);
+    let (v0c, a0c) = (c(v0), c(a0));
+    let b = a0c - i * w * v0c;
+    let z = Complex::new(0.0, w * t).exp();
+    let x = w * t;
+    let (e1, e2) = if x.abs() < 1.0 {
+        // E₁ = t·Σ (ix)ⁿ/(n+1)!, E₂ = t²·Σ (ix)ⁿ/(n!·(n+2)); 20 terms: 1/20! < 1e-18.
+        let (mut e1, mut e2) = (Complex::new(0.0, 0.0), Complex::new(0.0, 0.0));
+        let mut power_over_factorial = Complex::new(1.0, 0.0); // (ix)ⁿ/n!
+        for n in 0..20 {
+            let nf = n as f64;
+            e1 += power_over_factorial / (nf + 1.0);
+            e2 += power_over_factorial / (nf + 2.0);
+            power_over_factorial *= i * x / (nf + 1.0);
+        }
+        (e1 * t, e2 * t * t)
+    } else {
+        let e1 = (z - 1.0) / (i * w);
+        (e1, z * t / (i * w) + (z - 1.0) / (w * w))
+    };
+    let u = v0c + b * t;
+    [
+        p0 + back(v0c * e1 + b * e2),
+        back(z * u),
+        back(z * (i * w * u + b)),
+        back(z * (-(w * w) * u + i * 2.0 * w * b)),
+    ]
 }
 
 /// Catmull-Rom tangents (one-sided at the ends) and the cubic Hermite basis.
@@ -423,5 +521,82 @@ mod tests {
         }
         // Passes through its points.
         assert!((tr.state(2.5).position - Vec2::new(25.0, -1.0)).norm() < 1e-12);
+    }
+
+    fn turning_case(w: f64, a0: Vec2) -> Trajectory {
+        Trajectory::ConstantAcceleration {
+            position: Vec2::new(3.0, -2.0),
+            velocity: Vec2::new(20.0, 1.5),
+            acceleration: a0,
+            yaw_rate: w,
+            yaw: None,
+        }
+    }
+
+    #[test]
+    fn constant_acceleration_derivatives_match_finite_differences() {
+        // Both branches of the integrals: the series (|ωt| < 1) and the closed forms.
+        for w in [0.0, 1e-7, 0.05, -0.3, 0.9, 2.5] {
+            let tr = turning_case(w, Vec2::new(0.7, -1.1));
+            for t in [0.0, 0.2, 0.39, 0.41, 1.0, 3.7] {
+                check_fd(&tr, t);
+            }
+        }
+    }
+
+    #[test]
+    fn constant_acceleration_limits_are_the_closed_forms() {
+        // ω = 0: p₀ + v₀t + ½a₀t².
+        let a0 = Vec2::new(0.7, -1.1);
+        let tr = turning_case(0.0, a0);
+        for t in [0.5, 2.0, 4.0] {
+            let expected = Vec2::new(3.0, -2.0) + Vec2::new(20.0, 1.5) * t + a0 * (0.5 * t * t);
+            assert!((tr.state(t).position - expected).norm() < 1e-9);
+            assert!((tr.state(t).acceleration - a0).norm() < 1e-12);
+        }
+        // The centripetal acceleration alone (a₀ = iω·v₀): a circle of radius |v₀|/ω at
+        // constant speed, the yaw turning at ω; on both sides of the series' bound.
+        for w in [0.2, -0.45] {
+            let v0 = Vec2::new(20.0, 1.5);
+            let tr = turning_case(w, Vec2::new(-w * v0.y, w * v0.x));
+            let r = v0.norm() / w.abs();
+            // The centre: from p₀, r to the left of v₀ for ω > 0.
+            let n = Vec2::new(-v0.y, v0.x) / v0.norm() * (r * w.signum());
+            let centre = Vec2::new(3.0, -2.0) + n;
+            for t in [0.0, 1.0, 2.2, 5.0, 9.0] {
+                let m = tr.state(t);
+                assert!(
+                    ((m.position - centre).norm() - r).abs() < 1e-9,
+                    "w {w} t {t}"
+                );
+                assert!((m.velocity.norm() - v0.norm()).abs() < 1e-9);
+                assert!((m.yaw_rate - w).abs() < 1e-9);
+            }
+        }
+        // Continuity across the series' bound |ωt| = 1.
+        let tr = turning_case(0.5, Vec2::new(0.3, 0.2));
+        let (a, b) = (tr.state(2.0 - 1e-9), tr.state(2.0 + 1e-9));
+        assert!((a.position - b.position).norm() < 1e-7);
+        // A fixed yaw turns with the yaw rate.
+        let fixed = Trajectory::ConstantAcceleration {
+            position: Vec2::zeros(),
+            velocity: Vec2::new(10.0, 0.0),
+            acceleration: Vec2::zeros(),
+            yaw_rate: 0.1,
+            yaw: Some(0.3),
+        };
+        assert!((fixed.state(2.0).yaw - 0.5).abs() < 1e-12);
+        assert_eq!(fixed.state(2.0).yaw_rate, 0.1);
+    }
+
+    #[test]
+    fn constant_acceleration_restarted_later_is_the_same_motion() {
+        let tr = turning_case(0.35, Vec2::new(0.7, -1.1));
+        let later = crate::model::scenario::replay::shifted(&tr, 1.7);
+        for t in [0.0, 0.8, 3.0] {
+            let (a, b) = (tr.state(1.7 + t), later.state(t));
+            assert!((a.position - b.position).norm() < 1e-9);
+            assert!((a.velocity - b.velocity).norm() < 1e-9);
+        }
     }
 }

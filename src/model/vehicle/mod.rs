@@ -98,6 +98,35 @@ impl Vehicle {
         Ok(Self::new(params, position, yaw, speed))
     }
 
+    /// The same vehicle moving at body-frame velocity (`u`, `v`) with yaw rate `r` (rad/s),
+    /// its wheels free rolling at `u` as in [`Vehicle::new`]; the body stays settled on its
+    /// springs (no roll, pitch or load transfer: the snapshot that gives the planar state
+    /// does not give those).
+    pub fn with_motion(mut self, u: f64, v: f64, r: f64) -> Self {
+        let p = &self.params;
+        let kappa = -p.rolling_resistance / p.tire_slip_stiffness_per_load;
+        self.state[dynamics::U] = u;
+        self.state[dynamics::V] = v;
+        self.state[dynamics::R] = r;
+        for i in 0..4 {
+            self.state[dynamics::SPIN + i] = u * (1.0 + kappa) / p.wheel_radius;
+        }
+        self.current = self.model.evaluate(
+            &self.state,
+            &Self::inputs(&self.params, &Controls::default()),
+        );
+        self
+    }
+
+    /// The same vehicle as if `controls` had been applied last (the outputs, accelerations
+    /// among them, are evaluated under the last controls).
+    pub fn with_controls(mut self, controls: Controls) -> Self {
+        self.current = self
+            .model
+            .evaluate(&self.state, &Self::inputs(&self.params, &controls));
+        self
+    }
+
     /// The same vehicle advanced by `integrator` from now on.
     pub fn with_integrator(mut self, integrator: Integrator) -> Self {
         self.integrator = integrator;
