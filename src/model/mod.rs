@@ -8,6 +8,7 @@
 //! Road-edge preview (issue 12) is [`preview`],
 //! and the estimation of human parameters from logs (§4, eqs. 50–54) [`fitting`].
 
+pub mod assess;
 pub mod bicycle;
 pub mod fitting;
 pub mod geometry;
