@@ -2,6 +2,7 @@
 //! is needed to build). Writes go through one writer task that commits them in batches
 //! ([`evaluations`]); reads use a small pool.
 
+pub mod assessments;
 pub mod drivers;
 pub mod evaluations;
 pub mod jobs;
