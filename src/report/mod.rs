@@ -169,6 +169,37 @@ pub fn run_title(result: &RunResult) -> String {
 /// boxes (hollow) at regular times, as in Fig. 7. When the scene is much longer than wide
 /// the lateral scale is exaggerated (said in the caption).
 pub fn trajectory_svg(result: &RunResult) -> String {
+    trajectory_svg_with(result, None, "")
+}
+
+/// A second ego path drawn over a trajectory plot: its legend and points.
+struct Overlay<'a> {
+    legend: String,
+    x: &'a [f64],
+    y: &'a [f64],
+}
+
+/// An assessment's prediction ([`crate::model::assess`]) drawn as the run plots are: the
+/// driver's predicted path and boxes, the obstacles extrapolated, the road edges, and the
+/// ideal driver's path from the same state as a line; the caption says `intervene_by`.
+pub fn assessment_svg(a: &crate::model::assess::Assessment) -> String {
+    let ideal = &a.ideal.run.trace;
+    let (x, y) = (
+        ideal.column("x").unwrap_or(&[]),
+        ideal.column("y").unwrap_or(&[]),
+    );
+    let legend = match &a.ideal.collision {
+        Some(c) => format!("ideal driver: hits {} at {:.2} s", c.object, c.time),
+        None => "ideal driver: no collision".to_owned(),
+    };
+    let suffix = match a.intervene_by {
+        None => String::new(),
+        Some(t) => format!(", intervene by {t:.2} s"),
+    };
+    trajectory_svg_with(&a.driver.run, Some(Overlay { legend, x, y }), &suffix)
+}
+
+fn trajectory_svg_with(result: &RunResult, overlay: Option<Overlay<'_>>, suffix: &str) -> String {
     let s = &result.summary;
     let tr = &result.trace;
     let (Some(t), Some(x), Some(y), Some(yaw)) = (
@@ -197,6 +228,10 @@ pub fn trajectory_svg(result: &RunResult) -> String {
     let ego_r = 0.5 * s.ego_length.hypot(s.ego_width);
     let mut xs: Vec<f64> = x.iter().flat_map(|v| [v - ego_r, v + ego_r]).collect();
     let mut ys: Vec<f64> = y.iter().flat_map(|v| [v - ego_r, v + ego_r]).collect();
+    if let Some(o) = &overlay {
+        xs.extend(o.x.iter().flat_map(|v| [v - ego_r, v + ego_r]));
+        ys.extend(o.y.iter().flat_map(|v| [v - ego_r, v + ego_r]));
+    }
     for (o, ox, oy, _) in &obstacle_cols {
         let r = 0.5 * o.length.hypot(o.width);
         xs.extend(ox.unwrap_or(&[]).iter().flat_map(|v| [v - r, v + r]));
@@ -230,7 +265,7 @@ pub fn trajectory_svg(result: &RunResult) -> String {
         }
     }
     let caption = format!(
-        "{}: trajectory{}{}",
+        "{}: trajectory{}{}{suffix}",
         run_title(result),
         if exaggerated {
             " (lateral scale exaggerated)"
@@ -291,6 +326,16 @@ pub fn trajectory_svg(result: &RunResult) -> String {
             ))
             .map_err(err)?;
         legend.push(("ego".to_owned(), Mark::Filled(BLUE)));
+        if let Some(o) = &overlay {
+            let color = RGBColor(0, 150, 60);
+            chart
+                .draw_series(LineSeries::new(
+                    o.x.iter().zip(o.y).map(|(a, b)| (*a, *b)),
+                    color.stroke_width(2),
+                ))
+                .map_err(err)?;
+            legend.push((o.legend.clone(), Mark::Line(color)));
+        }
         let ego_style = BLUE.mix(0.45).filled();
         chart
             .draw_series(snapshot_rows.iter().map(|&i| {

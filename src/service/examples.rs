@@ -76,6 +76,24 @@ pub fn snapshot() -> Value {
     })
 }
 
+/// The README's assessment: the tight gap (§3.1) at 110 km/h the moment the sedan on the
+/// right starts to close in (its sigmoid at 5%, t = 2 s of the built-in, shifted so that
+/// the ego is at the origin), with `driver` as the driver predicted.
+pub fn tight_gap_assessment(driver: &str) -> Value {
+    json!({
+        "session": "tight-gap",
+        "time": 2.0,
+        "horizon": 4.0,
+        "ego": {"position": {"x": 0.0, "y": 0.0}, "yaw": 0.0, "velocity": {"x": 30.56, "y": 0.0}},
+        "obstacles": [{"id": "sedan", "position": {"x": 0.0, "y": -4.77}, "yaw": 0.026,
+                       "velocity": {"x": 30.56, "y": 0.79}, "acceleration": {"x": 0.0, "y": 2.57},
+                       "yaw_rate": 0.084, "length": 3.6, "width": 1.6}],
+        "road_edges": [{"id": "road_edge", "side": "left",
+                        "points": [{"x": -50.0, "y": 2.35}, {"x": 400.0, "y": 2.35}]}],
+        "driver": {"preset": driver}
+    })
+}
+
 /// A snapshot with every optional part: a human driver, the paper's rays, not stored.
 fn snapshot_full() -> Value {
     json!({
@@ -162,6 +180,27 @@ pub fn request_examples() -> Vec<BodyExample> {
             value: snapshot_full(),
         },
     ];
+    for (name, driver, summary) in [
+        (
+            "tight_gap_ideal",
+            "ideal",
+            "The tight gap as the sedan starts to close in, the ideal driver (the README's)",
+        ),
+        (
+            "tight_gap_table4_driver_1",
+            "table4_driver_1",
+            "The same moment with Table 4's driver 1 (the README's)",
+        ),
+    ] {
+        out.push(BodyExample {
+            method: "post",
+            path: "/v1/snapshots/assess",
+            content_type: json,
+            name,
+            summary,
+            value: tight_gap_assessment(driver),
+        });
+    }
     out.push(BodyExample {
         method: "post",
         path: "/v1/snapshots/evaluate",

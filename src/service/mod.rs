@@ -1,6 +1,7 @@
 //! The HTTP service: configuration, state, errors, routes, the store and the OpenAPI
 //! document. Async and I/O live here; the model stays pure in [`crate::model`].
 
+pub mod assess_dto;
 pub mod config;
 pub mod dto;
 pub mod error;

@@ -5,7 +5,9 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::error::{FieldError, Problem};
-use super::routes::{drivers, evaluations, health, jobs, scenarios, snapshots, stream};
+use super::routes::{
+    assessments, drivers, evaluations, health, jobs, scenarios, snapshots, stream,
+};
 use super::state::AppState;
 
 /// Where the document is served.
@@ -24,7 +26,7 @@ pub const DOCS_PATH: &str = "/docs";
             Errors are RFC 9457 problem+json with JSON pointers to the offending fields."
     ),
     tags(
-        (name = "snapshots", description = "Evaluate a traffic snapshot"),
+        (name = "snapshots", description = "Evaluate a traffic snapshot, or assess it over a horizon"),
         (name = "evaluations", description = "Stored evaluations"),
         (name = "drivers", description = "Driver profiles and fits of their parameters"),
         (name = "health", description = "Probes"),
@@ -41,6 +43,10 @@ pub fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(health::healthz))
         .routes(routes!(health::readyz))
         .routes(routes!(snapshots::evaluate))
+        .routes(routes!(assessments::assess))
+        .routes(routes!(assessments::get_assessment))
+        .routes(routes!(assessments::get_plot))
+        .routes(routes!(assessments::list_session))
         .routes(routes!(evaluations::get_evaluation))
         .routes(routes!(evaluations::list_session))
         .routes(routes!(stream::stream))

@@ -1,5 +1,6 @@
 //! The HTTP handlers, one module per resource.
 
+pub mod assessments;
 pub mod drivers;
 pub mod evaluations;
 pub mod health;

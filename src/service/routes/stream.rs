@@ -22,6 +22,16 @@
 //! snapshot as evaluated (session, sample time and steering angle filled in), and the
 //! message as received is its original (`GET /v1/evaluations/{id}?original=true`).
 //!
+//! # Assessments on the stream
+//!
+//! With `assess_every=N` the 1st, (N+1)-th, (2N+1)-th … evaluated message's reply also
+//! carries `assessment`: the snapshot as evaluated (the stream's driver and steering angle
+//! filled in) assessed as `POST /v1/snapshots/assess` answers it, over `horizon` seconds
+//! (default 4) on `plant` (default `single_track`), and stored with the evaluation unless
+//! `store=false`. The prediction runs on the jobs' low-priority simulation threads, so the
+//! streams that only evaluate keep the runtime and the CPU first; this stream's reply waits
+//! for its assessment.
+//!
 //! # Flow control and limits
 //!
 //! One message is handled at a time: the next is read only once the previous reply is sent,
@@ -46,8 +56,11 @@ use axum::response::Response;
 use serde::Deserialize;
 use tokio::sync::watch;
 
+use super::assessments::{self, Pool};
 use super::snapshots::{evaluate_and_store, prepare};
+use crate::model::assess;
 use crate::model::types::{DEFAULT_SAMPLE_TIME, DriverParameters};
+use crate::service::assess_dto::{PlantDto, ValidAssessment};
 use crate::service::dto::{EvaluateRequest, MAX_ID_BYTES};
 use crate::service::error::{ApiError, Problem};
 use crate::service::extract::{self, Path, Query};
@@ -86,6 +99,12 @@ pub struct StreamQuery {
     driver_id: Option<String>,
     /// `false`: evaluate without storing.
     store: Option<bool>,
+    /// Assess every N-th evaluated message (the first, then every N-th after it).
+    assess_every: Option<u64>,
+    /// The assessments' horizon, s (default 4).
+    horizon: Option<f64>,
+    /// The assessments' plant (default `single_track`).
+    plant: Option<PlantDto>,
 }
 
 /// Open a WebSocket stream of snapshots for one drive.
@@ -105,6 +124,9 @@ pub struct StreamQuery {
         ("sample_time" = Option<f64>, Query, description = "Driver sample time, s, for snapshots without one (default 1/24)"),
         ("driver_id" = Option<String>, Query, description = "A driver profile for snapshots that name no driver"),
         ("store" = Option<bool>, Query, description = "`false`: evaluate without storing"),
+        ("assess_every" = Option<u64>, Query, description = "Also assess the 1st and then every N-th evaluated message (reply field `assessment`, the shape of `POST /v1/snapshots/assess`)"),
+        ("horizon" = Option<f64>, Query, description = "The assessments' horizon, s, within (0, 10] (default 4)"),
+        ("plant" = Option<String>, Query, description = "The assessments' plant: `single_track` (default) or `fourteen_dof`"),
     ),
     responses(
         (status = 101, description = "Switching to the WebSocket protocol"),
@@ -134,6 +156,19 @@ pub async fn stream(
             "must be positive",
         ));
     }
+    if query.assess_every == Some(0) {
+        errors.push(crate::service::error::FieldError::new(
+            "/assess_every",
+            "must be at least 1",
+        ));
+    }
+    if let Some(h) = query.horizon {
+        errors.extend(
+            assess::problems(h)
+                .into_iter()
+                .map(|e| crate::service::error::FieldError::new(e.pointer, e.message)),
+        );
+    }
     ApiError::check(errors)?;
     let upgrade = upgrade.map_err(|rejection| ApiError::UpgradeRequired(rejection.body_text()))?;
     let driver = match &query.driver_id {
@@ -148,6 +183,7 @@ pub async fn stream(
         query,
         driver,
         driver_state: DriverState::default(),
+        evaluated: 0,
     };
     Ok(upgrade
         .max_message_size(limit)
@@ -182,6 +218,8 @@ struct Stream {
     /// The profile of `driver_id`, read when the stream opened.
     driver: Option<DriverParameters>,
     driver_state: DriverState,
+    /// Messages answered with an evaluation so far.
+    evaluated: u64,
 }
 
 /// A message's snapshot before the stream's state is applied.
@@ -317,6 +355,15 @@ impl Stream {
         let step = self.driver_state.steps_at(time, valid.snapshot.sample_time);
         let held_angle = valid.snapshot.ego.steering_angle;
         let stored = serde_json::to_vec(&request).context("failed to serialize a snapshot")?;
+        let to_assess = self
+            .query
+            .assess_every
+            .is_some_and(|n| self.evaluated % n == 0)
+            .then(|| ValidAssessment {
+                valid: valid.clone(),
+                horizon: self.query.horizon.unwrap_or(assess::DEFAULT_HORIZON),
+                plant: self.query.plant.map_or(assess::DEFAULT_PLANT, Into::into),
+            });
         let answered = evaluate_and_store(&self.state, valid, &stored, Some(original), |e| {
             if !step {
                 e.steering_change = 0.0;
@@ -329,7 +376,21 @@ impl Stream {
         }
         self.driver_state.last_time = Some(time);
         self.driver_state.angle = Some(answered.steering_angle);
-        String::from_utf8(answered.body)
+        self.evaluated += 1;
+        let mut body = answered.body;
+        if let Some(valid) = to_assess {
+            let assessed =
+                assessments::assess_and_store(&self.state, valid, &stored, Pool::Simulation)
+                    .await?;
+            // `{...evaluation}` becomes `{...evaluation,"assessment":{...}}`.
+            if body.last() == Some(&b'}') {
+                body.pop();
+                body.extend_from_slice(b",\"assessment\":");
+                body.extend_from_slice(&assessed.body);
+                body.push(b'}');
+            }
+        }
+        String::from_utf8(body)
             .context("a response is not UTF-8")
             .map_err(ApiError::Internal)
     }
