@@ -48,9 +48,9 @@ use super::vehicle::Vehicle;
 pub const DEFAULT_HORIZON: f64 = 4.0;
 /// Longest horizon, s.
 pub const MAX_HORIZON: f64 = 10.0;
-/// The plant when a request names none: the single track, about four times cheaper per
-/// step than the 14-DOF (a 4 s assessment with its takeover search fits the latency
-/// target), and what the snapshot's bicycle parameters describe exactly.
+/// The plant when a request names none: the single track, which the snapshot's bicycle
+/// parameters describe exactly and which has no hidden state a snapshot lacks (the 14-DOF
+/// starts without roll, pitch or load transfer). Not the cheaper one: docs/assessment.md.
 pub const DEFAULT_PLANT: PlantKind = PlantKind::SingleTrack;
 /// Below this speed, m/s, an obstacle is standing: it keeps its yaw rather than one along
 /// its velocity.

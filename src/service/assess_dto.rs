@@ -20,7 +20,7 @@ use crate::model::types::DriverParameters;
 #[serde(rename_all = "snake_case")]
 pub enum PlantDto {
     /// The nonlinear single track, built from the snapshot's `ego.vehicle` (the default:
-    /// about four times cheaper than the 14-DOF, and what the snapshot describes).
+    /// what the snapshot describes, with no hidden state it lacks).
     SingleTrack,
     /// The 14-DOF vehicle of the paper's simulations (§3), the sedan's parameters with the
     /// snapshot's footprint; starts settled on its springs (no roll or load transfer).

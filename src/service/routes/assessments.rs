@@ -151,8 +151,8 @@ pub(crate) async fn prepare(
 /// Will this driver avoid a collision, and until when can an assistant wait?
 ///
 /// Predicts `horizon` seconds (default 4, at most 10) forward from the snapshot's state:
-/// the ego on the chosen plant (default `single_track`; `fourteen_dof` on request, about
-/// four times the cost) from its position, yaw, velocity, yaw rate and steering angle with
+/// the ego on the chosen plant (default `single_track`, which the snapshot describes
+/// exactly; `fourteen_dof` on request) from its position, yaw, velocity, yaw rate and steering angle with
 /// its speed held, the obstacles at constant acceleration and yaw rate, the road edges
 /// fixed, the driver (inline, a `preset`, or a stored profile by `driver_id`; default the
 /// ideal driver) in the loop every `sample_time`. The answer: `capable` (no collision
