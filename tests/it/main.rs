@@ -5,6 +5,7 @@
 
 mod common;
 
+mod assess;
 mod crash_restart;
 mod examples;
 mod fidelity;

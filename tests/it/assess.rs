@@ -1,0 +1,302 @@
+//! `POST /v1/snapshots/assess` over the real router and SQLite file: the answer's shape and
+//! its agreement with the model, storage by id and per session, the plot, bad input naming
+//! its field, and assessments on a WebSocket stream beside plain streams.
+
+use crate::common;
+
+use std::time::Duration;
+
+use common::{TestApp, four_obstacles_two_edges, pointers, problem};
+use futures::{SinkExt, StreamExt};
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+use tdsteer::service::examples::tight_gap_assessment;
+use tokio_tungstenite::tungstenite::Message;
+
+async fn assess(app: &TestApp, body: &Value) -> reqwest::Response {
+    app.client
+        .post(app.url("/v1/snapshots/assess"))
+        .json(body)
+        .send()
+        .await
+        .expect("sent")
+}
+
+async fn ok(app: &TestApp, body: &Value) -> Value {
+    let response = assess(app, body).await;
+    assert_eq!(response.status(), StatusCode::OK);
+    response.json().await.expect("JSON")
+}
+
+#[tokio::test]
+async fn the_tight_gap_is_assessed_for_both_drivers_and_stored() {
+    let app = TestApp::spawn().await;
+    let ideal = ok(&app, &tight_gap_assessment("ideal")).await;
+    let human = ok(&app, &tight_gap_assessment("table4_driver_1")).await;
+    for a in [&ideal, &human] {
+        assert_eq!(a["plant"], "single_track");
+        assert_eq!(a["horizon"], 4.0);
+        let trajectory = a["driver"]["trajectory"].as_array().expect("samples");
+        // Every T_s from 0 (and a last sample at a collision).
+        assert!(trajectory.len() >= 2);
+        let ts = a["sample_time"].as_f64().expect("T_s");
+        let dt = trajectory[1]["t"].as_f64().expect("t") - trajectory[0]["t"].as_f64().expect("t");
+        assert!((dt - ts).abs() < 1e-12);
+        let ids: Vec<&str> = a["driver"]["min_clearance"]
+            .as_array()
+            .expect("clearances")
+            .iter()
+            .map(|c| c["id"].as_str().expect("an id"))
+            .collect();
+        assert_eq!(ids, ["sedan", "road_edge"]);
+        // The comparison is the ideal driver's, whoever drives.
+        assert_eq!(a["ideal"], ideal["ideal"]);
+        assert_eq!(a["capable"], a["driver"]["capable"]);
+        match a["intervene_by"].as_f64() {
+            None => assert_eq!(a["capable"], true),
+            Some(t) => {
+                assert_eq!(a["capable"], false);
+                let hit = a["driver"]["collision"]["time"]
+                    .as_f64()
+                    .expect("a collision");
+                assert!((0.0..hit).contains(&t));
+            }
+        }
+    }
+    // The ideal driver predicted is its own comparison.
+    assert_eq!(ideal["driver"], ideal["ideal"]);
+    // The ideal driver who collides still gets a search (a takeover by the same driver).
+    assert_eq!(ideal["search"].is_null(), ideal["capable"] == true);
+    assert_eq!(
+        human["driver_parameters"]["sensitivity_gain"],
+        json!(0.73),
+        "the preset's parameters"
+    );
+
+    // Stored: by id, per session (in time order), and the plot.
+    let id = human["id"].as_str().expect("stored");
+    let stored: Value = app
+        .get(&format!("/v1/assessments/{id}"))
+        .await
+        .json()
+        .await
+        .expect("JSON");
+    assert_eq!(stored["response"], human);
+    assert_eq!(stored["request"], tight_gap_assessment("table4_driver_1"));
+    let page: Value = app
+        .get("/v1/sessions/tight-gap/assessments?page_size=1")
+        .await
+        .json()
+        .await
+        .expect("JSON");
+    assert_eq!(page["assessments"][0]["response"], ideal);
+    let token = page["next_page_token"].as_str().expect("a second page");
+    let page: Value = app
+        .get(&format!(
+            "/v1/sessions/tight-gap/assessments?page_size=1&page_token={token}"
+        ))
+        .await
+        .json()
+        .await
+        .expect("JSON");
+    assert_eq!(page["assessments"][0]["response"], human);
+    assert_eq!(page["next_page_token"], Value::Null);
+    let plot = app.get(&format!("/v1/assessments/{id}/plot.svg")).await;
+    assert_eq!(plot.status(), StatusCode::OK);
+    assert_eq!(common::content_type(&plot), "image/svg+xml");
+    let svg = plot.text().await.expect("text");
+    assert!(
+        svg.starts_with("<svg") && svg.contains("ideal driver"),
+        "{}",
+        &svg[..200]
+    );
+    let missing = app
+        .get("/v1/assessments/0190d7a1-0000-7000-8000-000000000000")
+        .await;
+    problem(missing, StatusCode::NOT_FOUND).await;
+}
+
+#[tokio::test]
+async fn store_false_answers_without_storing_and_the_answer_matches_the_model() {
+    let app = TestApp::spawn().await;
+    let mut body = four_obstacles_two_edges();
+    body["store"] = json!(false);
+    body["driver"] = json!({"preset": "table4_driver_2"});
+    body["horizon"] = json!(3.0);
+    let response = assess(&app, &body).await;
+    assert!(response.headers().get("location").is_none());
+    let a: Value = response.json().await.expect("JSON");
+    assert_eq!(a["id"], Value::Null);
+    let page: Value = app
+        .get("/v1/sessions/drive-42/assessments")
+        .await
+        .json()
+        .await
+        .expect("JSON");
+    assert_eq!(page["assessments"], json!([]));
+
+    // The model itself, on the snapshot the service validated, gives the same answer.
+    let request: tdsteer::service::assess_dto::AssessRequest =
+        serde_json::from_value(body).expect("a request");
+    let valid = request.validate().expect("valid");
+    let model = tdsteer::model::assess::assess(&valid.input()).expect("assessable");
+    let expected = tdsteer::service::assess_dto::AssessResponse::new(None, &valid.input(), &model);
+    assert_eq!(a, serde_json::to_value(expected).expect("JSON"));
+    assert_eq!(
+        a["driver"]["min_clearance"].as_array().map(Vec::len),
+        Some(6)
+    );
+}
+
+#[tokio::test]
+async fn the_fourteen_dof_is_offered_and_a_stored_profile_drives() {
+    let app = TestApp::spawn().await;
+    let profile: Value = app
+        .client
+        .post(app.url("/v1/drivers"))
+        .json(&json!({"name": "assessed"}))
+        .send()
+        .await
+        .expect("sent")
+        .json()
+        .await
+        .expect("a profile");
+    let mut body = tight_gap_assessment("ideal");
+    body.as_object_mut().expect("an object").remove("driver");
+    body["driver_id"] = profile["id"].clone();
+    body["plant"] = json!("fourteen_dof");
+    body["store"] = json!(false);
+    let a = ok(&app, &body).await;
+    assert_eq!(a["plant"], "fourteen_dof");
+    // A profile without a fit drives as the ideal driver.
+    assert_eq!(a["driver_parameters"]["sensitivity_gain"], json!(1.0));
+}
+
+#[tokio::test]
+async fn bad_input_is_a_422_naming_the_field() {
+    let app = TestApp::spawn().await;
+    let with = |key: &str, value: Value| {
+        let mut body = tight_gap_assessment("ideal");
+        body[key] = value;
+        body
+    };
+    let cases = [
+        (with("horizon", json!(0.0)), "/horizon"),
+        (with("horizon", json!(-2.0)), "/horizon"),
+        (with("horizon", json!(10.01)), "/horizon"),
+        (with("plant", json!("unicycle")), "/plant"),
+        (
+            with("driver", json!({"preset": "table9_driver_7"})),
+            "/driver/preset",
+        ),
+        (
+            {
+                let mut b = with("driver_id", json!("no-such-profile"));
+                b.as_object_mut().expect("an object").remove("driver");
+                b
+            },
+            "/driver_id",
+        ),
+    ];
+    for (body, pointer) in cases {
+        let p = problem(assess(&app, &body).await, StatusCode::UNPROCESSABLE_ENTITY).await;
+        assert_eq!(pointers(&p), [pointer], "{body}");
+    }
+    // Several problems at once are all listed.
+    let mut body = with("horizon", json!(11.0));
+    body["sample_time"] = json!(0.0);
+    let p = problem(assess(&app, &body).await, StatusCode::UNPROCESSABLE_ENTITY).await;
+    assert_eq!(pointers(&p), ["/sample_time", "/horizon"]);
+    // The stream's query parameters too.
+    for (query, pointer) in [
+        ("assess_every=0", "/assess_every"),
+        ("assess_every=2&horizon=12", "/horizon"),
+        ("assess_every=2&plant=unicycle", "/plant"),
+    ] {
+        let found = common::parameter_problem(
+            &app.client,
+            reqwest::Method::GET,
+            app.url(&format!("/v1/sessions/s/stream?{query}")),
+        )
+        .await;
+        assert_eq!(found, [pointer], "{query}");
+    }
+}
+
+type Socket =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+async fn open(app: &TestApp, path_and_query: &str) -> Socket {
+    let url = format!("ws://{}{path_and_query}", app.addr);
+    let (socket, _) = tokio_tungstenite::connect_async(url)
+        .await
+        .expect("the stream opens");
+    socket
+}
+
+async fn exchange(socket: &mut Socket, body: &Value) -> Value {
+    socket
+        .send(Message::text(body.to_string()))
+        .await
+        .expect("sent");
+    let reply = tokio::time::timeout(Duration::from_secs(20), socket.next())
+        .await
+        .expect("a reply in time")
+        .expect("open")
+        .expect("a message");
+    match reply {
+        Message::Text(text) => serde_json::from_str(text.as_str()).expect("JSON"),
+        other => panic!("not a text reply: {other:?}"),
+    }
+}
+
+#[tokio::test]
+async fn a_stream_assesses_every_nth_message_beside_a_plain_stream() {
+    let app = TestApp::spawn().await;
+    let mut assessed = open(&app, "/v1/sessions/with/stream?assess_every=3&horizon=3").await;
+    let mut plain = open(&app, "/v1/sessions/plain/stream?store=false").await;
+    let message = |time: f64| {
+        let mut m = tight_gap_assessment("table4_driver_1");
+        let m = m.as_object_mut().expect("an object");
+        m.remove("horizon");
+        m.remove("session");
+        m.insert("time".into(), json!(time));
+        Value::Object(m.clone())
+    };
+    let mut with_assessment = Vec::new();
+    for i in 0..7 {
+        let t = 2.0 + f64::from(i) / 24.0;
+        let reply = exchange(&mut assessed, &message(t)).await;
+        assert!(reply["steering_angle"].is_number(), "{reply}");
+        if let Some(a) = reply.get("assessment") {
+            with_assessment.push(i);
+            // The shape of the POST's answer, stored under the stream's session.
+            assert_eq!(a["horizon"], 3.0);
+            assert!(a["id"].is_string());
+            assert!(a["driver"]["trajectory"].is_array());
+        }
+        let reply = exchange(&mut plain, &message(t)).await;
+        assert!(reply.get("assessment").is_none());
+        assert!(reply["steering_angle"].is_number());
+    }
+    assert_eq!(with_assessment, [0, 3, 6]);
+    // The first message's assessment is the POST's on the same snapshot as evaluated.
+    let page: Value = app
+        .get("/v1/sessions/with/assessments")
+        .await
+        .json()
+        .await
+        .expect("JSON");
+    let stored = page["assessments"].as_array().expect("assessments");
+    assert_eq!(stored.len(), 3);
+    let mut post = message(2.0);
+    post["horizon"] = json!(3.0);
+    post["store"] = json!(false);
+    post["ego"]["steering_angle"] = json!(0.0);
+    let answer = ok(&app, &post).await;
+    assert_eq!(stored[0]["response"]["driver"], answer["driver"]);
+    assert_eq!(
+        stored[0]["response"]["intervene_by"],
+        answer["intervene_by"]
+    );
+}
