@@ -10,6 +10,7 @@ mod common;
 const JOBS_ON_POSTGRES: bool = false;
 
 mod access;
+mod assess;
 mod bodies;
 mod crash_restart;
 mod examples;
