@@ -116,6 +116,37 @@ async fn the_tight_gap_is_assessed_for_both_drivers_and_stored() {
     problem(missing, StatusCode::NOT_FOUND).await;
 }
 
+/// `a` and `b` equal, numbers within a relative 1e-12; the pointer of the first difference.
+fn nearly_equal(a: &Value, b: &Value, at: &str) -> Result<(), String> {
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (
+                x.as_f64().unwrap_or(f64::NAN),
+                y.as_f64().unwrap_or(f64::NAN),
+            );
+            if (x - y).abs() <= 1e-12 * x.abs().max(y.abs()).max(1e-300) {
+                Ok(())
+            } else {
+                Err(format!("{at}: {x} and {y}"))
+            }
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => x
+            .iter()
+            .zip(y)
+            .enumerate()
+            .try_for_each(|(i, (x, y))| nearly_equal(x, y, &format!("{at}/{i}"))),
+        (Value::Object(x), Value::Object(y)) if x.len() == y.len() => {
+            x.iter().try_for_each(|(k, v)| {
+                y.get(k)
+                    .ok_or_else(|| format!("{at}/{k}: missing"))
+                    .and_then(|w| nearly_equal(v, w, &format!("{at}/{k}")))
+            })
+        }
+        _ if a == b => Ok(()),
+        _ => Err(format!("{at}: {a} and {b}")),
+    }
+}
+
 #[tokio::test]
 async fn store_false_answers_without_storing_and_the_answer_matches_the_model() {
     let app = TestApp::spawn().await;
@@ -141,7 +172,12 @@ async fn store_false_answers_without_storing_and_the_answer_matches_the_model() 
     let valid = request.validate().expect("valid");
     let model = tdsteer::model::assess::assess(&valid.input()).expect("assessable");
     let expected = tdsteer::service::assess_dto::AssessResponse::new(None, &valid.input(), &model);
-    assert_eq!(a, serde_json::to_value(expected).expect("JSON"));
+    // Equal to the last digit or two: serde_json's parsing of the HTTP answer is not
+    // correctly rounded (a number can come back one ulp away from the one written).
+    let expected = serde_json::to_value(expected).expect("JSON");
+    if let Err(at) = nearly_equal(&a, &expected, "") {
+        panic!("the answer and the model differ at {at}");
+    }
     assert_eq!(
         a["driver"]["min_clearance"].as_array().map(Vec::len),
         Some(6)

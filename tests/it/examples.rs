@@ -279,6 +279,18 @@ async fn every_json_answer_has_an_example_of_its_shape() {
         tokio::time::sleep(std::time::Duration::from_millis(50)).await;
     }
     assert_eq!(finished["status"], "succeeded", "{finished}");
+    let assessment = post(
+        &app,
+        "/v1/snapshots/assess",
+        Some(request_example(
+            &doc,
+            "post",
+            "/v1/snapshots/assess",
+            Some("tight_gap_ideal"),
+        )),
+    )
+    .await;
+    let assessment_id = assessment["id"].as_str().expect("an id").to_owned();
     let scan = request_example(&doc, "post", "/v1/jobs", Some("max_speed"));
     let cancelled = post(&app, "/v1/jobs", Some(scan)).await;
     let cancelled_id = cancelled["id"].as_str().expect("a job id").to_owned();
@@ -304,15 +316,21 @@ async fn every_json_answer_has_an_example_of_its_shape() {
                     &fit_id
                 } else if path.starts_with("/v1/evaluations") {
                     &evaluation_id
+                } else if path.starts_with("/v1/assessments") {
+                    &assessment_id
                 } else if path.ends_with("/cancel") {
                     &cancelled_id
                 } else {
                     &job_id
                 };
-                let url = path
-                    .replace("{id}", id)
-                    .replace("{index}", "0")
-                    .replace("{session}", "drive-42");
+                let url = path.replace("{id}", id).replace("{index}", "0").replace(
+                    "{session}",
+                    if path.ends_with("/assessments") {
+                        "tight-gap"
+                    } else {
+                        "drive-42"
+                    },
+                );
                 let answer = match (method.as_str(), path.as_str(), status.as_str()) {
                     ("get", _, _) => {
                         let response = app.get(&url).await;
@@ -355,7 +373,7 @@ async fn every_json_answer_has_an_example_of_its_shape() {
             }
         }
     }
-    // Every JSON success of the document: 2 health, 6 drivers and fits, 2 evaluations, 2
-    // scenarios, 6 jobs.
-    assert!(checked.len() >= 18, "{checked:#?}");
+    // Every JSON success of the document: 2 health, 6 drivers and fits, 2 evaluations, 3
+    // assessments, 2 scenarios, 6 jobs.
+    assert!(checked.len() >= 21, "{checked:#?}");
 }

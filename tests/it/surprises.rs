@@ -136,7 +136,8 @@ fn a_redirected_log_has_no_colour_codes() {
     let stderr = child.stderr.take().expect("piped");
     let deadline = Instant::now() + Duration::from_secs(30);
     let mut lines = Vec::new();
-    for line in BufReader::new(stderr).lines() {
+    let mut reader = BufReader::new(stderr).lines();
+    for line in reader.by_ref() {
         let line = line.expect("text");
         let listening = line.contains("tdsteer listening");
         lines.push(line);
@@ -144,6 +145,9 @@ fn a_redirected_log_has_no_colour_codes() {
             break;
         }
     }
+    // The log is read to its end, as a container runtime does: with the pipe closed, the
+    // probe's request (logged at info) got an empty answer (seen, not yet explained).
+    let drain = std::thread::spawn(move || reader.map_while(Result::ok).count());
     let log = lines.join("\n");
     // The container's health check: the binary probes the running service.
     let addr = log
@@ -158,6 +162,7 @@ fn a_redirected_log_has_no_colour_codes() {
     });
     child.kill().expect("stopped");
     let _ = child.wait();
+    let _ = drain.join();
     assert!(log.contains("tdsteer listening"), "{log}");
     assert!(!log.contains('\u{1b}'), "colour codes in {log:?}");
     let probe = probe.expect("the log names the address");
