@@ -65,6 +65,11 @@ fn run() -> anyhow::Result<()> {
             EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        // A failed write of a log line is dropped. By default the subscriber reports it with
+        // `eprintln!`, which panics when stderr is gone (a log collector that exited, a
+        // closed pipe), and the panic ended the request's connection: every request was
+        // answered with nothing once the log's reader had gone.
+        .log_internal_errors(false)
         // Colour codes only for a terminal: a log redirected to a file stays plain text.
         .with_ansi(std::io::stderr().is_terminal())
         .init();

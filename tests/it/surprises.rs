@@ -121,7 +121,7 @@ fn serve_on_a_port_in_use_fails_before_the_database_is_created() {
 }
 
 /// A log that is not a terminal carries no ANSI escape codes; `tdsteer healthcheck`
-/// passes against the running service.
+/// passes against the running service, also once nobody reads its log any more.
 #[test]
 fn a_redirected_log_has_no_colour_codes() {
     let dir = tempfile::tempdir().expect("a directory");
@@ -145,9 +145,10 @@ fn a_redirected_log_has_no_colour_codes() {
             break;
         }
     }
-    // The log is read to its end, as a container runtime does: with the pipe closed, the
-    // probe's request (logged at info) got an empty answer (seen, not yet explained).
-    let drain = std::thread::spawn(move || reader.map_while(Result::ok).count());
+    // The log's reader goes away (a log collector that exited): the service must still
+    // answer. Its request line then fails to write; the subscriber's own report of that
+    // failure used to panic and the probe got an empty answer.
+    drop(reader);
     let log = lines.join("\n");
     // The container's health check: the binary probes the running service.
     let addr = log
@@ -162,7 +163,6 @@ fn a_redirected_log_has_no_colour_codes() {
     });
     child.kill().expect("stopped");
     let _ = child.wait();
-    let _ = drain.join();
     assert!(log.contains("tdsteer listening"), "{log}");
     assert!(!log.contains('\u{1b}'), "colour codes in {log:?}");
     let probe = probe.expect("the log names the address");
