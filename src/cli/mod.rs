@@ -244,9 +244,11 @@ pub fn list_text(format: Format) -> anyhow::Result<String> {
 }
 
 fn table1_command(format: Format, min: f64, max: f64, step: f64) -> anyhow::Result<()> {
-    let n = table1::speed_grid(min, max, step).len()
-        * table1::TABLE1_GAPS.len()
-        * table1::TABLE1_DX.len();
+    let speeds = table1::speed_count(min, max, step);
+    if speeds > 100_000.0 {
+        anyhow::bail!("the scan from {min} to {max} km/h by {step} would run {speeds:.1e} speeds");
+    }
+    let n = speeds as usize * table1::TABLE1_GAPS.len() * table1::TABLE1_DX.len();
     let bar = if std::io::stderr().is_terminal() {
         indicatif::ProgressBar::new(n as u64)
     } else {

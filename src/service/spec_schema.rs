@@ -9,6 +9,7 @@
 
 use serde_json::{Map, Value, json};
 
+use crate::model::scenario::builtins::MIN_ARC_STEP_DEG;
 use crate::model::scenario::list_builtins;
 use crate::model::scenario::spec::{
     MAX_DURATION, MAX_EDGE_POINTS, MAX_OBSTACLES, MAX_SPEED_KMH, MIN_TRACE_STEP,
@@ -175,7 +176,9 @@ fn parameter_bounds(builtin: &str, name: &str) -> Value {
         ("tight_gap", "longitudinal_offset") => json!({}),
         ("tight_gap", _) => json!({"exclusiveMinimum": 0}),
         ("multi_obstacle", "ego_length") => json!({"exclusiveMinimum": 0}),
-        ("ninety_degree_turn", "arc_step_deg") => json!({"exclusiveMinimum": 0, "maximum": 10}),
+        ("ninety_degree_turn", "arc_step_deg") => {
+            json!({"minimum": MIN_ARC_STEP_DEG, "maximum": 10})
+        }
         ("ninety_degree_turn", _) => json!({"exclusiveMinimum": 0}),
         ("step_steer", "start_time" | "ramp_time") => json!({"minimum": 0}),
         ("step_steer", "road_wheel_angle_deg") => json!({"minimum": -35, "maximum": 35}),

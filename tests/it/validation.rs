@@ -197,3 +197,40 @@ async fn a_preview_time_outside_0_to_5_s_is_a_422_naming_the_field() {
         assert_eq!(r.status(), StatusCode::OK, "{good}");
     }
 }
+
+#[tokio::test]
+async fn a_turn_with_a_vanishing_arc_step_is_refused_before_it_is_expanded() {
+    // Found by schemathesis: arc_step_deg = 3e-282 made the expansion allocate 90/3e-282
+    // points and the request never came back. The step is checked first, at its pointer.
+    let app = TestApp::spawn().await;
+    for bad in [3.146825388393916e-282, 0.0, 0.009, 10.5] {
+        let body = json!({"scenarios": [{"builtin": "ninety_degree_turn",
+            "inner_radius": 6.103515625e-05, "arc_step_deg": bad}]});
+        let r = app
+            .client
+            .post(app.url("/v1/jobs?validate_only=true"))
+            .json(&body)
+            .send()
+            .await
+            .expect("the request is sent");
+        let p = problem(r, StatusCode::UNPROCESSABLE_ENTITY).await;
+        let found = errors(&p);
+        assert!(
+            found
+                .iter()
+                .any(|(pointer, detail)| pointer.ends_with("/arc_step_deg")
+                    && detail.contains("[0.01, 10]")),
+            "{bad}: {found:?}"
+        );
+    }
+    // The finest step allowed expands within the edge's point limit.
+    let body = json!({"scenarios": [{"builtin": "ninety_degree_turn", "arc_step_deg": 0.01}]});
+    let r = app
+        .client
+        .post(app.url("/v1/jobs?validate_only=true&view=summary"))
+        .json(&body)
+        .send()
+        .await
+        .expect("the request is sent");
+    assert_eq!(r.status(), StatusCode::OK);
+}

@@ -143,8 +143,11 @@ impl Builtin {
                         "must be larger than inner_radius",
                     ));
                 }
-                if p.arc_step_deg > 10.0 {
-                    out.push(FieldError::new("/arc_step_deg", "at most 10 degrees"));
+                if !(MIN_ARC_STEP_DEG..=10.0).contains(&p.arc_step_deg) {
+                    out.push(FieldError::new(
+                        "/arc_step_deg",
+                        format!("must be within [{MIN_ARC_STEP_DEG}, 10] degrees"),
+                    ));
                 }
             }
             Builtin::StepSteer(p) => {
@@ -411,6 +414,11 @@ impl MultiObstacle {
         }
     }
 }
+
+/// Finest arc step of `ninety_degree_turn`, degrees: 9,000 segments per arc, which keeps
+/// each edge within the custom scene's `MAX_EDGE_POINTS`. A finer step would make the
+/// expansion itself (before any other check) allocate without bound.
+pub const MIN_ARC_STEP_DEG: f64 = 0.01;
 
 /// §4.3: a straight of `straight_length`, a 90° left turn between radii `inner_radius` and
 /// `outer_radius` (road width = their difference), then a straight exit. Both edges are

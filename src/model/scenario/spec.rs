@@ -589,7 +589,12 @@ impl ScenarioSpec {
         let s = &self.settings;
         let (name, builtin, scene, default_duration, default_hold) = match &self.scene {
             Scene::Builtin(b) => {
-                errors.extend(b.problems());
+                // A built-in's parameters are checked before it is expanded: the expansion
+                // allocates from them (the arc's points), so it must not see unchecked ones.
+                let problems = b.problems();
+                if !problems.is_empty() {
+                    return Err(ScenarioError::Invalid(problems));
+                }
                 let e = b.expand();
                 (
                     b.name().to_string(),

@@ -34,11 +34,18 @@ pub struct SpeedScan {
 
 /// The speeds of the grid min, min + step, ... ≤ max.
 pub fn speed_grid(min: f64, max: f64, step: f64) -> Vec<f64> {
+    let n = speed_count(min, max, step) as usize;
+    (0..n).map(|i| min + i as f64 * step).collect()
+}
+
+/// How many speeds [`speed_grid`] returns, counted without building the grid: a caller
+/// bounds this first, since a vanishing step would otherwise allocate without limit. A
+/// float, as the count of a tiny step does not fit an integer.
+pub fn speed_count(min: f64, max: f64, step: f64) -> f64 {
     if !(step > 0.0 && max >= min) {
-        return vec![min];
+        return 1.0;
     }
-    let n = ((max - min) / step + 1e-9).floor() as usize;
-    (0..=n).map(|i| min + i as f64 * step).collect()
+    ((max - min) / step + 1e-9).floor() + 1.0
 }
 
 /// Summarise a scan from (speed, collided) pairs in increasing speed.
@@ -216,5 +223,9 @@ mod tests {
         let g = speed_grid(20.0, 250.0, 1.0);
         assert_eq!(g.len(), 231);
         assert_eq!(g[230], 250.0);
+        assert_eq!(speed_count(20.0, 250.0, 1.0), 231.0);
+        // A vanishing step is counted, not built.
+        assert!(speed_count(1.0, 400.0, 1e-300) > 1e300);
+        assert_eq!(speed_grid(5.0, 4.0, 1.0), [5.0]);
     }
 }

@@ -10,7 +10,7 @@ use utoipa::ToSchema;
 
 use crate::model::scenario::grid::{Axis, expand_grid, set_dotted};
 use crate::model::scenario::spec::MAX_SPEED_KMH;
-use crate::model::scenario::table1::speed_grid;
+use crate::model::scenario::table1::{speed_count, speed_grid};
 use crate::model::scenario::{ResolvedScenario, ScenarioSpec};
 use crate::model::types::DriverParameters;
 use crate::service::error::FieldError;
@@ -493,15 +493,20 @@ pub fn plan(
             speeds_ok = false;
         }
         let n_speeds = if speeds_ok {
-            speed_grid(min, max, step).len()
+            speed_count(min, max, step)
         } else {
-            0
+            0.0
         };
-        if n_speeds > limits.max_speeds {
+        if n_speeds > limits.max_speeds as f64 {
             errors.push(
                 "/max_speed/resolution_kmh".into(),
                 format!(
-                    "the scan would run {n_speeds} speeds, more than the limit of {}",
+                    "the scan would run {} speeds, more than the limit of {}",
+                    if n_speeds < 1e12 {
+                        format!("{n_speeds:.0}")
+                    } else {
+                        format!("{n_speeds:.1e}")
+                    },
                     limits.max_speeds
                 ),
             );
@@ -549,7 +554,7 @@ pub fn plan(
                         resolution_kmh: step,
                     });
                     resolved.push(r);
-                    simulations += n_speeds;
+                    simulations += n_speeds as usize; // at most limits.max_speeds here
                 }
                 (low, high) => {
                     for (p, d) in [low.err(), high.err()].into_iter().flatten().flatten() {
