@@ -7,6 +7,10 @@
 use serde_json::{Value, json};
 use utoipa::openapi::OpenApi;
 
+use super::paging::{DriverToken, JobToken, PageToken, RunToken};
+use super::store::Cursor;
+use crate::model::scenario::spec::MAX_SPEED_KMH;
+
 /// The security scheme's name in the document.
 pub const SECURITY_SCHEME: &str = "api_key";
 
@@ -58,6 +62,7 @@ fn type_specs(doc: &mut Value) {
         schemas["ParameterDto"]["properties"]["default"] = json!({"oneOf": [{"type": "number"}, {"type": "string"}],
                    "description": "Default value."});
     }
+    type_batches(schemas);
     let run = &mut doc["paths"]["/v1/scenarios/run"]["post"]["requestBody"]["content"]["application/json"]
         ["schema"];
     if run.is_object() {
@@ -65,36 +70,112 @@ fn type_specs(doc: &mut Value) {
     }
 }
 
-/// Server-sent events are validated event by event: each has an `event`, an `id` and a JSON
-/// `data` line.
-#[allow(dead_code)]
-fn type_events(doc: &mut Value) {
+/// What `POST /v1/jobs` checks of a batch beyond its parts' types: at least one run (a
+/// non-empty `scenarios`, a `sweep` or a `max_speed` scan), the scan's speeds within
+/// (0, [`MAX_SPEED_KMH`]] km/h with a positive step, and every `vary` entry a list.
+fn type_batches(schemas: &mut Value) {
+    let speed = |what: &str| {
+        json!({"type": "number", "exclusiveMinimum": 0, "maximum": MAX_SPEED_KMH,
+            "description": what})
+    };
+    let scan = &mut schemas["MaxSpeedRequest"]["properties"];
+    if scan.is_object() {
+        scan["min_kmh"] = speed("Lowest speed scanned, km/h.");
+        scan["max_kmh"] = speed("Highest speed scanned, km/h; at least `min_kmh`.");
+        scan["resolution_kmh"] = json!({"type": "number", "exclusiveMinimum": 0,
+            "description": "Speed step, km/h."});
+    }
+    for holder in ["SweepRequest", "MaxSpeedRequest"] {
+        let vary = &mut schemas[holder]["properties"]["vary"];
+        if vary.is_object() {
+            vary["additionalProperties"] = json!({"type": "array", "minItems": 1,
+                "items": {"type": ["number", "string", "boolean", "object"]}});
+        }
+    }
+    let batch = &mut schemas["SubmitJobRequest"];
+    if batch.is_object() {
+        let parts = batch.clone();
+        let part = |name: &str, schema: Value| json!({"type": "object", "required": [name], "properties": {name: schema}});
+        *batch = json!({
+            "description": parts["description"].clone(),
+            "allOf": [parts, {"anyOf": [
+                part("scenarios", json!({"type": "array", "minItems": 1})),
+                part("sweep", json!({"type": "object"})),
+                part("max_speed", json!({"type": "object"})),
+            ]}],
+        });
+    }
+}
+
+/// The page limits and token pattern of the listing at `path`, if it is one.
+fn listing(path: &str) -> Option<(u32, &'static str)> {
+    fn of<T: PageToken>() -> Option<(u32, &'static str)> {
+        Some((T::MAX_SIZE, T::PATTERN))
+    }
+    match path {
+        "/v1/sessions/{session}/evaluations" | "/v1/sessions/{session}/assessments" => {
+            of::<Cursor>()
+        }
+        "/v1/drivers" => of::<DriverToken>(),
+        "/v1/jobs" => of::<JobToken>(),
+        "/v1/jobs/{id}/runs" => of::<RunToken>(),
+        _ => None,
+    }
+}
+
+/// The query parameters' schemas as tight as the handlers check them (the handlers read
+/// them as strings, so their generated schemas say only `string` or `integer`): page sizes
+/// and tokens from [`super::paging`], the choices of `format`, `view`, `plant` and `text`,
+/// the ranges of the stream's numbers. A client generating values from the document is
+/// then refused only for what the document says.
+fn type_parameters(doc: &mut Value) {
     let Some(paths) = doc["paths"].as_object_mut() else {
         return;
     };
-    for item in paths.values_mut() {
+    for (path, item) in paths.iter_mut() {
+        let page = listing(path);
         let Some(item) = item.as_object_mut() else {
             continue;
         };
         for operation in item.values_mut() {
-            let Some(responses) = operation["responses"].as_object_mut() else {
+            let Some(parameters) = operation["parameters"].as_array_mut() else {
                 continue;
             };
-            for response in responses.values_mut() {
-                let media = &mut response["content"]["text/event-stream"];
-                if media.is_object() {
-                    media["schema"] = json!({
-                        "type": "object",
-                        "description": "One event: `progress` while the job runs, `done` at \
-                            its end; `data` is the job (JobDto) as JSON.",
-                        "properties": {
-                            "event": {"type": "string", "enum": ["progress", "done"]},
-                            "id": {"type": "string"},
-                            "data": {"type": "string"},
-                            "retry": {"type": "integer"}
-                        }
-                    });
+            for parameter in parameters {
+                if parameter["in"] == "header" && parameter["name"] == "Idempotency-Key" {
+                    parameter["schema"] = json!({"type": "string", "pattern": "^[!-~]{1,255}$"});
+                    continue;
                 }
+                if parameter["in"] == "path" && parameter["name"] == "plot" {
+                    parameter["schema"] = json!({"type": "string",
+                        "enum": ["trajectory.svg", "steering.svg", "task_difficulty.svg"]});
+                    continue;
+                }
+                if parameter["in"] != "query" {
+                    continue;
+                }
+                let schema = match (parameter["name"].as_str(), page) {
+                    (Some("page_size"), Some((max, _))) => {
+                        json!({"type": "integer", "minimum": 1, "maximum": max})
+                    }
+                    (Some("page_token"), Some((_, pattern))) => {
+                        json!({"type": "string", "pattern": pattern})
+                    }
+                    (Some("format"), _) => json!({"type": "string", "enum": ["json", "csv"]}),
+                    (Some("view"), _) => json!({"type": "string", "enum": ["full", "summary"]}),
+                    (Some("plant"), _) => {
+                        json!({"type": "string", "enum": ["single_track", "fourteen_dof"]})
+                    }
+                    (Some("text"), _) => json!({"type": "string", "enum": ["snapshot", "osi"]}),
+                    (Some("horizon"), _) => json!({"type": "number", "exclusiveMinimum": 0,
+                        "maximum": crate::model::assess::MAX_HORIZON}),
+                    (Some("assess_every"), _) => json!({"type": "integer", "minimum": 1}),
+                    (Some("sample_time"), _) => {
+                        json!({"type": "number", "exclusiveMinimum": 0})
+                    }
+                    _ => continue,
+                };
+                parameter["schema"] = schema;
             }
         }
     }
@@ -102,8 +183,7 @@ fn type_events(doc: &mut Value) {
 
 fn edit(doc: &mut Value) {
     type_specs(doc);
-    // type_events(doc): its schema made utoipa's read-back fail (the whole edit was lost);
-    // left out until that is found.
+    type_parameters(doc);
     doc["components"]["securitySchemes"][SECURITY_SCHEME] = json!({
         "type": "http",
         "scheme": "bearer",
@@ -213,9 +293,15 @@ mod tests {
         );
         assert!(schemas["BuiltinTightGapSpec"]["properties"]["gap"].is_object());
         assert!(schemas["CustomScenarioSpec"]["properties"]["obstacles"].is_object());
+        let batch = &schemas["SubmitJobRequest"]["allOf"];
         assert_eq!(
-            schemas["SubmitJobRequest"]["properties"]["scenarios"]["items"]["$ref"],
+            batch[0]["properties"]["scenarios"]["items"]["$ref"],
             json!("#/components/schemas/ScenarioSpec")
+        );
+        assert_eq!(batch[1]["anyOf"][0]["required"], json!(["scenarios"]));
+        assert_eq!(
+            schemas["MaxSpeedRequest"]["properties"]["min_kmh"]["maximum"],
+            json!(400.0)
         );
         assert!(schemas["ParameterDto"]["properties"]["default"]["oneOf"].is_array());
         let run = &doc["paths"]["/v1/scenarios/run"]["post"];
@@ -229,6 +315,30 @@ mod tests {
         assert_eq!(
             doc["components"]["securitySchemes"]["api_key"]["scheme"],
             json!("bearer")
+        );
+        // The query parameters as tight as the handlers check them.
+        let param = |path: &str, method: &str, name: &str| {
+            doc["paths"][path][method]["parameters"]
+                .as_array()
+                .and_then(|ps| ps.iter().find(|p| p["name"] == name))
+                .map(|p| p["schema"].clone())
+                .unwrap_or_else(|| panic!("no {name} on {method} {path}"))
+        };
+        assert_eq!(
+            param("/v1/jobs", "get", "page_token")["pattern"],
+            json!(<crate::service::paging::JobToken as crate::service::paging::PageToken>::PATTERN)
+        );
+        assert_eq!(
+            param("/v1/drivers", "get", "page_size"),
+            json!({"type": "integer", "minimum": 1, "maximum": 500})
+        );
+        assert_eq!(
+            param("/v1/jobs/{id}/runs", "get", "format")["enum"],
+            json!(["json", "csv"])
+        );
+        assert_eq!(
+            param("/v1/jobs", "post", "view")["enum"],
+            json!(["full", "summary"])
         );
     }
 }

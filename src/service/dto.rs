@@ -771,6 +771,18 @@ pub struct StoredEvaluation {
     pub response: Box<RawValue>,
 }
 
+/// `GET /v1/evaluations/{id}` in JSON: the stored evaluation, or with `original=true` a JSON
+/// snapshot exactly as it was posted. A schema only: the handler writes either body itself.
+#[derive(Debug, Serialize, ToSchema)]
+#[serde(untagged)]
+#[allow(dead_code)] // never built: it documents the two shapes of one answer
+pub enum EvaluationRead {
+    /// Without `original=true`.
+    Stored(StoredEvaluation),
+    /// With `original=true`, for a snapshot posted as JSON.
+    Original(Box<EvaluateRequest>),
+}
+
 /// One page of a session's evaluations, in time order.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct EvaluationPage {

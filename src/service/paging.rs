@@ -18,6 +18,10 @@ pub trait PageToken: Sized {
     const DEFAULT_SIZE: u32;
     /// Largest accepted `page_size`.
     const MAX_SIZE: u32;
+    /// A regular expression (ECMA 262, as OpenAPI reads it) that every token this listing
+    /// issues matches and that [`PageToken::decode`] accepts whole: the document's
+    /// `page_token` schema, so a client that generates tokens from it is never refused.
+    const PATTERN: &'static str;
     /// The token of this position.
     fn encode(&self) -> String;
     /// The position of a token made by [`PageToken::encode`]; `None` for anything else.
@@ -88,6 +92,10 @@ impl<T: PageToken> Paging<T> {
 impl PageToken for Cursor {
     const DEFAULT_SIZE: u32 = 100;
     const MAX_SIZE: u32 = 1000;
+    // The time's bits with an exponent that is not all ones (no NaN, no infinity), then a
+    // sequence number below 2^63.
+    const PATTERN: &'static str =
+        "^(?:[0-9a-f]{2}[0-9a-e]|[0-9a-f][0-9a-e]f|[0-689a-e]ff)[0-9a-f]{13}[0-7][0-9a-f]{15}$";
 
     fn encode(&self) -> String {
         format!("{:016x}{:016x}", self.time.to_bits(), self.seq)
@@ -111,6 +119,7 @@ pub struct DriverToken(pub i64);
 impl PageToken for DriverToken {
     const DEFAULT_SIZE: u32 = 50;
     const MAX_SIZE: u32 = 500;
+    const PATTERN: &'static str = "^[0-9]{1,18}$";
 
     fn encode(&self) -> String {
         self.0.to_string()
@@ -142,6 +151,7 @@ pub struct JobToken(pub i64);
 impl PageToken for JobToken {
     const DEFAULT_SIZE: u32 = 50;
     const MAX_SIZE: u32 = 1000;
+    const PATTERN: &'static str = "^j[0-7][0-9a-f]{15}$";
 
     fn encode(&self) -> String {
         prefixed('j', self.0)
@@ -160,6 +170,7 @@ pub struct RunToken(pub u32);
 impl PageToken for RunToken {
     const DEFAULT_SIZE: u32 = 50;
     const MAX_SIZE: u32 = 1000;
+    const PATTERN: &'static str = "^r[0-7][0-9a-f]{15}$";
 
     fn encode(&self) -> String {
         prefixed('r', i64::from(self.0))
@@ -193,6 +204,68 @@ mod tests {
         }
         let (_, e) = parse::<RunToken>(Some("0"), Some("zzz"));
         assert_eq!(e, ["/page_size", "/page_token"]);
+    }
+
+    /// Every token a listing issues matches its documented pattern, and every string the
+    /// pattern admits (drawn from the pattern's alphabet, kept when it matches) decodes.
+    fn pattern_is_what_decode_accepts<T: PageToken>(issued: &[String], alphabet: &[u8]) {
+        let re = regex_automata::meta::Regex::new(T::PATTERN).expect("a valid pattern");
+        for token in issued {
+            assert!(re.is_match(token), "{token} does not match {}", T::PATTERN);
+            assert!(T::decode(token).is_some(), "{token}");
+        }
+        // A fixed linear congruential sequence: the same strings on every run.
+        let mut state: u64 = 0x2545_f491_4f6c_dd1d;
+        let mut matched = 0;
+        for _ in 0..20_000 {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            let len = issued[0].len();
+            let token: String = (0..len)
+                .map(|i| {
+                    let r = (state.rotate_left(7 * i as u32) >> 33) as usize;
+                    char::from(alphabet[r % alphabet.len()])
+                })
+                .collect();
+            if re.is_match(&token) {
+                matched += 1;
+                assert!(
+                    T::decode(&token).is_some(),
+                    "{token} matches but is refused"
+                );
+            }
+        }
+        assert!(
+            matched > 100,
+            "only {matched} strings matched {}",
+            T::PATTERN
+        );
+    }
+
+    #[test]
+    fn the_documented_token_patterns_are_what_the_listings_accept() {
+        let hex = b"0123456789abcdef";
+        let cursors: Vec<String> = [(0.0, 0), (-2.5, 41), (1.0e9, i64::MAX), (f64::MIN, 3)]
+            .into_iter()
+            .map(|(time, seq)| Cursor { time, seq }.encode())
+            .collect();
+        pattern_is_what_decode_accepts::<Cursor>(&cursors, hex);
+        let drivers: Vec<String> = ["123456789012345678", "0", "7"]
+            .into_iter()
+            .map(str::to_owned)
+            .collect();
+        pattern_is_what_decode_accepts::<DriverToken>(&drivers, b"0123456789");
+        let jobs: Vec<String> = [0, 7, i64::MAX]
+            .into_iter()
+            .map(|n| JobToken(n).encode())
+            .collect();
+        pattern_is_what_decode_accepts::<JobToken>(&jobs, b"j0123456789abcdef");
+        let runs: Vec<String> = [0, 7, u32::MAX]
+            .into_iter()
+            .map(|n| RunToken(n).encode())
+            .collect();
+        pattern_is_what_decode_accepts::<RunToken>(&runs, b"r0123456789abcdef");
     }
 
     #[test]

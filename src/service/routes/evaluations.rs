@@ -11,7 +11,7 @@ use serde_json::value::RawValue;
 use uuid::Uuid;
 
 use crate::service::dto::{
-    EvaluateResponse, EvaluationPage, ObjectKindDto, SideDto, StoredEvaluation,
+    EvaluateResponse, EvaluationPage, EvaluationRead, ObjectKindDto, SideDto, StoredEvaluation,
 };
 use crate::service::error::{ApiError, Problem};
 use crate::service::extract::{Format, Path, Query};
@@ -61,7 +61,7 @@ pub struct GetQuery {
     ),
     responses(
         (status = 200, description = "The stored evaluation, or with `original=true` the body as posted", content(
-            (StoredEvaluation = "application/json"),
+            (EvaluationRead = "application/json"),
             (Vec<u8> = "application/x-protobuf; proto=osi3.GroundTruth"),
             (Object = "application/vnd.asam.osi.groundtruth+json"),
         )),

@@ -822,6 +822,22 @@ fn job_event(kind: &str, id: u64, job: &JobRecord) -> Event {
     Event::default().event(kind).id(id.to_string()).data(data)
 }
 
+/// One Server-Sent Event of `GET /v1/jobs/{id}/events`, as an event-stream reader parses it
+/// (OpenAPI 3.1 reads a `text/event-stream` schema as the schema of each event). A schema
+/// only: [`job_event`] writes the events.
+#[derive(ToSchema)]
+#[allow(dead_code)] // never built: it documents the events
+pub struct JobEvent {
+    /// `progress` while the job runs, `done` once it has ended.
+    #[schema(pattern = "^(progress|done)$")]
+    event: String,
+    /// Runs finished (progress), or the total plus one (done); `Last-Event-ID` resumes after it.
+    #[schema(pattern = "^[0-9]+$")]
+    id: String,
+    /// The job (a `JobDto`) as JSON text.
+    data: String,
+}
+
 /// Server-Sent Events of a job: `progress` events (id: runs finished) while it runs, then
 /// one `done` event (id: total + 1) with the final status, and the stream ends. Data: the
 /// job. `Last-Event-ID` resumes after that event.
@@ -831,7 +847,7 @@ fn job_event(kind: &str, id: u64, job: &JobRecord) -> Event {
         ("Last-Event-ID" = Option<u64>, Header, description = "Resume after this event"),
     ),
     responses(
-        (status = 200, description = "The event stream", content((String = "text/event-stream"))),
+        (status = 200, description = "The event stream", content((JobEvent = "text/event-stream"))),
         (status = 404, description = "No such job", body = Problem,
             content_type = "application/problem+json"),
         (status = 422, description = "Invalid path parameter", body = Problem,
