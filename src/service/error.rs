@@ -211,14 +211,28 @@ impl ApiError {
     }
 }
 
+impl ApiError {
+    /// A 503 for a failing database: the client is told `context` and the kind of failure
+    /// ([`Fault`](crate::service::store::Fault): "disk full", "locked", ...), never SQLite's
+    /// or sqlx's own text, which is logged here (inside a request, with its request id).
+    pub fn database(context: &str, error: &dyn std::fmt::Display) -> Self {
+        let text = error.to_string();
+        let fault = crate::service::store::Fault::of_message(&text);
+        tracing::warn!(error = text, ?fault, "{context}");
+        ApiError::Unavailable(format!("{context}: {}", fault.describe()))
+    }
+}
+
 /// A failing store: a corrupt row is a bug (500), a failing or unreachable database a 503
-/// with `Retry-After`. The one mapping for every route that reads or writes the store.
+/// with `Retry-After` and the kind of failure (the database's own text is logged). The one
+/// mapping for every route that reads or writes the store.
 impl From<crate::service::store::StoreError> for ApiError {
     fn from(e: crate::service::store::StoreError) -> Self {
         use crate::service::store::StoreError;
         match e {
             StoreError::Corrupt(_) => ApiError::Internal(e.into()),
-            StoreError::Database(_) | StoreError::WriterGone => {
+            StoreError::Database(_) => ApiError::database("the database is not available", &e),
+            StoreError::WriterGone => {
                 ApiError::Unavailable(format!("the database is not available: {e}"))
             }
         }
@@ -231,9 +245,7 @@ impl From<crate::service::jobs::QueueError> for ApiError {
         use crate::service::jobs::QueueError;
         match e {
             QueueError::Corrupt(_) => ApiError::Internal(e.into()),
-            QueueError::Database(_) => {
-                ApiError::Unavailable(format!("the database is not available: {e}"))
-            }
+            QueueError::Database(_) => ApiError::database("the database is not available", &e),
         }
     }
 }
@@ -373,6 +385,39 @@ mod tests {
                 .headers()
                 .get(header::RETRY_AFTER)
                 .is_none()
+        );
+    }
+
+    #[test]
+    fn a_database_failure_is_told_by_its_kind_with_retry_after() {
+        let raw = "encountered unexpected or invalid data: error returned from database: \
+                   (code: 13) database or disk is full";
+        let error = ApiError::database("the database is not available", &raw);
+        let p = error.problem();
+        assert_eq!(p.status, 503);
+        assert_eq!(
+            p.detail,
+            "the database is not available: disk full: no space left for the database"
+        );
+        assert!(!p.detail.contains("code"), "{}", p.detail);
+        let response = error.into_response();
+        assert_eq!(
+            response.headers().get(header::RETRY_AFTER),
+            Some(&HeaderValue::from(RETRY_AFTER_UNAVAILABLE_SECONDS))
+        );
+        // A lock held past the busy timeout, an extended I/O code, a text without a code.
+        let detail = |raw: &str| ApiError::database("x", &raw).problem().detail;
+        assert_eq!(
+            detail("error returned from database: (code: 5) database is locked"),
+            "x: the database is locked by another connection"
+        );
+        assert_eq!(
+            detail("(code: 4874) disk I/O error"),
+            "x: the database file could not be read or written (I/O error)"
+        );
+        assert_eq!(
+            detail("error with configuration: no such table: evaluations"),
+            "x: the database failed"
         );
     }
 

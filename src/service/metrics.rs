@@ -433,11 +433,12 @@ pub async fn readiness(state: &AppState) -> Result<(), ApiError> {
         .store
         .ping()
         .await
-        .map_err(|e| ApiError::Unavailable(format!("the database is unreachable: {e}")))?;
+        .map_err(|e| ApiError::database("the database is unreachable", &e))?;
     if let Some(error) = state.metrics.write_failure() {
-        return Err(ApiError::Unavailable(format!(
-            "the last write to the database failed: {error}"
-        )));
+        return Err(ApiError::database(
+            "the last write to the database failed",
+            &error,
+        ));
     }
     Ok(())
 }

@@ -81,7 +81,7 @@ impl AppState {
             }
             None => None,
         };
-        let store = Store::open(&config.database).await?;
+        let store = Store::open_retaining(&config.database, config.retain_evaluations).await?;
         if let Some(retention) = config.retain_evaluations {
             tokio::spawn(store::retention_task(
                 store.clone(),

@@ -32,7 +32,7 @@ use crate::service::store::{Cursor, StoreError};
 fn store_error(e: StoreError) -> ApiError {
     match e {
         StoreError::Corrupt(_) => ApiError::Internal(e.into()),
-        _ => ApiError::Unavailable(format!("the database failed: {e}")),
+        _ => ApiError::database("the database failed", &e),
     }
 }
 
@@ -123,7 +123,7 @@ pub(crate) async fn assess_and_store(
         .await
         .map_err(|e| match e {
             StoreError::Corrupt(_) => ApiError::Internal(e.into()),
-            _ => ApiError::Unavailable(format!("the assessment could not be stored: {e}")),
+            _ => ApiError::database("the assessment could not be stored", &e),
         })?;
     }
     Ok(Assessed { id, body })

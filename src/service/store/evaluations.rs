@@ -121,6 +121,7 @@ pub(crate) async fn writer(
     mut connection: SqliteConnection,
     mut jobs: mpsc::Receiver<WriteJob>,
     tail: TailCheckpoint,
+    mut count_bound: Option<CountBound>,
 ) {
     let mut batch = Vec::with_capacity(MAX_BATCH);
     while jobs.recv_many(&mut batch, MAX_BATCH).await > 0 {
@@ -143,9 +144,15 @@ pub(crate) async fn writer(
         if let Err(error) = &result {
             tracing::error!(%error, rows = batch.len(), "failed to store a batch of evaluations");
         }
+        let inserted = if result.is_ok() { batch.len() } else { 0 };
         for job in batch.drain(..) {
             // The handler may have gone (client disconnected); nothing to tell then.
             let _ = job.done.send(result.clone());
+        }
+        // Right after the acknowledgements, before the next batch: the table holds at most
+        // the bound plus the batch just acknowledged.
+        if let Some(bound) = count_bound.as_mut().filter(|_| inserted > 0) {
+            bound.after_batch(&mut connection, inserted).await;
         }
         if tail.take() {
             let started = std::time::Instant::now();
@@ -170,6 +177,125 @@ pub(crate) async fn writer(
     }
     if let Err(error) = connection.close().await {
         tracing::warn!(%error, "closing the writer's connection failed");
+    }
+}
+
+/// Retention by count kept by the writer: after each batch of `k` rows it deletes the `k`
+/// oldest beyond the bound (and at most [`PRUNE_CATCH_UP`] more, should the table hold more
+/// than the bound plus the batch), so the table never holds more than the bound plus one
+/// batch ([`MAX_BATCH`]) and no pass ever finds a backlog to delete.
+///
+/// Finding the oldest row kept costs one step per row skipped, so it is found once, with an
+/// `OFFSET` of the bound, and then moved forward by each batch's size (`k` steps); while the
+/// table holds fewer rows than the bound only a count is kept. The rows' sequence numbers
+/// are the rowid, so "oldest" is the insertion order (migration 0001).
+#[derive(Debug)]
+pub(crate) struct CountBound {
+    /// The bound.
+    keep: i64,
+    /// Rows stored, while they are fewer than `keep` (nothing to find yet).
+    below: Option<i64>,
+    /// The oldest row kept, once known.
+    oldest_kept: Option<i64>,
+}
+
+/// Most rows a batch's pruning deletes beyond the batch's own size.
+const PRUNE_CATCH_UP: i64 = MAX_BATCH as i64;
+
+impl CountBound {
+    /// The bound `keep` on the table as it is now (after the first pass of retention).
+    pub(crate) async fn start(pool: &SqlitePool, keep: u64) -> Result<Self, sqlx::Error> {
+        let keep = i64::try_from(keep).unwrap_or(i64::MAX).max(1);
+        let count: i64 = sqlx::query_scalar("SELECT count(*) FROM evaluations")
+            .fetch_one(pool)
+            .await?;
+        Ok(Self {
+            keep,
+            below: (count < keep).then_some(count),
+            oldest_kept: None,
+        })
+    }
+
+    /// Delete the oldest rows beyond the bound after `inserted` rows were committed. A
+    /// failure is logged and the oldest row kept is looked for again after the next batch.
+    async fn after_batch(&mut self, connection: &mut SqliteConnection, inserted: usize) {
+        let inserted = i64::try_from(inserted).unwrap_or(i64::MAX);
+        if let Some(count) = self.below {
+            let count = count.saturating_add(inserted);
+            if count <= self.keep {
+                self.below = Some(count);
+                return;
+            }
+            self.below = None;
+        }
+        let started = std::time::Instant::now();
+        match self.prune(connection, inserted).await {
+            Ok(deleted) => tracing::trace!(
+                deleted,
+                micros = started.elapsed().as_micros(),
+                "retention by count after a batch"
+            ),
+            Err(error) => {
+                self.oldest_kept = None;
+                tracing::warn!(%error, "retention by count failed; retried after the next batch");
+            }
+        }
+    }
+
+    async fn prune(
+        &mut self,
+        connection: &mut SqliteConnection,
+        inserted: i64,
+    ) -> Result<u64, sqlx::Error> {
+        let moved: Option<i64> = match self.oldest_kept {
+            // The bound's rows were those from `oldest` on; `inserted` more came after them.
+            Some(oldest) => {
+                sqlx::query_scalar(
+                    "SELECT seq FROM evaluations WHERE seq >= ? ORDER BY seq LIMIT 1 OFFSET ?",
+                )
+                .bind(oldest)
+                .bind(inserted)
+                .fetch_optional(&mut *connection)
+                .await?
+            }
+            None => None,
+        };
+        let oldest = match moved {
+            Some(oldest) => oldest,
+            // Not known yet, or rows went missing under it (deleted by another connection):
+            // counted from the newest.
+            None => {
+                let found: Option<i64> = sqlx::query_scalar(
+                    "SELECT seq FROM evaluations ORDER BY seq DESC LIMIT 1 OFFSET ?",
+                )
+                .bind(self.keep - 1)
+                .fetch_optional(&mut *connection)
+                .await?;
+                match found {
+                    Some(oldest) => oldest,
+                    None => {
+                        // Fewer rows than the bound: count them again.
+                        let count: i64 = sqlx::query_scalar("SELECT count(*) FROM evaluations")
+                            .fetch_one(&mut *connection)
+                            .await?;
+                        self.below = Some(count);
+                        self.oldest_kept = None;
+                        return Ok(0);
+                    }
+                }
+            }
+        };
+        self.oldest_kept = Some(oldest);
+        let deleted = sqlx::query(
+            "DELETE FROM evaluations WHERE seq IN \
+             (SELECT seq FROM evaluations WHERE seq < ? ORDER BY seq LIMIT ?)",
+        )
+        .bind(oldest)
+        .bind(inserted.saturating_add(PRUNE_CATCH_UP))
+        .execute(&mut *connection)
+        .await?
+        .rows_affected();
+        Ok(deleted)
     }
 }
 
@@ -473,7 +599,9 @@ mod tests {
             checkpoint_interval: std::time::Duration::from_millis(20),
             tail_frames: 256,
         };
-        let store = Store::open_with(&url, wal).await.expect("the store opens");
+        let store = Store::open_with(&url, wal, None)
+            .await
+            .expect("the store opens");
         const TASKS: usize = 8;
         const ROWS_PER_TASK: usize = 3000;
         const BODY: usize = 3000;

@@ -18,10 +18,10 @@ use std::sync::{Arc, Mutex, OnceLock, PoisonError};
 use std::time::Duration;
 
 use anyhow::Context;
-use sqlx::ConnectOptions;
 use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
 };
+use sqlx::{ConnectOptions, Connection};
 use tokio::sync::mpsc;
 
 pub use evaluations::{Cursor, EvaluationRow, NewEvaluation, Original};
@@ -73,21 +73,56 @@ impl Store {
     /// Open (creating if missing) the database at `url`, apply the migrations and start the
     /// writer task.
     pub async fn open(url: &str) -> anyhow::Result<Self> {
-        Self::open_with(url, WalTuning::default()).await
+        Self::open_with(url, WalTuning::default(), None).await
+    }
+
+    /// [`Store::open`] keeping `retention`: its first pass runs here, before the writer
+    /// starts, and a bound by count is then kept by the writer itself, after every batch
+    /// ([`evaluations::CountBound`]). A bound by age is left to [`retention_task`].
+    pub async fn open_retaining(url: &str, retention: Option<Retention>) -> anyhow::Result<Self> {
+        Self::open_with(url, WalTuning::default(), retention).await
     }
 
     /// [`Store::open`] with other checkpoint settings (tests use small ones).
-    pub(crate) async fn open_with(url: &str, wal: WalTuning) -> anyhow::Result<Self> {
+    pub(crate) async fn open_with(
+        url: &str,
+        wal: WalTuning,
+        retention: Option<Retention>,
+    ) -> anyhow::Result<Self> {
+        supported_scheme(url)?;
         let options = connect_options(url)?;
+        // Read only, and before anything else: a file that is not tdsteer's is refused as
+        // it was found (no switch to WAL, no migration table).
+        refuse_foreign(&options, url).await?;
         let pool = SqlitePoolOptions::new()
             .max_connections(READ_CONNECTIONS)
             .connect_with(options.clone())
             .await
-            .with_context(|| format!("failed to open the database {url:?}"))?;
+            .map_err(|e| open_error(&options, "failed to open the database", url, &e))?;
         sqlx::migrate!("./migrations")
             .run(&pool)
             .await
-            .context("failed to apply the database migrations")?;
+            .map_err(|e| open_error(&options, "failed to apply the migrations to", url, &e))?;
+        let mut count_bound = None;
+        if let Some(retention) = retention {
+            let started = std::time::Instant::now();
+            let deleted = evaluations::prune(&pool, retention)
+                .await
+                .map_err(|e| open_error(&options, "failed to apply retention to", url, &e))?;
+            if deleted > 0 {
+                tracing::info!(
+                    deleted,
+                    ?retention,
+                    millis = started.elapsed().as_millis(),
+                    "retention's first pass pruned evaluations"
+                );
+            }
+            if let Retention::MaxCount(keep) = retention {
+                count_bound = Some(evaluations::CountBound::start(&pool, keep).await.map_err(
+                    |e| open_error(&options, "failed to count the evaluations in", url, &e),
+                )?);
+            }
+        }
         // The writer never checkpoints on its own: an automatic checkpoint runs inside the
         // commit that crosses the threshold (1000 pages), copying the WAL into the database
         // and syncing it, and every evaluation queued behind that commit waits for it (the
@@ -100,10 +135,22 @@ impl Store {
             .pragma("journal_size_limit", WAL_SIZE_LIMIT.to_string())
             .connect()
             .await
-            .context("failed to open the writer's database connection")?;
+            .map_err(|e| {
+                open_error(
+                    &options,
+                    "failed to open the writer's connection to",
+                    url,
+                    &e,
+                )
+            })?;
         let (writer, jobs) = mpsc::channel(WRITE_QUEUE);
         let tail = TailCheckpoint::default();
-        tokio::spawn(evaluations::writer(connection, jobs, tail.clone()));
+        tokio::spawn(evaluations::writer(
+            connection,
+            jobs,
+            tail.clone(),
+            count_bound,
+        ));
         tokio::spawn(checkpoint_task(
             pool.clone(),
             database_file(&options),
@@ -287,10 +334,18 @@ async fn flush(file: Arc<std::fs::File>) {
     }
 }
 
-/// Run [`Store::apply_retention`] every `interval`, forever (spawn it).
+/// Run [`Store::apply_retention`] every `interval`, forever (spawn it), for a bound by age.
+/// A bound by count returns at once: the writer keeps it after every batch, and its first
+/// pass ran when the store opened ([`Store::open_retaining`]); a pass here, on another
+/// connection, would only contend with the writer for the write lock.
 pub async fn retention_task(store: Store, retention: Retention, interval: Duration) {
+    if let Retention::MaxCount(_) = retention {
+        return;
+    }
     let mut ticker = tokio::time::interval(interval);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    // The first tick is immediate and the store's opening has just pruned.
+    ticker.tick().await;
     loop {
         ticker.tick().await;
         match store.apply_retention(retention).await {
@@ -299,6 +354,229 @@ pub async fn retention_task(store: Store, retention: Retention, interval: Durati
             Err(error) => tracing::warn!(%error, "retention failed; retrying next interval"),
         }
     }
+}
+
+/// What a failing database means, told without SQLite's or sqlx's own text (which names
+/// internals and is logged instead): the kind of failure, read from SQLite's result code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fault {
+    /// `SQLITE_FULL`, or `ENOSPC` from the file system.
+    DiskFull,
+    /// `SQLITE_BUSY` or `SQLITE_LOCKED`: another connection holds the lock past the busy
+    /// timeout; or no pooled connection came free in time.
+    Locked,
+    /// `SQLITE_READONLY`: the file or its directory cannot be written.
+    ReadOnly,
+    /// `SQLITE_IOERR`: reading or writing the file failed.
+    Io,
+    /// `SQLITE_CANTOPEN`: the file cannot be opened.
+    CannotOpen,
+    /// `SQLITE_CORRUPT` or `SQLITE_NOTADB`.
+    Corrupt,
+    /// The server cannot be reached (PostgreSQL) or the connection broke.
+    Unreachable,
+    /// Anything else.
+    Other,
+}
+
+impl Fault {
+    /// The kind of failure an error's text names: the `(code: N)` sqlx writes for SQLite
+    /// (the writer reports its failures as text), else a few words of the OS's.
+    pub fn of_message(text: &str) -> Self {
+        if let Some(code) = text
+            .split("(code: ")
+            .nth(1)
+            .and_then(|rest| rest.split(')').next())
+            .and_then(|code| code.parse::<i32>().ok())
+        {
+            return Self::of_sqlite_code(code);
+        }
+        let lower = text.to_ascii_lowercase();
+        if lower.contains("no space left") || lower.contains("os error 28") {
+            Self::DiskFull
+        } else if lower.contains("pool timed out") {
+            Self::Locked
+        } else if lower.contains("connection refused") || lower.contains("broken pipe") {
+            Self::Unreachable
+        } else {
+            Self::Other
+        }
+    }
+
+    /// By the primary result code (the low byte of an extended one).
+    fn of_sqlite_code(code: i32) -> Self {
+        match code & 0xff {
+            13 => Self::DiskFull,
+            5 | 6 => Self::Locked,
+            8 => Self::ReadOnly,
+            10 => Self::Io,
+            14 => Self::CannotOpen,
+            11 | 26 => Self::Corrupt,
+            _ => Self::Other,
+        }
+    }
+
+    /// What a client or an operator is told.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Self::DiskFull => "disk full: no space left for the database",
+            Self::Locked => "the database is locked by another connection",
+            Self::ReadOnly => "the database cannot be written (read-only file or directory)",
+            Self::Io => "the database file could not be read or written (I/O error)",
+            Self::CannotOpen => "the database file cannot be opened",
+            Self::Corrupt => "the database file is corrupt or not a database",
+            Self::Unreachable => "the database cannot be reached",
+            Self::Other => "the database failed",
+        }
+    }
+}
+
+/// Only SQLite URLs (`sqlite://…`, `sqlite:…`) are opened here: any other scheme is named
+/// in the error, rather than taken for a file name ("unable to open database file").
+fn supported_scheme(url: &str) -> anyhow::Result<()> {
+    if url.starts_with("sqlite:") {
+        return Ok(());
+    }
+    if let Some((scheme, _)) = url.split_once("://") {
+        if postgres::is_postgres_url(url) {
+            anyhow::bail!(
+                "--database {}: evaluations and driver profiles are stored in SQLite; give \
+                 the PostgreSQL URL as --jobs-database and a sqlite://… URL as --database",
+                postgres::redact(url)
+            );
+        }
+        anyhow::bail!(
+            "--database: unsupported scheme {scheme:?} in {}: use sqlite://PATH",
+            postgres::redact(url)
+        );
+    }
+    Ok(())
+}
+
+/// Refuse, without writing anything to it, a database file that has tables but no
+/// migration history of tdsteer's (another program's file, perhaps with an `evaluations`
+/// table of its own), or one whose history names migrations this build does not have. A
+/// missing or empty file, or tdsteer's own, passes. The file is read on a read-only
+/// connection with no journal-mode change, so a rollback-journal file stays one.
+async fn refuse_foreign(options: &SqliteConnectOptions, url: &str) -> anyhow::Result<()> {
+    let path = options.get_filename();
+    if path == std::path::Path::new(":memory:")
+        || std::fs::metadata(path).map_or(true, |m| m.len() == 0)
+    {
+        return Ok(());
+    }
+    let mut connection = SqliteConnectOptions::new()
+        .filename(path)
+        .read_only(true)
+        .busy_timeout(BUSY_TIMEOUT)
+        .connect()
+        .await
+        .map_err(|e| open_error(options, "failed to open the database", url, &e))?;
+    let tables: Result<Vec<String>, sqlx::Error> = sqlx::query_scalar(
+        "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%' \
+         ORDER BY name",
+    )
+    .fetch_all(&mut connection)
+    .await;
+    let tables = match tables {
+        Ok(tables) => tables,
+        Err(e) => {
+            let _ = connection.close().await;
+            return Err(open_error(options, "failed to read the database", url, &e));
+        }
+    };
+    let history = if tables.iter().any(|t| t == "_sqlx_migrations") {
+        sqlx::query_scalar::<_, i64>("SELECT version FROM _sqlx_migrations ORDER BY version")
+            .fetch_all(&mut connection)
+            .await
+            .ok()
+    } else {
+        None
+    };
+    let _ = connection.close().await;
+    let shown = path.display();
+    match history {
+        None if !tables.is_empty() => anyhow::bail!(
+            "refusing to use {shown} as tdsteer's database: it has tables ({}) but no \
+             migration history of tdsteer's (no _sqlx_migrations table), so it is not a \
+             database tdsteer made; nothing in it was changed. Give --database a new file, \
+             or tdsteer's own",
+            tables.join(", ")
+        ),
+        Some(versions) => {
+            let known: Vec<i64> = sqlx::migrate!("./migrations")
+                .iter()
+                .map(|m| m.version)
+                .collect();
+            let unknown: Vec<String> = versions
+                .iter()
+                .filter(|v| !known.contains(v))
+                .map(i64::to_string)
+                .collect();
+            if !unknown.is_empty() {
+                anyhow::bail!(
+                    "refusing to use {shown}: its migration history has migrations this \
+                     tdsteer does not know ({}): a newer tdsteer's database, or another \
+                     program's; nothing in it was changed",
+                    unknown.join(", ")
+                );
+            }
+            Ok(())
+        }
+        None => Ok(()),
+    }
+}
+
+/// An error opening the database at `url`, told as its [`Fault`] first (with "disk full"
+/// whenever the database's file system has no space left, whatever SQLite reported: a
+/// write of the shared-memory index on a full disk is `SQLITE_IOERR_SHMSIZE`, "disk I/O
+/// error"), then the underlying error.
+fn open_error(
+    options: &SqliteConnectOptions,
+    what: &str,
+    url: &str,
+    error: &dyn std::fmt::Display,
+) -> anyhow::Error {
+    let text = error.to_string();
+    let mut fault = Fault::of_message(&text);
+    if fault != Fault::DiskFull && file_system_full(options.get_filename()) {
+        fault = Fault::DiskFull;
+    }
+    anyhow::anyhow!("{what} {url:?}: {} ({text})", fault.describe())
+}
+
+/// Whether the file system holding `path` (or its directory, for a file not yet created)
+/// has less than 64 kB left for this process (root may use the reserved blocks).
+#[cfg(unix)]
+pub(crate) fn file_system_full(path: &std::path::Path) -> bool {
+    use std::os::unix::ffi::OsStrExt;
+    let dir = match path.parent() {
+        Some(parent) if !path.exists() && !parent.as_os_str().is_empty() => parent,
+        _ if path.exists() => path,
+        _ => std::path::Path::new("."),
+    };
+    let Ok(c_path) = std::ffi::CString::new(dir.as_os_str().as_bytes()) else {
+        return false;
+    };
+    // SAFETY: `c_path` is a valid NUL-terminated string and `stat` a zeroed out-parameter
+    // that statvfs fills; nothing is kept past the call.
+    let mut stat: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(c_path.as_ptr(), &mut stat) } != 0 {
+        return false;
+    }
+    // SAFETY: geteuid has no preconditions.
+    let blocks = if unsafe { libc::geteuid() } == 0 {
+        stat.f_bfree
+    } else {
+        stat.f_bavail
+    };
+    blocks.saturating_mul(stat.f_frsize) < 64 * 1024
+}
+
+/// Never known to be full where statvfs is not available.
+#[cfg(not(unix))]
+pub(crate) fn file_system_full(_path: &std::path::Path) -> bool {
+    false
 }
 
 #[cfg(test)]

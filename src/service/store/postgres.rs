@@ -79,6 +79,25 @@ pub async fn connect(url: &str, schema: &str, connections: u32) -> anyhow::Resul
     sqlx::query("SELECT pg_advisory_xact_lock(7242031)")
         .execute(&mut *tx)
         .await?;
+    // A schema that has tables but no migration history is not one tdsteer made: refused
+    // before the migrations touch it.
+    let tables: Vec<String> = sqlx::query_scalar(
+        "SELECT c.relname::text FROM pg_class c \
+         JOIN pg_namespace n ON n.oid = c.relnamespace \
+         WHERE n.nspname = $1 AND c.relkind IN ('r', 'p', 'v', 'm', 'f') ORDER BY 1",
+    )
+    .bind(schema)
+    .fetch_all(&mut *tx)
+    .await
+    .with_context(|| format!("cannot list the tables of the schema {schema}"))?;
+    if !tables.is_empty() && !tables.iter().any(|t| t == "_sqlx_migrations") {
+        anyhow::bail!(
+            "refusing to use the schema {schema} at {shown}: it has tables ({}) but no \
+             migration history of tdsteer's (no _sqlx_migrations table), so tdsteer did not \
+             make it; nothing in it was changed. Give another --database-schema",
+            tables.join(", ")
+        );
+    }
     sqlx::query(sqlx::AssertSqlSafe(format!(
         "CREATE SCHEMA IF NOT EXISTS {schema}"
     )))
