@@ -35,8 +35,11 @@ cleanup() {
 }
 trap cleanup EXIT
 
+# TDSTEER_BENCH_KEEP=none: the same load without retention, for comparison.
+retain=(--retain-evaluations "$keep")
+[ "$keep" = none ] && retain=()
 RUST_LOG="${RUST_LOG:-info}" "$bin" serve --addr "$addr" --database "sqlite://$dir/bench.db" \
-  --retain-evaluations "$keep" >"$dir/server.log" 2>&1 &
+  "${retain[@]}" >"$dir/server.log" 2>&1 &
 server=$!
 for _ in $(seq 100); do
   curl -fsS "http://$addr/readyz" >/dev/null 2>&1 && break
