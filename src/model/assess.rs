@@ -5,7 +5,8 @@
 //! the snapshot's state:
 //! - the ego on the chosen [`PlantKind`] at the snapshot's position, yaw, velocity (body
 //!   u, v) and yaw rate, with the snapshot's road-wheel angle held until the driver's first
-//!   step; its speed held by the scenarios' PI controller at the snapshot's longitudinal
+//!   step (on the 14-DOF the states a snapshot lacks at their quasi-steady equilibrium,
+//!   [`Vehicle::with_quasi_steady`]); its speed held by the scenarios' PI controller at the snapshot's longitudinal
 //!   speed (the paper's driver steers only, §2.4);
 //! - the obstacles extrapolated at constant acceleration and yaw rate
 //!   ([`Trajectory::ConstantAcceleration`]), the road edges fixed;
@@ -50,7 +51,8 @@ pub const DEFAULT_HORIZON: f64 = 4.0;
 pub const MAX_HORIZON: f64 = 10.0;
 /// The plant when a request names none: the single track, which the snapshot's bicycle
 /// parameters describe exactly and which has no hidden state a snapshot lacks (the 14-DOF
-/// starts without roll, pitch or load transfer). Not the cheaper one: docs/assessment.md.
+/// starts its roll, pitch, wheel hop and spin at their quasi-steady equilibrium, which a
+/// real car in a transient is not at). Not the cheaper one: docs/assessment.md.
 pub const DEFAULT_PLANT: PlantKind = PlantKind::SingleTrack;
 /// Below this speed, m/s, an obstacle is standing: it keeps its yaw rather than one along
 /// its velocity.
@@ -420,9 +422,11 @@ fn with_predictor<T>(
         PlantKind::FourteenDof => {
             let p = fourteen_dof_parameters(&spec.vehicle)?;
             let controls = held(p.bicycle());
+            // The states a snapshot does not carry (roll, pitch, heave, wheel hop and
+            // spin) at their quasi-steady equilibrium with the measured ones.
             let plant = Vehicle::new(p, e.position, e.yaw, u)
                 .with_motion(u, v, e.yaw_rate)
-                .with_controls(controls);
+                .with_quasi_steady(&controls);
             f.call(&Predictor {
                 input,
                 spec,
@@ -759,18 +763,74 @@ mod tests {
     }
 
     #[test]
-    fn the_assessment_predicts_the_runs_own_outcome_on_the_14_dof_from_its_start() {
-        // From the start only: later the 14-DOF's roll, pitch, load transfer and wheel
-        // slip, which a snapshot does not carry, start from equilibrium in the assessment
-        // (docs/assessment.md gives the differences from later steps).
-        for (driver, vy) in [("ideal", 1.5), ("table4_driver_1", 1.5)] {
+    fn the_assessment_predicts_the_runs_own_outcome_on_the_14_dof_within_measured_bounds() {
+        // From the start and mid-manoeuvre. The 14-DOF's roll, pitch, heave, wheel hop and
+        // spin are not in a snapshot: the assessment puts them at their quasi-steady
+        // equilibrium, the run has them lagging it, and the speed controller's target is
+        // the snapshot's speed, not the run's initial one. The bounds are the differences
+        // measured (docs/assessment.md); the rate-capped drivers keep within one sample,
+        // the uncapped ideal driver amplifies them (see the next test).
+        let steps = [0, 5, 12, 24, 30, 40];
+        for (driver, vy, dt_bound, dc_bound) in [
+            ("table4_driver_1", 1.0, 1.0 / 24.0, 0.01),
+            ("table4_driver_2", 2.0, 1.0 / 24.0, 0.07),
+            ("table4_driver_1", 1.5, 0.1, 0.15),
+            ("ideal", 1.5, 0.4, 0.6),
+        ] {
             let spec = scene("fourteen_dof", driver, vy, 0.0);
-            let (dt, dc) = compare(&spec, &[0]);
+            let (dt, dc) = compare(&spec, &steps);
+            eprintln!("14-DOF {driver} {vy}: collision time off by {dt} s, clearance {dc} m");
+            assert!(dt <= dt_bound, "{driver} {vy}: collision time off by {dt} s");
+            assert!(dc <= dc_bound, "{driver} {vy}: clearance off by {dc} m");
+        }
+    }
+
+    #[test]
+    fn with_the_runs_own_hidden_state_the_14_dof_assessment_is_the_run() {
+        // The residual above is the unmeasured state, not the prediction: given the run's
+        // own 14-DOF state at step k (every wheel and body state) and the run's speed
+        // target, the assessment of the rate-capped driver reproduces the run.
+        use std::cell::RefCell;
+        let spec = scene("fourteen_dof", "table4_driver_1", 1.5, 0.0);
+        let p = fourteen_dof_parameters(&spec.vehicle).expect("the sedan");
+        let mut plant = Vehicle::new(p, spec.ego.position, spec.ego.yaw, spec.speed());
+        let states: RefCell<Vec<Vehicle>> = RefCell::new(Vec::new());
+        let record = |_: &Resume, v: &Vehicle| states.borrow_mut().push(v.clone());
+        let out = run_with(
+            &spec,
+            &mut plant,
+            &RunOptions {
+                checkpoint: Some(&record),
+                ..RunOptions::default()
+            },
+        );
+        let run = out.result;
+        let states = states.into_inner();
+        let hit = run.summary.collision.clone().expect("this scene collides");
+        for k in [5, 12, 24, 30] {
+            let t0 = k as f64 * spec.sample_time;
+            let input = AssessmentInput {
+                snapshot: snapshot_at(&spec, &run, k),
+                horizon: spec.duration - t0,
+                plant: spec.plant,
+            };
+            let mut own = scenario(&input);
+            own.ego.speed_kmh = spec.ego.speed_kmh;
+            let predictor = Predictor {
+                input: &input,
+                spec: own,
+                plant: states[k].clone(),
+                takeover: takeover_driver(&input.snapshot.driver),
+            };
+            let p = predictor.prediction(None, None);
+            let c = p.collision.expect("the same collision");
+            assert_eq!(c.object, hit.object);
             assert!(
-                dt <= spec.sample_time,
-                "{driver}: collision time off by {dt} s"
+                (t0 + c.time - hit.time).abs() <= spec.sample_time,
+                "step {k}: {} against {}",
+                t0 + c.time,
+                hit.time
             );
-            assert!(dc <= 0.01, "{driver}: clearance off by {dc} m");
         }
     }
 

@@ -23,7 +23,8 @@ pub enum PlantDto {
     /// what the snapshot describes, with no hidden state it lacks).
     SingleTrack,
     /// The 14-DOF vehicle of the paper's simulations (§3), the sedan's parameters with the
-    /// snapshot's footprint; starts settled on its springs (no roll or load transfer).
+    /// snapshot's footprint; the states a snapshot lacks (roll, pitch, wheel hop and spin)
+    /// start at their quasi-steady equilibrium with the measured ones.
     FourteenDof,
 }
 

@@ -118,6 +118,100 @@ impl Vehicle {
         self
     }
 
+    /// The same vehicle with the states a snapshot does not measure (heave, roll, pitch,
+    /// the four wheel hops, their rates, and the four wheel spins) at their quasi-steady
+    /// equilibrium under `controls`, the measured planar state (x, y, ψ, u, v, r) held.
+    ///
+    /// The equilibrium is where those states' own equations (the module's, see
+    /// [`dynamics`](self#equations)) are at rest: every vertical rate zero (ż = φ̇ = θ̇ =
+    /// ż_u,i = 0) and
+    /// - roll: 0 = m_s·g·h·φ + Σ y_i·ΔF_s,i + m_s·h·a_y (φ̈ = 0 in the roll equation, so
+    ///   the whole car's m·a_y = ΣF_y): for linear springs φ = m_s·h·a_y / (K_φ − m_s·g·h),
+    ///   K_φ the roll stiffness of the springs and bars in series with the tires;
+    /// - pitch: 0 = m_s·g·h·θ − Σ x_i·ΔF_s,i − m_s·h·a_x, likewise with the pitch stiffness;
+    /// - heave and hop: Σ ΔF_s,i = 0 and each tire's load change ΔF_z,i = ΔF_s,i (the
+    ///   load transfer carried through each corner's spring to its tire);
+    /// - spin: I_w·ω̇_i = 0, R·F_x,i(κ_i) = T_drive,i − (T_brake,i + f_r·F_z,i·R)·sgn ω_i,
+    ///   the slip κ_i that carries the corner's share of the torques.
+    ///
+    /// a_x, a_y are the body-frame accelerations the tires give at that state (the loads
+    /// change the nonlinear tires' forces, so the point is found by Newton's method on the
+    /// eleven positions with a finite-difference Jacobian, from the current state). It is
+    /// exact in a steady turn at constant speed; in a transient the real roll and pitch lag
+    /// their equilibrium by the body modes' dynamics, which a snapshot does not give
+    /// (docs/assessment.md measures what that leaves).
+    pub fn with_quasi_steady(mut self, controls: &Controls) -> Self {
+        let input = Self::inputs(&self.params, controls);
+        // The positions solved for, and each one's residual: the rate that must vanish.
+        let unknowns: [usize; 11] = [
+            dynamics::Z,
+            dynamics::ROLL,
+            dynamics::PITCH,
+            dynamics::HOP,
+            dynamics::HOP + 1,
+            dynamics::HOP + 2,
+            dynamics::HOP + 3,
+            dynamics::SPIN,
+            dynamics::SPIN + 1,
+            dynamics::SPIN + 2,
+            dynamics::SPIN + 3,
+        ];
+        let residuals: [usize; 11] = [
+            dynamics::ZD,
+            dynamics::ROLL_RATE,
+            dynamics::PITCH_RATE,
+            dynamics::HOP_RATE,
+            dynamics::HOP_RATE + 1,
+            dynamics::HOP_RATE + 2,
+            dynamics::HOP_RATE + 3,
+            dynamics::SPIN,
+            dynamics::SPIN + 1,
+            dynamics::SPIN + 2,
+            dynamics::SPIN + 3,
+        ];
+        // The first seven residuals are the vertical rates (ż, φ̇, θ̇, ż_u,i): zero at rest.
+        for i in &residuals[..7] {
+            self.state[*i] = 0.0;
+        }
+        let residual = |x: &State| -> nalgebra::SVector<f64, 11> {
+            let dx = self.model.rates(x, &input).dx;
+            nalgebra::SVector::<f64, 11>::from_fn(|i, _| dx[residuals[i]])
+        };
+        // Finite-difference increments: 1 µm or 1 µrad, 1 mrad/s of spin.
+        let increment = |k: usize| if k >= dynamics::SPIN { 1e-3 } else { 1e-6 };
+        let mut x = self.state;
+        for _ in 0..8 {
+            let f0 = residual(&x);
+            let mut jacobian = nalgebra::SMatrix::<f64, 11, 11>::zeros();
+            for (j, &k) in unknowns.iter().enumerate() {
+                let mut xp = x;
+                xp[k] += increment(k);
+                jacobian.set_column(j, &((residual(&xp) - f0) / increment(k)));
+            }
+            let Some(step) = jacobian.lu().solve(&(-f0)) else {
+                break;
+            };
+            let mut next = x;
+            for (j, &k) in unknowns.iter().enumerate() {
+                next[k] += step[j];
+            }
+            if !next.iter().all(|v| v.is_finite()) {
+                break;
+            }
+            x = next;
+            let converged = unknowns
+                .iter()
+                .enumerate()
+                .all(|(j, &k)| step[j].abs() <= 1e-3 * increment(k));
+            if converged {
+                break;
+            }
+        }
+        self.state = x;
+        self.current = self.model.evaluate(&self.state, &input);
+        self
+    }
+
     /// The same vehicle as if `controls` had been applied last (the outputs, accelerations
     /// among them, are evaluated under the last controls).
     pub fn with_controls(mut self, controls: Controls) -> Self {
