@@ -336,3 +336,128 @@ async fn a_stream_assesses_every_nth_message_beside_a_plain_stream() {
         answer["intervene_by"]
     );
 }
+
+const OSI_FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/osi");
+
+fn osi_fixture(name: &str) -> Vec<u8> {
+    std::fs::read(format!("{OSI_FIXTURES}/{name}")).expect("a committed fixture")
+}
+
+async fn assess_osi(
+    app: &TestApp,
+    query: &str,
+    body: Vec<u8>,
+    content_type: &str,
+) -> reqwest::Response {
+    app.client
+        .post(app.url(&format!("/v1/snapshots/assess?{query}")))
+        .header("content-type", content_type)
+        .body(body)
+        .send()
+        .await
+        .expect("sent")
+}
+
+#[tokio::test]
+async fn an_osi_ground_truth_is_assessed_as_its_json_snapshot() {
+    use tdsteer::service::osi::{OSI_JSON, OSI_PROTOBUF};
+    let app = TestApp::spawn().await;
+    // The committed GroundTruth of the four-obstacle scene (protobuf and its JSON
+    // mapping) and the JSON snapshot it stands for, with the JSON form's other fields.
+    let mut json_form: Value =
+        serde_json::from_slice(&osi_fixture("four_obstacles_two_edges.expected.json"))
+            .expect("JSON");
+    for (k, v) in [
+        ("horizon", json!(3.0)),
+        ("plant", json!("single_track")),
+        ("driver", json!({"preset": "table4_driver_1", "preview_time": 1.0})),
+    ] {
+        json_form[k] = v;
+    }
+    let mut reference = ok(&app, &json_form).await;
+    assert_eq!(reference["capable"], false, "the search runs: {reference}");
+    reference.as_object_mut().expect("an object").remove("id");
+    let query = "session=drive-42&horizon=3&plant=single_track&driver=table4_driver_1&preview_time=1";
+    for (file, content_type) in [
+        ("four_obstacles_two_edges.osi.pb", OSI_PROTOBUF),
+        ("four_obstacles_two_edges.osi.json", OSI_JSON),
+    ] {
+        let response = assess_osi(&app, query, osi_fixture(file), content_type).await;
+        assert_eq!(response.status(), StatusCode::OK, "{file}");
+        let location = response
+            .headers()
+            .get("location")
+            .and_then(|v| v.to_str().ok())
+            .map(str::to_owned);
+        let mut answer: Value = response.json().await.expect("JSON");
+        let id = answer["id"].as_str().expect("stored").to_owned();
+        assert_eq!(location, Some(format!("/v1/assessments/{id}")));
+        answer.as_object_mut().expect("an object").remove("id");
+        assert_eq!(answer, reference, "{file}");
+        // Stored under the query's session, the mapped JSON request as the request.
+        let stored: Value = app
+            .get(&format!("/v1/assessments/{id}"))
+            .await
+            .json()
+            .await
+            .expect("JSON");
+        assert_eq!(stored["session"], "drive-42");
+        assert_eq!(stored["request"]["horizon"], 3.0);
+        assert_eq!(stored["request"]["driver"]["preset"], "table4_driver_1");
+        assert_eq!(stored["request"]["ego"], json_form["ego"]);
+    }
+
+    // Defaults: the ideal driver, 4 s, the single track; `store=false` stores nothing.
+    let response = assess_osi(
+        &app,
+        "store=false",
+        osi_fixture("four_obstacles_two_edges.osi.pb"),
+        OSI_PROTOBUF,
+    )
+    .await;
+    assert_eq!(response.status(), StatusCode::OK);
+    let answer: Value = response.json().await.expect("JSON");
+    assert!(answer["id"].is_null());
+    assert_eq!(answer["horizon"], 4.0);
+    assert_eq!(answer["plant"], "single_track");
+    assert_eq!(answer["driver_parameters"]["sensitivity_gain"], 1.0);
+
+    // Bad query parameters are named; so is an OSI field of the body.
+    for (query, expected) in [
+        ("horizon=0", "/horizon"),
+        ("horizon=11", "/horizon"),
+        ("plant=tricycle", "/plant"),
+        ("driver=table9", "/driver"),
+        ("driver=table4_driver_1&sensitivity_gain=-1", "/sensitivity_gain"),
+        ("horizn=3", ""),
+    ] {
+        let response = assess_osi(
+            &app,
+            query,
+            osi_fixture("four_obstacles_two_edges.osi.pb"),
+            OSI_PROTOBUF,
+        )
+        .await;
+        let p = problem(response, StatusCode::UNPROCESSABLE_ENTITY).await;
+        let found = pointers(&p);
+        if expected.is_empty() {
+            assert_eq!(found.len(), 1, "{query}: {p}");
+        } else {
+            assert_eq!(found, [expected], "{query}: {p}");
+        }
+    }
+    let mut gt: Value =
+        serde_json::from_slice(&osi_fixture("four_obstacles_two_edges.osi.json")).expect("JSON");
+    gt["movingObject"][1]["base"]["dimension"]["width"] = json!(-1.0);
+    let response = assess_osi(&app, "", gt.to_string().into_bytes(), OSI_JSON).await;
+    let p = problem(response, StatusCode::UNPROCESSABLE_ENTITY).await;
+    assert!(
+        pointers(&p)
+            .iter()
+            .any(|p| p.starts_with("/moving_object/") && p.ends_with("/base/dimension/width")),
+        "{p}"
+    );
+    // Protobuf that is not a GroundTruth.
+    let response = assess_osi(&app, "", vec![0xff, 0xff, 0xff], OSI_PROTOBUF).await;
+    assert_eq!(response.status(), StatusCode::BAD_REQUEST);
+}

@@ -9,8 +9,9 @@
 
 use anyhow::Context;
 use axum::Json;
-use axum::extract::State;
-use axum::http::{HeaderValue, header};
+use axum::body::Bytes;
+use axum::extract::{FromRequest, Request, State};
+use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use uuid::Uuid;
@@ -19,10 +20,12 @@ use super::rfc3339;
 use crate::model::assess::{self, AssessmentInput};
 use crate::report;
 use crate::service::assess_dto::{
-    AssessRequest, AssessResponse, AssessmentPage, StoredAssessment, ValidAssessment,
+    AssessRequest, AssessResponse, AssessmentPage, PlantDto, StoredAssessment, ValidAssessment,
 };
+use crate::service::dto::DriverDto;
 use crate::service::error::{ApiError, FieldError, Problem};
-use crate::service::extract::{JsonBody, Path, Query};
+use crate::service::extract::{JsonBody, Path, Query, parse_query};
+use crate::service::osi;
 use crate::service::paging::Paging;
 use crate::service::state::AppState;
 use crate::service::store::assessments::{self as store, AssessmentRow, NewAssessment};
@@ -129,18 +132,183 @@ pub(crate) async fn assess_and_store(
     Ok(Assessed { id, body })
 }
 
-/// Validate an assessment request and resolve its `driver_id`.
-pub(crate) async fn prepare(
+/// The query of an assessment posted as an OSI GroundTruth, whose body carries only the
+/// world: the OSI evaluation's parameters (`session`, `driver_id`, `store`,
+/// `sample_time`), then what the JSON form's body says beside the snapshot: the
+/// `horizon`, the `plant`, and the driver as a preset name (`driver`) with any of its
+/// parameters overridden (`sensitivity_gain`, `min_difficulty`,
+/// `max_steering_wheel_rate`, `preview_time`), as the JSON form's `driver` object.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct OsiAssessQuery {
+    /// Groups the assessments of one drive.
+    pub session: Option<String>,
+    /// A stored driver profile (instead of `driver` and its parameters).
+    pub driver_id: Option<String>,
+    /// `false` assesses without storing.
+    pub store: Option<bool>,
+    /// Driver sample time, s.
+    pub sample_time: Option<f64>,
+    /// Predicted time, s.
+    pub horizon: Option<f64>,
+    /// The vehicle model.
+    pub plant: Option<PlantDto>,
+    /// A driver preset: `ideal`, `table4_driver_1` … `table4_driver_3`.
+    pub driver: Option<String>,
+    /// Overrides the preset's K_sen.
+    pub sensitivity_gain: Option<f64>,
+    /// Overrides the preset's TD_min, 1/s.
+    pub min_difficulty: Option<f64>,
+    /// Overrides the preset's steering-wheel rate cap, rad/s.
+    pub max_steering_wheel_rate: Option<f64>,
+    /// Overrides the preset's preview time, s.
+    pub preview_time: Option<f64>,
+}
+
+impl OsiAssessQuery {
+    /// The driver it names, as the JSON form's `driver` object; `None` when it names none.
+    fn driver(&self) -> Option<DriverDto> {
+        let named = self.driver.is_some()
+            || self.sensitivity_gain.is_some()
+            || self.min_difficulty.is_some()
+            || self.max_steering_wheel_rate.is_some()
+            || self.preview_time.is_some();
+        named.then(|| DriverDto {
+            preset: self.driver.clone(),
+            sensitivity_gain: self.sensitivity_gain,
+            min_difficulty: self.min_difficulty,
+            max_steering_wheel_rate: self.max_steering_wheel_rate,
+            preview_time: self.preview_time,
+        })
+    }
+}
+
+/// The query parameter a pointer into the assessment request names, for the fields an OSI
+/// assessment takes from its query (`/driver/preset` is `driver`); `None` for the others.
+fn query_pointer(pointer: &str) -> Option<String> {
+    match pointer {
+        "/driver/preset" | "/driver" => Some("/driver".to_owned()),
+        "/horizon" | "/plant" | "/session" | "/sample_time" | "/store" | "/driver_id" => {
+            Some(pointer.to_owned())
+        }
+        p => p.strip_prefix("/driver").map(str::to_owned),
+    }
+}
+
+/// An assessment body in any accepted encoding: the JSON [`AssessRequest`], or an OSI
+/// GroundTruth ([`osi::OSI_PROTOBUF`], [`osi::OSI_JSON`], matched first) with its
+/// [`OsiAssessQuery`], mapped to one.
+#[derive(Debug)]
+pub struct AssessBody {
+    /// The request (mapped, for OSI).
+    pub request: AssessRequest,
+    /// The JSON stored as the request: the body as received, or the mapped request.
+    pub stored_request: Bytes,
+    /// For OSI: where the objects came from, to name OSI fields in errors.
+    pub origins: Option<osi::Origins>,
+}
+
+impl FromRequest<AppState> for AssessBody {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
+        let encoding = req
+            .headers()
+            .get(header::CONTENT_TYPE)
+            .and_then(|v| v.to_str().ok())
+            .and_then(osi::Encoding::of_content_type);
+        let Some(encoding) = encoding else {
+            let body = JsonBody::<AssessRequest>::from_request(req, state)
+                .await
+                .map_err(|e| match e {
+                    ApiError::UnsupportedMediaType(found) => {
+                        ApiError::UnsupportedMediaType(format!(
+                            "{found} (or an OSI GroundTruth as {} or {})",
+                            osi::OSI_PROTOBUF,
+                            osi::OSI_JSON
+                        ))
+                    }
+                    other => other,
+                })?;
+            return Ok(Self {
+                request: body.value,
+                stored_request: body.raw,
+                origins: None,
+            });
+        };
+        let query: OsiAssessQuery = parse_query(req.uri().query().unwrap_or_default())?;
+        crate::service::extract::check_content_length(&req, state.config.max_body_bytes)?;
+        let body = Bytes::from_request(req, state).await.map_err(|rejection| {
+            if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                ApiError::PayloadTooLarge(state.config.max_body_bytes)
+            } else {
+                ApiError::MalformedProtobuf(rejection.body_text())
+            }
+        })?;
+        let mapped = osi::read(
+            encoding,
+            body,
+            &osi::OsiQuery {
+                session: query.session.clone(),
+                driver_id: query.driver_id.clone(),
+                store: query.store,
+                sample_time: query.sample_time,
+            },
+        )?;
+        let e = mapped.request;
+        let request = AssessRequest {
+            session: e.session,
+            time: e.time,
+            sample_time: e.sample_time,
+            store: e.store,
+            road_edge_method: e.road_edge_method,
+            ego: e.ego,
+            obstacles: e.obstacles,
+            road_edges: e.road_edges,
+            driver: query.driver(),
+            driver_id: e.driver_id,
+            horizon: query.horizon,
+            plant: query.plant,
+        };
+        let stored_request =
+            serde_json::to_vec(&request).context("failed to serialize a mapped request")?;
+        Ok(Self {
+            request,
+            stored_request: stored_request.into(),
+            origins: Some(mapped.origins),
+        })
+    }
+}
+
+/// Validate an assessment request and resolve its `driver_id`; the pointers of a request
+/// mapped from OSI (`origins`) translated: the snapshot's to OSI fields, the rest to the
+/// query parameters they came from.
+async fn prepare(
     state: &AppState,
     request: &AssessRequest,
+    origins: Option<&osi::Origins>,
 ) -> Result<ValidAssessment, ApiError> {
-    let mut valid = request.validate().map_err(ApiError::Validation)?;
+    let translate = |errors: Vec<FieldError>| -> Vec<FieldError> {
+        let Some(origins) = origins else {
+            return errors;
+        };
+        errors
+            .into_iter()
+            .map(|e| match query_pointer(&e.pointer) {
+                Some(p) => FieldError::new(p, e.detail),
+                None => FieldError::new(origins.pointer(&e.pointer), e.detail),
+            })
+            .collect()
+    };
+    let mut valid = request
+        .validate()
+        .map_err(|errors| ApiError::Validation(translate(errors)))?;
     if let Some(driver_id) = &request.driver_id {
         if request.driver.is_some() {
-            return Err(ApiError::field(
+            return Err(ApiError::Validation(translate(vec![FieldError::new(
                 "/driver_id",
                 "give either `driver` or `driver_id`, not both",
-            ));
+            )])));
         }
         valid.valid.snapshot.driver =
             super::drivers::snapshot_driver(state.store.pool(), driver_id).await?;
@@ -162,16 +330,44 @@ pub(crate) async fn prepare(
 /// takeover times every 0.5 s, then bisection in the last safe bracket). Unless `store` is
 /// false, it is committed before the response and read back at `/v1/assessments/{id}`,
 /// its plot at `/v1/assessments/{id}/plot.svg`.
+///
+/// The body is the JSON request, or an ASAM OSI 3.x `osi3.GroundTruth` as protobuf binary
+/// (`application/x-protobuf; proto=osi3.GroundTruth`) or in the protobuf JSON mapping
+/// (`application/vnd.asam.osi.groundtruth+json`), mapped to the snapshot as
+/// `POST /v1/snapshots/evaluate` maps it. An OSI body carries only the world: the query
+/// parameters stand for the JSON form's other fields (`session`, `store`, `sample_time`,
+/// `horizon`, `plant`; the driver as `driver_id`, or as a preset name `driver` with
+/// `sensitivity_gain`, `min_difficulty`, `max_steering_wheel_rate`, `preview_time`
+/// overriding its parameters). The stored request of an OSI assessment is the mapped JSON
+/// request. Pointers of an OSI body's errors name OSI fields by their .proto names, or the
+/// query parameter.
 #[utoipa::path(post, path = "/v1/snapshots/assess", tag = "snapshots",
-    request_body = AssessRequest,
+    params(
+        ("session" = Option<String>, Query, description = "OSI bodies only: the drive"),
+        ("driver_id" = Option<String>, Query, description = "OSI bodies only: a stored driver profile"),
+        ("store" = Option<bool>, Query, description = "OSI bodies only: `false` assesses without storing"),
+        ("sample_time" = Option<f64>, Query, description = "OSI bodies only: driver sample time, s (default 1/24)"),
+        ("horizon" = Option<f64>, Query, description = "OSI bodies only: predicted time, s, within (0, 10] (default 4)"),
+        ("plant" = Option<PlantDto>, Query, description = "OSI bodies only: the vehicle model (default `single_track`)"),
+        ("driver" = Option<String>, Query, description = "OSI bodies only: a driver preset (`ideal`, `table4_driver_1` … `table4_driver_3`; default `ideal`)"),
+        ("sensitivity_gain" = Option<f64>, Query, description = "OSI bodies only: overrides the preset's K_sen"),
+        ("min_difficulty" = Option<f64>, Query, description = "OSI bodies only: overrides the preset's TD_min, 1/s"),
+        ("max_steering_wheel_rate" = Option<f64>, Query, description = "OSI bodies only: overrides the preset's steering-wheel rate cap, rad/s"),
+        ("preview_time" = Option<f64>, Query, description = "OSI bodies only: overrides the preset's preview time, s"),
+    ),
+    request_body(content(
+        (AssessRequest = "application/json"),
+        (Vec<u8> = "application/x-protobuf; proto=osi3.GroundTruth"),
+        (Object = "application/vnd.asam.osi.groundtruth+json"),
+    )),
     responses(
         (status = 200, description = "The assessment", body = AssessResponse,
             headers(("location" = String, description = "The stored assessment, when stored"))),
-        (status = 400, description = "The body is not JSON", body = Problem,
+        (status = 400, description = "The body is not JSON, or not the protobuf its type names", body = Problem,
             content_type = "application/problem+json"),
         (status = 413, description = "The body is over the limit", body = Problem,
             content_type = "application/problem+json"),
-        (status = 415, description = "The body is not declared as JSON", body = Problem,
+        (status = 415, description = "The body is not declared as JSON or OSI", body = Problem,
             content_type = "application/problem+json"),
         (status = 422, description = "Invalid fields (a horizon outside (0, 10] s, an unknown preset, profile or plant among them), with JSON pointers", body = Problem,
             content_type = "application/problem+json"),
@@ -180,10 +376,10 @@ pub(crate) async fn prepare(
     ))]
 pub async fn assess(
     State(state): State<AppState>,
-    body: JsonBody<AssessRequest>,
+    body: AssessBody,
 ) -> Result<Response, ApiError> {
-    let valid = prepare(&state, &body.value).await?;
-    let done = assess_and_store(&state, valid, &body.raw, Pool::Blocking).await?;
+    let valid = prepare(&state, &body.request, body.origins.as_ref()).await?;
+    let done = assess_and_store(&state, valid, &body.stored_request, Pool::Blocking).await?;
     let mut http = ([(header::CONTENT_TYPE, "application/json")], done.body).into_response();
     if let Some(id) = done.id
         && let Ok(location) = HeaderValue::from_str(&format!("/v1/assessments/{id}"))
