@@ -780,7 +780,10 @@ mod tests {
             let spec = scene("fourteen_dof", driver, vy, 0.0);
             let (dt, dc) = compare(&spec, &steps);
             eprintln!("14-DOF {driver} {vy}: collision time off by {dt} s, clearance {dc} m");
-            assert!(dt <= dt_bound, "{driver} {vy}: collision time off by {dt} s");
+            assert!(
+                dt <= dt_bound,
+                "{driver} {vy}: collision time off by {dt} s"
+            );
             assert!(dc <= dc_bound, "{driver} {vy}: clearance off by {dc} m");
         }
     }

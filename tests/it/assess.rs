@@ -370,14 +370,18 @@ async fn an_osi_ground_truth_is_assessed_as_its_json_snapshot() {
     for (k, v) in [
         ("horizon", json!(3.0)),
         ("plant", json!("single_track")),
-        ("driver", json!({"preset": "table4_driver_1", "preview_time": 1.0})),
+        (
+            "driver",
+            json!({"preset": "table4_driver_1", "preview_time": 1.0}),
+        ),
     ] {
         json_form[k] = v;
     }
     let mut reference = ok(&app, &json_form).await;
     assert_eq!(reference["capable"], false, "the search runs: {reference}");
     reference.as_object_mut().expect("an object").remove("id");
-    let query = "session=drive-42&horizon=3&plant=single_track&driver=table4_driver_1&preview_time=1";
+    let query =
+        "session=drive-42&horizon=3&plant=single_track&driver=table4_driver_1&preview_time=1";
     for (file, content_type) in [
         ("four_obstacles_two_edges.osi.pb", OSI_PROTOBUF),
         ("four_obstacles_two_edges.osi.json", OSI_JSON),
@@ -428,7 +432,10 @@ async fn an_osi_ground_truth_is_assessed_as_its_json_snapshot() {
         ("horizon=11", "/horizon"),
         ("plant=tricycle", "/plant"),
         ("driver=table9", "/driver"),
-        ("driver=table4_driver_1&sensitivity_gain=-1", "/sensitivity_gain"),
+        (
+            "driver=table4_driver_1&sensitivity_gain=-1",
+            "/sensitivity_gain",
+        ),
         ("horizn=3", ""),
     ] {
         let response = assess_osi(

@@ -374,10 +374,7 @@ async fn prepare(
         (status = 503, description = "The assessment could not be stored", body = Problem,
             content_type = "application/problem+json"),
     ))]
-pub async fn assess(
-    State(state): State<AppState>,
-    body: AssessBody,
-) -> Result<Response, ApiError> {
+pub async fn assess(State(state): State<AppState>, body: AssessBody) -> Result<Response, ApiError> {
     let valid = prepare(&state, &body.request, body.origins.as_ref()).await?;
     let done = assess_and_store(&state, valid, &body.stored_request, Pool::Blocking).await?;
     let mut http = ([(header::CONTENT_TYPE, "application/json")], done.body).into_response();
