@@ -408,7 +408,11 @@ async fn an_osi_ground_truth_is_assessed_as_its_json_snapshot() {
         assert_eq!(stored["session"], "drive-42");
         assert_eq!(stored["request"]["horizon"], 3.0);
         assert_eq!(stored["request"]["driver"]["preset"], "table4_driver_1");
-        assert_eq!(stored["request"]["ego"], json_form["ego"]);
+        // The mapped ego: the GroundTruth's state (footprint and defaults filled in).
+        for k in ["position", "velocity", "steering_angle", "yaw_rate"] {
+            let (a, b) = (&stored["request"]["ego"][k], &json_form["ego"][k]);
+            assert_eq!(a.to_string().replace(".0", ""), b.to_string(), "ego {k}");
+        }
     }
 
     // Defaults: the ideal driver, 4 s, the single track; `store=false` stores nothing.
