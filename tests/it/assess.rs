@@ -409,9 +409,14 @@ async fn an_osi_ground_truth_is_assessed_as_its_json_snapshot() {
         assert_eq!(stored["request"]["horizon"], 3.0);
         assert_eq!(stored["request"]["driver"]["preset"], "table4_driver_1");
         // The mapped ego: the GroundTruth's state (footprint and defaults filled in).
-        for k in ["position", "velocity", "steering_angle", "yaw_rate"] {
-            let (a, b) = (&stored["request"]["ego"][k], &json_form["ego"][k]);
-            assert_eq!(a.to_string().replace(".0", ""), b.to_string(), "ego {k}");
+        let ego = (&stored["request"]["ego"], &json_form["ego"]);
+        for k in ["/position/x", "/position/y", "/velocity/x", "/velocity/y"]
+            .into_iter()
+            .chain(["/steering_angle", "/yaw_rate", "/yaw"])
+        {
+            let number = |v: &Value| v.pointer(k).and_then(Value::as_f64);
+            assert_eq!(number(ego.0), number(ego.1), "ego {k}");
+            assert!(number(ego.0).is_some(), "ego {k}");
         }
     }
 
