@@ -23,7 +23,10 @@ pub struct Config {
     #[arg(long, env = "TDSTEER_ADDR", default_value = "127.0.0.1:8080")]
     pub addr: SocketAddr,
 
-    /// SQLite database URL; the file is created if missing.
+    /// Where everything is stored: a SQLite URL (`sqlite://tdsteer.db`, the file created if
+    /// missing) or a PostgreSQL one (`postgres://user:password@host/db`: evaluations,
+    /// assessments, driver profiles and jobs in `--database-schema`, shared by every
+    /// `serve` and `tdsteer worker` process on it).
     #[arg(
         long,
         env = "TDSTEER_DATABASE_URL",
@@ -66,7 +69,8 @@ pub struct Config {
     pub workers: usize,
 
     /// PostgreSQL URL (`postgres://user:password@host/db`) of a job queue shared with other
-    /// `serve` and `tdsteer worker` processes. Unset: jobs live in `--database`.
+    /// `serve` and `tdsteer worker` processes, when `--database` is SQLite. Unset: jobs
+    /// live in `--database`.
     #[arg(long, env = "TDSTEER_JOBS_DATABASE_URL")]
     pub jobs_database: Option<String>,
 

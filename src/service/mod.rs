@@ -79,7 +79,7 @@ pub async fn serve(config: Config) -> anyhow::Result<()> {
     state.jobs.start_workers(state.config.workers).await?;
     tracing::info!(
         addr = %listener.local_addr().unwrap_or(addr),
-        database = %state.config.database,
+        database = %store::postgres::redact(&state.config.database),
         workers = state.config.workers,
         "tdsteer listening"
     );

@@ -6,19 +6,23 @@ use std::time::Duration;
 use tokio::sync::watch;
 
 use super::config::Config;
-use super::store::{self, Store};
+use super::store::pg_evaluations::PgStore;
+use super::store::{self, Database, Store};
 
 /// Connections to a shared PostgreSQL job database: one per worker thread at most, and the
 /// handlers'.
 const JOB_CONNECTIONS: u32 = 8;
+/// Connections to PostgreSQL when it holds everything (`--database postgres://…`): the
+/// evaluation writer's batches in flight, the reads, the job queue's.
+const DATABASE_CONNECTIONS: u32 = 16;
 
 /// Everything a handler needs; cheap to clone.
 #[derive(Debug, Clone)]
 pub struct AppState {
     /// The configuration the service was started with.
     pub config: Arc<Config>,
-    /// The database.
-    pub store: Store,
+    /// The database (SQLite or PostgreSQL).
+    pub store: Database,
     /// The jobs engine (queue, workers, limits).
     pub jobs: crate::service::jobs::Jobs,
     /// Tells long-lived connections (WebSocket streams) that the service is stopping.
@@ -68,32 +72,43 @@ impl AppState {
     pub async fn start(config: Config) -> anyhow::Result<Self> {
         // The keys first: a bad keys file fails before the database is opened.
         let access = Arc::new(super::auth::Access::from_config(&config)?);
-        if store::postgres::is_postgres_url(&config.database) {
-            anyhow::bail!(
-                "evaluations and driver profiles are not stored in PostgreSQL yet: keep \
-                 --database sqlite://… and give the PostgreSQL URL as --jobs-database"
-            );
-        }
-        // The shared job database first: an unreachable one fails before anything is created.
+        // PostgreSQL first: an unreachable one fails before anything is created.
+        let main_pool = if store::postgres::is_postgres_url(&config.database) {
+            Some(
+                store::postgres::connect(
+                    &config.database,
+                    &config.database_schema,
+                    DATABASE_CONNECTIONS,
+                )
+                .await?,
+            )
+        } else {
+            None
+        };
+        // A separate job database, when given; with `--database postgres://…` and none, the
+        // jobs share that database.
         let jobs_pool = match &config.jobs_database {
             Some(url) => {
                 Some(store::postgres::connect(url, &config.database_schema, JOB_CONNECTIONS).await?)
             }
-            None => None,
+            None => main_pool.clone(),
         };
-        let store = Store::open(&config.database).await?;
+        let store: Database = match main_pool {
+            Some(pool) => PgStore::start(pool).into(),
+            None => Store::open(&config.database).await?.into(),
+        };
         if let Some(retention) = config.retain_evaluations {
-            tokio::spawn(store::retention_task(
-                store.clone(),
-                retention,
-                config.retention_interval,
-            ));
+            store.spawn_retention(retention, config.retention_interval);
         }
-        let jobs = match jobs_pool {
-            Some(pool) => {
-                crate::service::jobs::Jobs::postgres(pool, Some(&store), config.jobs.clone())
-            }
-            None => crate::service::jobs::Jobs::sqlite(&store, config.jobs.clone()),
+        let jobs = match (jobs_pool, store.sqlite()) {
+            (Some(pool), _) => crate::service::jobs::Jobs::postgres(
+                pool,
+                Some(store.pool().clone()),
+                config.jobs.clone(),
+            ),
+            (None, Some(sqlite)) => crate::service::jobs::Jobs::sqlite(sqlite, config.jobs.clone()),
+            // A PostgreSQL `--database` is the job database when no other is given.
+            (None, None) => anyhow::bail!("no database for the jobs"),
         };
         let fits = Arc::new(tokio::sync::Semaphore::new(
             config.max_concurrent_fits.max(1),

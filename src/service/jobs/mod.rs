@@ -52,7 +52,7 @@ impl DriverProfiles for NoProfiles {
 /// The driver profiles of the service's store (`/v1/drivers`): a job copies their current
 /// parameters at submission, so deleting a profile later leaves the job's copy intact.
 #[derive(Debug, Clone)]
-pub struct StoredProfiles(pub sqlx::SqlitePool);
+pub struct StoredProfiles(pub crate::service::store::Pool);
 
 impl DriverProfiles for StoredProfiles {
     fn lookup<'a>(
@@ -86,7 +86,9 @@ impl Jobs {
     pub fn sqlite(store: &Store, config: JobsConfig) -> Self {
         Self {
             queue: Arc::new(SqliteJobQueue::new(store.pool().clone())),
-            profiles: Arc::new(StoredProfiles(store.pool().clone())),
+            profiles: Arc::new(StoredProfiles(crate::service::store::Pool::Sqlite(
+                store.pool().clone(),
+            ))),
             wake: Arc::new(Notify::new()),
             config,
             limits: Limits::default(),
@@ -94,10 +96,15 @@ impl Jobs {
     }
 
     /// The engine over a PostgreSQL queue shared with other processes (leases and heartbeats
-    /// from `config`); driver profiles named in specs are still looked up in `store`.
-    pub fn postgres(pool: sqlx::PgPool, store: Option<&Store>, config: JobsConfig) -> Self {
-        let profiles: Arc<dyn DriverProfiles> = match store {
-            Some(store) => Arc::new(StoredProfiles(store.pool().clone())),
+    /// from `config`); driver profiles named in specs are looked up in `profiles` (the
+    /// service's database, SQLite or this PostgreSQL).
+    pub fn postgres(
+        pool: sqlx::PgPool,
+        profiles: Option<crate::service::store::Pool>,
+        config: JobsConfig,
+    ) -> Self {
+        let profiles: Arc<dyn DriverProfiles> = match profiles {
+            Some(pool) => Arc::new(StoredProfiles(pool)),
             None => Arc::new(NoProfiles),
         };
         Self {

@@ -12,6 +12,7 @@ use super::rfc3339;
 use std::collections::HashMap;
 use std::io::Read;
 
+use crate::service::store::Pool;
 use anyhow::Context;
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Multipart, Request, State};
@@ -20,7 +21,6 @@ use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use serde_json::value::RawValue;
-use sqlx::sqlite::SqlitePool;
 use utoipa::{IntoParams, ToSchema};
 use uuid::Uuid;
 
@@ -235,7 +235,7 @@ pub async fn list_drivers(
     Ok(json_response(StatusCode::OK, bytes, None))
 }
 
-async fn existing_driver(pool: &SqlitePool, id: &str) -> Result<DriverRow, ApiError> {
+async fn existing_driver(pool: &Pool, id: &str) -> Result<DriverRow, ApiError> {
     store::get_driver(pool, id)
         .await
         .map_err(ApiError::from)?
@@ -744,7 +744,7 @@ pub async fn steering_plot(
 /// at `/driver/profile`, for [`ScenarioSpec::resolve_with`]; unknown ids are absent (the
 /// resolution then reports them at `/driver/profile`).
 pub async fn resolve_driver_profiles(
-    pool: &SqlitePool,
+    pool: &Pool,
     spec_json: &Value,
 ) -> Result<HashMap<String, DriverParameters>, StoreError> {
     let specs: Vec<&Value> = match spec_json {
@@ -761,7 +761,7 @@ pub async fn resolve_driver_profiles(
 
 /// The current parameters of profile `id` for a snapshot's `driver_id`: 422 at
 /// `/driver_id` when unknown.
-pub async fn snapshot_driver(pool: &SqlitePool, id: &str) -> Result<DriverParameters, ApiError> {
+pub async fn snapshot_driver(pool: &Pool, id: &str) -> Result<DriverParameters, ApiError> {
     match store::get_driver(pool, id).await.map_err(ApiError::from)? {
         Some(d) => Ok(d.parameters.unwrap_or_else(DriverParameters::ideal)),
         None => Err(ApiError::field(

@@ -3,15 +3,16 @@
 //! the service writes this table. The bodies are compressed with
 //! [`super::evaluations::compress`].
 //!
-//! The interface is four functions over a pool and two row types, so that another backend
-//! implements the same four.
+//! The interface is four functions over either backend's [`Pool`] and two row types; a
+//! PostgreSQL pool is handed to [`super::pg_assessments`], which implements the same four.
 
 use sqlx::Row;
-use sqlx::sqlite::{SqlitePool, SqliteRow};
+use sqlx::sqlite::SqliteRow;
 use uuid::Uuid;
 
+use super::database::Pool;
 use super::evaluations::decompress;
-use super::{Cursor, StoreError};
+use super::{Cursor, StoreError, pg_assessments as pg};
 
 /// An assessment to store; the bodies already compressed.
 #[derive(Debug, Clone)]
@@ -77,7 +78,11 @@ fn decode(row: &SqliteRow) -> Result<AssessmentRow, StoreError> {
 }
 
 /// Store `row`; returns once committed.
-pub async fn insert(pool: &SqlitePool, row: &NewAssessment) -> Result<(), StoreError> {
+pub async fn insert(pool: &Pool, row: &NewAssessment) -> Result<(), StoreError> {
+    let pool = match pool {
+        Pool::Sqlite(pool) => pool,
+        Pool::Postgres(pool) => return pg::insert(pool, row).await,
+    };
     sqlx::query(
         "INSERT INTO assessments \
          (id, session, time, created_at, model_version, request, response, input) \
@@ -97,7 +102,11 @@ pub async fn insert(pool: &SqlitePool, row: &NewAssessment) -> Result<(), StoreE
 }
 
 /// The assessment `id`, if stored.
-pub async fn get(pool: &SqlitePool, id: Uuid) -> Result<Option<AssessmentRow>, StoreError> {
+pub async fn get(pool: &Pool, id: Uuid) -> Result<Option<AssessmentRow>, StoreError> {
+    let pool = match pool {
+        Pool::Sqlite(pool) => pool,
+        Pool::Postgres(pool) => return pg::get(pool, id).await,
+    };
     let sql = format!("SELECT {COLUMNS} FROM assessments WHERE id = ?");
     let row = sqlx::query(sqlx::AssertSqlSafe(sql))
         .bind(id.as_bytes().as_slice())
@@ -107,7 +116,11 @@ pub async fn get(pool: &SqlitePool, id: Uuid) -> Result<Option<AssessmentRow>, S
 }
 
 /// The model input of assessment `id` (JSON, decompressed), if stored.
-pub async fn get_input(pool: &SqlitePool, id: Uuid) -> Result<Option<Vec<u8>>, StoreError> {
+pub async fn get_input(pool: &Pool, id: Uuid) -> Result<Option<Vec<u8>>, StoreError> {
+    let pool = match pool {
+        Pool::Sqlite(pool) => pool,
+        Pool::Postgres(pool) => return pg::get_input(pool, id).await,
+    };
     let input: Option<Vec<u8>> = sqlx::query_scalar("SELECT input FROM assessments WHERE id = ?")
         .bind(id.as_bytes().as_slice())
         .fetch_optional(pool)
@@ -117,7 +130,7 @@ pub async fn get_input(pool: &SqlitePool, id: Uuid) -> Result<Option<Vec<u8>>, S
 
 /// Up to `limit` assessments of `session` after `after`, in time order (ties by insertion).
 pub async fn session_page(
-    pool: &SqlitePool,
+    pool: &Pool,
     session: &str,
     after: Option<Cursor>,
     limit: u32,
@@ -126,6 +139,10 @@ pub async fn session_page(
         time: f64::NEG_INFINITY,
         seq: -1,
     });
+    let pool = match pool {
+        Pool::Sqlite(pool) => pool,
+        Pool::Postgres(pool) => return pg::session_page(pool, session, after, limit).await,
+    };
     let sql = format!(
         "SELECT {COLUMNS} FROM assessments WHERE session = ? AND (time, seq) > (?, ?) \
          ORDER BY time, seq LIMIT ?"

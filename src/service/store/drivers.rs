@@ -2,7 +2,8 @@
 //! 0006).
 //!
 //! Writes here are rare (a profile, a fit) and go straight through the pool, each in its own
-//! transaction; SQLite's busy timeout orders them with the evaluations' writer. Deleting a
+//! transaction; SQLite's busy timeout orders them with the evaluations' writer. Each function
+//! takes either backend's [`Pool`] and hands a PostgreSQL one to [`super::pg_drivers`]. Deleting a
 //! profile deletes its fits and logs by the foreign keys' cascades (personal data); jobs
 //! that copied a profile's parameters at submission keep their copy.
 
@@ -11,10 +12,11 @@ use std::collections::HashMap;
 use flate2::Compression;
 use flate2::write::DeflateEncoder;
 use sqlx::Row;
-use sqlx::sqlite::{SqlitePool, SqliteRow};
+use sqlx::sqlite::SqliteRow;
 
-use super::StoreError;
+use super::database::Pool;
 use super::evaluations::{compress, decompress};
+use super::{StoreError, pg_drivers as pg};
 use crate::model::fitting::{Column, Log};
 use crate::model::types::DriverParameters;
 
@@ -144,12 +146,18 @@ macro_rules! driver_columns {
 
 /// Insert a new profile.
 pub async fn create_driver(
-    pool: &SqlitePool,
+    pool: &Pool,
     id: &str,
     name: &str,
     notes: Option<&str>,
     created_at_ms: i64,
 ) -> Result<DriverRow, StoreError> {
+    let pool = match pool {
+        Pool::Sqlite(pool) => pool,
+        Pool::Postgres(pool) => {
+            return pg::create_driver(pool, id, name, notes, created_at_ms).await;
+        }
+    };
     let row = sqlx::query(concat!(
         "INSERT INTO drivers (id, name, notes, created_at) VALUES (?, ?, ?, ?) RETURNING ",
         driver_columns!()
@@ -164,7 +172,11 @@ pub async fn create_driver(
 }
 
 /// One profile by id.
-pub async fn get_driver(pool: &SqlitePool, id: &str) -> Result<Option<DriverRow>, StoreError> {
+pub async fn get_driver(pool: &Pool, id: &str) -> Result<Option<DriverRow>, StoreError> {
+    let pool = match pool {
+        Pool::Sqlite(pool) => pool,
+        Pool::Postgres(pool) => return pg::get_driver(pool, id).await,
+    };
     let row = sqlx::query(concat!(
         "SELECT ",
         driver_columns!(),
@@ -179,11 +191,15 @@ pub async fn get_driver(pool: &SqlitePool, id: &str) -> Result<Option<DriverRow>
 /// Up to `limit` profiles after `after_seq` in insertion order, those whose name contains
 /// `name` (case-insensitive for ASCII) when given.
 pub async fn list_drivers(
-    pool: &SqlitePool,
+    pool: &Pool,
     name: Option<&str>,
     after_seq: i64,
     limit: u32,
 ) -> Result<Vec<DriverRow>, StoreError> {
+    let pool = match pool {
+        Pool::Sqlite(pool) => pool,
+        Pool::Postgres(pool) => return pg::list_drivers(pool, name, after_seq, limit).await,
+    };
     let rows = sqlx::query(concat!(
         "SELECT ",
         driver_columns!(),
@@ -200,7 +216,11 @@ pub async fn list_drivers(
 }
 
 /// Delete a profile with its fits and logs; whether it existed.
-pub async fn delete_driver(pool: &SqlitePool, id: &str) -> Result<bool, StoreError> {
+pub async fn delete_driver(pool: &Pool, id: &str) -> Result<bool, StoreError> {
+    let pool = match pool {
+        Pool::Sqlite(pool) => pool,
+        Pool::Postgres(pool) => return pg::delete_driver(pool, id).await,
+    };
     let done = sqlx::query("DELETE FROM drivers WHERE id = ?")
         .bind(id)
         .execute(pool)
@@ -236,7 +256,18 @@ fn encode_log(log: &Log) -> (i64, Vec<u8>) {
 
 /// Store a fit with its logs; when plausible, its parameters become the profile's. `false`
 /// when the profile no longer exists (deleted meanwhile): nothing is stored then.
-pub async fn insert_fit(pool: &SqlitePool, fit: &NewFit) -> Result<bool, StoreError> {
+pub async fn insert_fit(pool: &Pool, fit: &NewFit) -> Result<bool, StoreError> {
+    let pool = match pool {
+        Pool::Sqlite(pool) => pool,
+        Pool::Postgres(pool) => {
+            let logs = fit
+                .logs
+                .iter()
+                .map(|log| encode_log(&log.samples))
+                .collect();
+            return pg::insert_fit(pool, fit, logs).await;
+        }
+    };
     let mut tx = pool.begin().await?;
     let exists = sqlx::query("SELECT 1 FROM drivers WHERE id = ?")
         .bind(&fit.driver_id)
@@ -295,7 +326,11 @@ pub async fn insert_fit(pool: &SqlitePool, fit: &NewFit) -> Result<bool, StoreEr
 }
 
 /// A profile's fits, newest first.
-pub async fn list_fits(pool: &SqlitePool, driver_id: &str) -> Result<Vec<FitRow>, StoreError> {
+pub async fn list_fits(pool: &Pool, driver_id: &str) -> Result<Vec<FitRow>, StoreError> {
+    let pool = match pool {
+        Pool::Sqlite(pool) => pool,
+        Pool::Postgres(pool) => return pg::list_fits(pool, driver_id).await,
+    };
     let rows = sqlx::query(
         "SELECT id, driver_id, created_at, plausible, result FROM driver_fits \
          WHERE driver_id = ? ORDER BY seq DESC",
@@ -307,7 +342,11 @@ pub async fn list_fits(pool: &SqlitePool, driver_id: &str) -> Result<Vec<FitRow>
 }
 
 /// One fit by id.
-pub async fn get_fit(pool: &SqlitePool, id: &str) -> Result<Option<FitRow>, StoreError> {
+pub async fn get_fit(pool: &Pool, id: &str) -> Result<Option<FitRow>, StoreError> {
+    let pool = match pool {
+        Pool::Sqlite(pool) => pool,
+        Pool::Postgres(pool) => return pg::get_fit(pool, id).await,
+    };
     let row = sqlx::query(
         "SELECT id, driver_id, created_at, plausible, result FROM driver_fits WHERE id = ?",
     )
@@ -318,7 +357,11 @@ pub async fn get_fit(pool: &SqlitePool, id: &str) -> Result<Option<FitRow>, Stor
 }
 
 /// One fit's plot series JSON.
-pub async fn get_fit_series(pool: &SqlitePool, id: &str) -> Result<Option<Vec<u8>>, StoreError> {
+pub async fn get_fit_series(pool: &Pool, id: &str) -> Result<Option<Vec<u8>>, StoreError> {
+    let pool = match pool {
+        Pool::Sqlite(pool) => pool,
+        Pool::Postgres(pool) => return pg::get_fit_series(pool, id).await,
+    };
     let row = sqlx::query("SELECT series FROM driver_fits WHERE id = ?")
         .bind(id)
         .fetch_optional(pool)
@@ -335,7 +378,7 @@ pub async fn get_fit_series(pool: &SqlitePool, id: &str) -> Result<Option<Vec<u8
 /// The current parameters of each of `ids` that exists; a profile without a plausible fit
 /// yet has the ideal driver's.
 pub async fn lookup_parameters(
-    pool: &SqlitePool,
+    pool: &Pool,
     ids: &[String],
 ) -> Result<HashMap<String, DriverParameters>, StoreError> {
     let mut out = HashMap::with_capacity(ids.len());

@@ -1,12 +1,17 @@
 //! Persistence: SQLite through sqlx with runtime queries (no live database or offline data
 //! is needed to build). Writes go through one writer task that commits them in batches
-//! ([`evaluations`]); reads use a small pool.
+//! ([`evaluations`]); reads use a small pool. The same concerns on PostgreSQL are in the
+//! `pg_*` modules; [`database`] chooses between the two.
 
 pub mod assessments;
 pub mod codec;
+pub mod database;
 pub mod drivers;
 pub mod evaluations;
 pub mod jobs;
+pub mod pg_assessments;
+pub mod pg_drivers;
+pub mod pg_evaluations;
 pub mod pg_jobs;
 pub mod postgres;
 
@@ -24,6 +29,7 @@ use sqlx::sqlite::{
 };
 use tokio::sync::mpsc;
 
+pub use database::{Database, Pool};
 pub use evaluations::{Cursor, EvaluationRow, NewEvaluation, Original};
 
 use super::config::Retention;

@@ -1,0 +1,210 @@
+//! Driver profiles, fits and logs on PostgreSQL (migrations/postgres/0004): the statements
+//! of [`super::drivers`] for the other backend, which dispatches here. Same rows, same
+//! encodings (the logs' samples are encoded by [`super::drivers`]).
+//!
+//! A fit is stored in one transaction that first takes a share lock on its profile's row,
+//! so a profile deleted by another process meanwhile either waits for the fit (and then
+//! deletes it by the cascade) or is gone before it (and nothing is stored).
+
+use sqlx::Row;
+use sqlx::postgres::{PgPool, PgRow};
+
+use super::StoreError;
+use super::codec::{compress, decompress};
+use super::drivers::{DriverRow, FitRow, NewFit};
+use crate::model::types::DriverParameters;
+
+const DRIVER_COLUMNS: &str = "seq, id, name, notes, created_at, sensitivity_gain, \
+     min_difficulty, max_steering_wheel_rate, current_fit, preview_time, preview_time_reason";
+
+fn driver_of(row: &PgRow) -> Result<DriverRow, StoreError> {
+    let k: Option<f64> = row.try_get("sensitivity_gain")?;
+    let td: Option<f64> = row.try_get("min_difficulty")?;
+    let rate: Option<f64> = row.try_get("max_steering_wheel_rate")?;
+    let preview: Option<f64> = row.try_get("preview_time")?;
+    let parameters = match (k, td) {
+        (Some(sensitivity_gain), Some(min_difficulty)) => Some(DriverParameters {
+            sensitivity_gain,
+            min_difficulty,
+            max_steering_wheel_rate: rate,
+            // A fit that could not tell T_p drives without preview.
+            preview_time: preview.unwrap_or(0.0),
+        }),
+        _ => None,
+    };
+    Ok(DriverRow {
+        seq: row.try_get("seq")?,
+        id: row.try_get("id")?,
+        name: row.try_get("name")?,
+        notes: row.try_get("notes")?,
+        created_at_ms: row.try_get("created_at")?,
+        parameters,
+        current_fit: row.try_get("current_fit")?,
+        preview_time: preview,
+        preview_time_reason: row.try_get("preview_time_reason")?,
+    })
+}
+
+fn fit_of(row: &PgRow) -> Result<FitRow, StoreError> {
+    let result: Vec<u8> = row.try_get("result")?;
+    Ok(FitRow {
+        id: row.try_get("id")?,
+        driver_id: row.try_get("driver_id")?,
+        created_at_ms: row.try_get("created_at")?,
+        plausible: row.try_get("plausible")?,
+        result: decompress(&result)?,
+    })
+}
+
+pub(crate) async fn create_driver(
+    pool: &PgPool,
+    id: &str,
+    name: &str,
+    notes: Option<&str>,
+    created_at_ms: i64,
+) -> Result<DriverRow, StoreError> {
+    let sql = format!(
+        "INSERT INTO drivers (id, name, notes, created_at) VALUES ($1, $2, $3, $4) \
+         RETURNING {DRIVER_COLUMNS}"
+    );
+    let row = sqlx::query(sqlx::AssertSqlSafe(sql))
+        .bind(id)
+        .bind(name)
+        .bind(notes)
+        .bind(created_at_ms)
+        .fetch_one(pool)
+        .await?;
+    driver_of(&row)
+}
+
+pub(crate) async fn get_driver(pool: &PgPool, id: &str) -> Result<Option<DriverRow>, StoreError> {
+    let sql = format!("SELECT {DRIVER_COLUMNS} FROM drivers WHERE id = $1");
+    let row = sqlx::query(sqlx::AssertSqlSafe(sql))
+        .bind(id)
+        .fetch_optional(pool)
+        .await?;
+    row.as_ref().map(driver_of).transpose()
+}
+
+/// The name filter compares ASCII case-insensitively, as SQLite's `lower` does: `lower`
+/// here would fold other letters too, so only A–Z are translated.
+pub(crate) async fn list_drivers(
+    pool: &PgPool,
+    name: Option<&str>,
+    after_seq: i64,
+    limit: u32,
+) -> Result<Vec<DriverRow>, StoreError> {
+    let sql = format!(
+        "SELECT {DRIVER_COLUMNS} FROM drivers WHERE seq > $1 AND ($2::text IS NULL OR \
+         strpos(translate(name, 'ABCDEFGHIJKLMNOPQRSTUVWXYZ', 'abcdefghijklmnopqrstuvwxyz'), \
+         translate($2::text, 'ABCDEFGHIJKLMNOPQRSTUVWXYZ', 'abcdefghijklmnopqrstuvwxyz')) > 0) \
+         ORDER BY seq LIMIT $3"
+    );
+    let rows = sqlx::query(sqlx::AssertSqlSafe(sql))
+        .bind(after_seq)
+        .bind(name)
+        .bind(i64::from(limit))
+        .fetch_all(pool)
+        .await?;
+    rows.iter().map(driver_of).collect()
+}
+
+pub(crate) async fn delete_driver(pool: &PgPool, id: &str) -> Result<bool, StoreError> {
+    let done = sqlx::query("DELETE FROM drivers WHERE id = $1")
+        .bind(id)
+        .execute(pool)
+        .await?;
+    Ok(done.rows_affected() > 0)
+}
+
+/// `logs` are the encoded samples of `fit.logs`, in order: (f64 per row, blob).
+pub(crate) async fn insert_fit(
+    pool: &PgPool,
+    fit: &NewFit,
+    logs: Vec<(i64, Vec<u8>)>,
+) -> Result<bool, StoreError> {
+    let mut tx = pool.begin().await?;
+    let exists = sqlx::query("SELECT 1 FROM drivers WHERE id = $1 FOR SHARE")
+        .bind(&fit.driver_id)
+        .fetch_optional(&mut *tx)
+        .await?
+        .is_some();
+    if !exists {
+        return Ok(false);
+    }
+    sqlx::query(
+        "INSERT INTO driver_fits (id, driver_id, created_at, plausible, result, series) \
+         VALUES ($1, $2, $3, $4, $5, $6)",
+    )
+    .bind(&fit.id)
+    .bind(&fit.driver_id)
+    .bind(fit.created_at_ms)
+    .bind(fit.plausible)
+    .bind(compress(&fit.result))
+    .bind(compress(&fit.series))
+    .execute(&mut *tx)
+    .await?;
+    for (position, (log, (columns, samples))) in fit.logs.iter().zip(logs).enumerate() {
+        sqlx::query(
+            "INSERT INTO driver_logs (fit_id, position, rows, environment, columns, samples) \
+             VALUES ($1, $2, $3, $4, $5, $6)",
+        )
+        .bind(&fit.id)
+        .bind(i64::try_from(position).unwrap_or(i64::MAX))
+        .bind(i64::try_from(log.samples.len()).unwrap_or(i64::MAX))
+        .bind(&log.environment)
+        .bind(columns)
+        .bind(samples)
+        .execute(&mut *tx)
+        .await?;
+    }
+    if fit.plausible {
+        let p = fit.parameters;
+        sqlx::query(
+            "UPDATE drivers SET sensitivity_gain = $1, min_difficulty = $2, \
+             max_steering_wheel_rate = $3, current_fit = $4, preview_time = $5, \
+             preview_time_reason = $6 WHERE id = $7",
+        )
+        .bind(p.sensitivity_gain)
+        .bind(p.min_difficulty)
+        .bind(p.max_steering_wheel_rate)
+        .bind(&fit.id)
+        .bind(fit.preview_time)
+        .bind(fit.preview_time_reason.as_deref())
+        .bind(&fit.driver_id)
+        .execute(&mut *tx)
+        .await?;
+    }
+    tx.commit().await?;
+    Ok(true)
+}
+
+pub(crate) async fn list_fits(pool: &PgPool, driver_id: &str) -> Result<Vec<FitRow>, StoreError> {
+    let rows = sqlx::query(
+        "SELECT id, driver_id, created_at, plausible, result FROM driver_fits \
+         WHERE driver_id = $1 ORDER BY seq DESC",
+    )
+    .bind(driver_id)
+    .fetch_all(pool)
+    .await?;
+    rows.iter().map(fit_of).collect()
+}
+
+pub(crate) async fn get_fit(pool: &PgPool, id: &str) -> Result<Option<FitRow>, StoreError> {
+    let row = sqlx::query(
+        "SELECT id, driver_id, created_at, plausible, result FROM driver_fits WHERE id = $1",
+    )
+    .bind(id)
+    .fetch_optional(pool)
+    .await?;
+    row.as_ref().map(fit_of).transpose()
+}
+
+pub(crate) async fn get_fit_series(pool: &PgPool, id: &str) -> Result<Option<Vec<u8>>, StoreError> {
+    let series: Option<Vec<u8>> =
+        sqlx::query_scalar("SELECT series FROM driver_fits WHERE id = $1")
+            .bind(id)
+            .fetch_optional(pool)
+            .await?;
+    series.map(|s| decompress(&s)).transpose()
+}

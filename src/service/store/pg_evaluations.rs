@@ -1,0 +1,337 @@
+//! Stored evaluations on PostgreSQL (migrations/postgres/0003): the batching writer, reads
+//! by id and by session with the SQLite store's cursors, retention.
+//!
+//! As with SQLite, an evaluation's response is sent after its row has committed, and
+//! `synchronous_commit` is on for every connection ([`super::postgres::connect`]), so the
+//! commit has reached the server's WAL on disk. The handlers queue rows to one writer task,
+//! which takes whatever is queued (up to [`MAX_BATCH`]) and inserts it with one statement,
+//! `INSERT … SELECT FROM unnest($1, …, $9)`: nine array parameters whatever the batch size,
+//! so the statement is prepared once per connection and a batch is one round trip and one
+//! commit. Up to [`IN_FLIGHT`] batches commit at once on their own connections: a commit
+//! waits for the WAL flush, and the next batch gathers and goes meanwhile (the server flushes
+//! concurrent commits together). Several `serve` processes insert into the same table; their
+//! ids are UUID v7 and unique, and `seq` is drawn from one identity sequence.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use sqlx::Row;
+use sqlx::postgres::{PgPool, PgRow};
+use tokio::sync::{Semaphore, mpsc, oneshot};
+use uuid::Uuid;
+
+use super::codec::decompress;
+use super::{Cursor, EvaluationRow, NewEvaluation, Original, StoreError};
+use crate::service::clock::now_ms;
+use crate::service::config::Retention;
+
+/// Most rows in one statement.
+const MAX_BATCH: usize = 1024;
+/// Batches committing at once.
+const IN_FLIGHT: usize = 4;
+/// Depth of the writer's queue; handlers wait (back-pressure) when it is full.
+const WRITE_QUEUE: usize = 8192;
+/// Most rows deleted in one retention statement.
+const PRUNE_CHUNK: i64 = 5000;
+
+const INSERT: &str = "INSERT INTO evaluations \
+     (id, session, time, created_at, model_version, request, response, original, \
+     original_media_type) \
+     SELECT * FROM unnest($1::bytea[], $2::text[], $3::float8[], $4::int8[], $5::text[], \
+     $6::bytea[], $7::bytea[], $8::bytea[], $9::text[])";
+
+const COLUMNS: &str = "seq, id, session, time, created_at, model_version, request, response, \
+     original_media_type";
+
+/// A row and the channel on which its commit is reported.
+#[derive(Debug)]
+struct WriteJob {
+    row: NewEvaluation,
+    done: oneshot::Sender<Result<(), String>>,
+}
+
+/// The evaluations of a PostgreSQL database; cheap to clone.
+#[derive(Debug, Clone)]
+pub struct PgStore {
+    pool: PgPool,
+    writer: mpsc::Sender<WriteJob>,
+}
+
+impl PgStore {
+    /// Start the writer on `pool` (connected and migrated by [`super::postgres::connect`]).
+    /// Needs a Tokio runtime.
+    pub fn start(pool: PgPool) -> Self {
+        let (writer, jobs) = mpsc::channel(WRITE_QUEUE);
+        tokio::spawn(writer_task(pool.clone(), jobs));
+        Self { pool, writer }
+    }
+
+    /// The pool.
+    pub fn pool(&self) -> &PgPool {
+        &self.pool
+    }
+
+    /// `SELECT 1`: is the database reachable?
+    pub async fn ping(&self) -> Result<(), StoreError> {
+        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        Ok(())
+    }
+
+    /// Store `row`; returns once its batch has committed.
+    pub async fn insert(&self, row: NewEvaluation) -> Result<(), StoreError> {
+        let (done, committed) = oneshot::channel();
+        self.writer
+            .send(WriteJob { row, done })
+            .await
+            .map_err(|_| StoreError::WriterGone)?;
+        committed
+            .await
+            .map_err(|_| StoreError::WriterGone)?
+            .map_err(|e| StoreError::Database(sqlx::Error::Protocol(e)))
+    }
+
+    /// The evaluation `id`, if stored.
+    pub async fn get(&self, id: Uuid) -> Result<Option<EvaluationRow>, StoreError> {
+        let sql = format!("SELECT {COLUMNS} FROM evaluations WHERE id = $1");
+        let row = sqlx::query(sqlx::AssertSqlSafe(sql))
+            .bind(id.as_bytes().as_slice())
+            .fetch_optional(&self.pool)
+            .await?;
+        row.as_ref().map(decode_row).transpose()
+    }
+
+    /// The body of evaluation `id` as received: its original when it was not tdsteer's
+    /// JSON, else the request JSON; `None` when no such evaluation is stored.
+    pub async fn get_original(&self, id: Uuid) -> Result<Option<Original>, StoreError> {
+        let row = sqlx::query(
+            "SELECT original_media_type, coalesce(original, request) AS body \
+             FROM evaluations WHERE id = $1",
+        )
+        .bind(id.as_bytes().as_slice())
+        .fetch_optional(&self.pool)
+        .await?;
+        let Some(row) = row else {
+            return Ok(None);
+        };
+        let media_type: Option<String> = row.try_get("original_media_type")?;
+        let body: Vec<u8> = row.try_get("body")?;
+        Ok(Some(Original {
+            media_type: media_type.unwrap_or_else(|| "application/json".to_owned()),
+            bytes: decompress(&body)?,
+        }))
+    }
+
+    /// Up to `limit` evaluations of `session` after `after`, in time order (ties by
+    /// insertion).
+    pub async fn session_page(
+        &self,
+        session: &str,
+        after: Option<Cursor>,
+        limit: u32,
+    ) -> Result<Vec<EvaluationRow>, StoreError> {
+        let after = after.unwrap_or(Cursor {
+            time: f64::NEG_INFINITY,
+            seq: -1,
+        });
+        let sql = format!(
+            "SELECT {COLUMNS} FROM evaluations WHERE session = $1 AND (time, seq) > ($2, $3) \
+             ORDER BY time, seq LIMIT $4"
+        );
+        let rows = sqlx::query(sqlx::AssertSqlSafe(sql))
+            .bind(session)
+            .bind(after.time)
+            .bind(after.seq)
+            .bind(i64::from(limit))
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter().map(decode_row).collect()
+    }
+
+    /// Delete what `retention` does not keep, in chunks; returns the number deleted.
+    pub async fn apply_retention(&self, retention: Retention) -> Result<u64, StoreError> {
+        prune(&self.pool, retention).await
+    }
+}
+
+fn decode_row(row: &PgRow) -> Result<EvaluationRow, StoreError> {
+    let id: Vec<u8> = row.try_get("id")?;
+    let id = Uuid::from_slice(&id).map_err(|e| StoreError::Corrupt(format!("bad id: {e}")))?;
+    let time: f64 = row.try_get("time")?;
+    let seq: i64 = row.try_get("seq")?;
+    let request: Vec<u8> = row.try_get("request")?;
+    let response: Vec<u8> = row.try_get("response")?;
+    Ok(EvaluationRow {
+        id,
+        session: row.try_get("session")?,
+        time: time.is_finite().then_some(time),
+        created_at_ms: row.try_get("created_at")?,
+        model_version: row.try_get("model_version")?,
+        request: decompress(&request)?,
+        response: decompress(&response)?,
+        original_media_type: row.try_get("original_media_type")?,
+        cursor: Cursor { time, seq },
+    })
+}
+
+/// The writer: takes what is queued, up to [`MAX_BATCH`] rows, and inserts it on a pool
+/// connection, at most [`IN_FLIGHT`] batches at once; each job is answered after its batch
+/// commits or fails. A lost database fails the batches in flight (the handlers answer 503)
+/// and the next batch tries a new connection. Ends when every [`PgStore`] is dropped.
+async fn writer_task(pool: PgPool, mut jobs: mpsc::Receiver<WriteJob>) {
+    let slots = Arc::new(Semaphore::new(IN_FLIGHT));
+    loop {
+        // A free slot first, so that rows queue up (and batch) while every slot commits.
+        let Ok(slot) = Arc::clone(&slots).acquire_owned().await else {
+            return;
+        };
+        let mut batch = Vec::with_capacity(64);
+        if jobs.recv_many(&mut batch, MAX_BATCH).await == 0 {
+            return;
+        }
+        let pool = pool.clone();
+        tokio::spawn(async move {
+            let result = write_batch(&pool, &batch).await.map_err(|e| e.to_string());
+            drop(slot);
+            if let Err(error) = &result {
+                tracing::error!(%error, rows = batch.len(), "failed to store a batch of evaluations");
+            }
+            for job in batch {
+                // The handler may have gone (client disconnected); nothing to tell then.
+                let _ = job.done.send(result.clone());
+            }
+        });
+    }
+}
+
+/// One `INSERT … SELECT FROM unnest(…)` for the batch: atomic on its own (autocommit), one
+/// round trip.
+async fn write_batch(pool: &PgPool, batch: &[WriteJob]) -> Result<(), sqlx::Error> {
+    let n = batch.len();
+    let mut ids = Vec::with_capacity(n);
+    let mut sessions = Vec::with_capacity(n);
+    let mut times = Vec::with_capacity(n);
+    let mut created = Vec::with_capacity(n);
+    let mut versions = Vec::with_capacity(n);
+    let mut requests = Vec::with_capacity(n);
+    let mut responses = Vec::with_capacity(n);
+    let mut originals = Vec::with_capacity(n);
+    let mut media_types = Vec::with_capacity(n);
+    for WriteJob { row, .. } in batch {
+        ids.push(row.id.as_bytes().as_slice());
+        sessions.push(row.session.as_deref());
+        times.push(row.time.unwrap_or(f64::INFINITY));
+        created.push(row.created_at_ms);
+        versions.push(row.model_version.as_str());
+        requests.push(row.request.as_slice());
+        responses.push(row.response.as_slice());
+        originals.push(row.original.as_ref().map(|o| o.bytes.as_slice()));
+        media_types.push(row.original.as_ref().map(|o| o.media_type.as_str()));
+    }
+    sqlx::query(INSERT)
+        .bind(ids)
+        .bind(sessions)
+        .bind(times)
+        .bind(created)
+        .bind(versions)
+        .bind(requests)
+        .bind(responses)
+        .bind(originals)
+        .bind(media_types)
+        .execute(pool)
+        .await
+        .map(drop)
+}
+
+/// Delete what `retention` does not keep, [`PRUNE_CHUNK`] rows a statement.
+async fn prune(pool: &PgPool, retention: Retention) -> Result<u64, StoreError> {
+    let mut deleted = 0;
+    match retention {
+        Retention::MaxCount(keep) => {
+            let offset = i64::try_from(keep.saturating_sub(1)).unwrap_or(i64::MAX);
+            let oldest_kept: Option<i64> = sqlx::query_scalar(
+                "SELECT seq FROM evaluations ORDER BY seq DESC LIMIT 1 OFFSET $1",
+            )
+            .bind(offset)
+            .fetch_optional(pool)
+            .await?;
+            let Some(oldest_kept) = oldest_kept else {
+                return Ok(0);
+            };
+            loop {
+                let n = sqlx::query(
+                    "DELETE FROM evaluations WHERE seq IN \
+                     (SELECT seq FROM evaluations WHERE seq < $1 ORDER BY seq LIMIT $2)",
+                )
+                .bind(oldest_kept)
+                .bind(PRUNE_CHUNK)
+                .execute(pool)
+                .await?
+                .rows_affected();
+                deleted += n;
+                if n == 0 {
+                    break;
+                }
+            }
+        }
+        Retention::MaxAge(age) => {
+            let cutoff =
+                now_ms().saturating_sub(i64::try_from(age.as_millis()).unwrap_or(i64::MAX));
+            let bound = v7_lower_bound(cutoff);
+            loop {
+                let n = sqlx::query(
+                    "DELETE FROM evaluations WHERE seq IN \
+                     (SELECT seq FROM evaluations WHERE id < $1 LIMIT $2)",
+                )
+                .bind(bound.as_slice())
+                .bind(PRUNE_CHUNK)
+                .execute(pool)
+                .await?
+                .rows_affected();
+                deleted += n;
+                if n == 0 {
+                    break;
+                }
+            }
+        }
+    }
+    Ok(deleted)
+}
+
+/// The smallest UUID v7 of Unix millisecond `ms`: the 48-bit big-endian time, then zeros;
+/// every id created earlier sorts below it as bytea.
+fn v7_lower_bound(ms: i64) -> [u8; 16] {
+    let ms = u64::try_from(ms.max(0)).unwrap_or(0).min((1 << 48) - 1);
+    let mut bytes = [0u8; 16];
+    bytes[..6].copy_from_slice(&ms.to_be_bytes()[2..]);
+    bytes
+}
+
+/// Run [`PgStore::apply_retention`] every `interval`, forever (spawn it). Every `serve`
+/// process on the database runs one; their deletes of the same rows simply find fewer.
+pub async fn retention_task(store: PgStore, retention: Retention, interval: Duration) {
+    let mut ticker = tokio::time::interval(interval);
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        ticker.tick().await;
+        match store.apply_retention(retention).await {
+            Ok(0) => {}
+            Ok(deleted) => tracing::info!(deleted, ?retention, "retention pruned evaluations"),
+            Err(error) => tracing::warn!(%error, "retention failed; retrying next interval"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_bound_is_the_v7_time_prefix() {
+        let ts = uuid::Timestamp::from_unix(uuid::NoContext, 1_765_500_000, 123_000_000);
+        let id = *Uuid::new_v7(ts).as_bytes();
+        let bound = v7_lower_bound(1_765_500_000_123);
+        assert!(id >= bound);
+        assert!(id < v7_lower_bound(1_765_500_000_124));
+        assert_eq!(v7_lower_bound(-1), [0u8; 16]);
+    }
+}
