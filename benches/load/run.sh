@@ -27,6 +27,6 @@ rate="$(echo "$saturated" | sed -n 's/^Requests\/sec: *\([0-9.]*\).*/\1/p')"
 pause_ms="$(awk -v r="$rate" 'BEGIN { p = int(50 * 1000 / (r / 2)); print (p < 1 ? 1 : p) }')"
 echo "== half rate (~$(awk -v r="$rate" 'BEGIN { print int(r / 2) }')/s): wrk -t1 -c50 -d$duration --latency -s evaluate.lua -- $pause_ms"
 wrk -t1 -c50 -d"$duration" --latency -s "$here/evaluate.lua" "$url" -- "$pause_ms"
-if command -v sqlite3 >/dev/null; then
+if [ -z "${TDSTEER_BENCH_DATABASE:-}" ] && command -v sqlite3 >/dev/null; then
   echo "== stored rows: $(sqlite3 "$dir/bench.db" 'SELECT count(*) FROM evaluations')"
 fi

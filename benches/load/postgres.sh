@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# The snapshot-endpoint load scripts against PostgreSQL (`serve --database postgres://…`):
+# starts a PostgreSQL server of Debian's `postgresql` package in a temporary directory on
+# port 15432 (as `nobody` when run as root: initdb refuses root), with its defaults for
+# durability (fsync on; tdsteer sets synchronous_commit on for its connections), then runs
+# SCRIPT (run.sh: wrk saturation then half rate; fixed_rate.sh: oha at a fixed rate) with
+# TDSTEER_BENCH_DATABASE pointing at it, and prints the stored row count.
+#
+#   benches/load/postgres.sh run.sh [binary]
+#   benches/load/postgres.sh fixed_rate.sh [binary] [rate]
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+script="${1:?the load script to run, e.g. run.sh}"
+shift
+pgbin="${TDSTEER_PG_BIN:-$(ls -d /usr/lib/postgresql/*/bin | sort -V | tail -1)}"
+port="${TDSTEER_BENCH_PG_PORT:-15432}"
+pgdir="$(mktemp -d)"
+as=()
+if [ "$(id -u)" = 0 ]; then
+  chown nobody "$pgdir"
+  as=(runuser -u nobody --)
+fi
+echo bench-secret >"$pgdir/pw"
+[ "$(id -u)" = 0 ] && chown nobody "$pgdir/pw"
+"${as[@]}" "$pgbin/initdb" -D "$pgdir/data" -U tdsteer --pwfile "$pgdir/pw" \
+  --auth scram-sha-256 -E UTF8 >/dev/null
+"${as[@]}" "$pgbin/pg_ctl" -D "$pgdir/data" -l "$pgdir/log" -w \
+  -o "-p $port -k $pgdir -c listen_addresses=127.0.0.1" start >/dev/null
+stop() {
+  "${as[@]}" "$pgbin/pg_ctl" -D "$pgdir/data" -m fast -w stop >/dev/null || true
+  rm -rf "$pgdir"
+}
+trap stop EXIT
+url="postgres://tdsteer:bench-secret@127.0.0.1:$port/postgres"
+echo "== PostgreSQL $("$pgbin/postgres" --version | awk '{print $3}'), fsync on, synchronous_commit on"
+TDSTEER_BENCH_DATABASE="$url" "$here/$script" "$@"
+PGPASSWORD=bench-secret "$pgbin/psql" -h 127.0.0.1 -p "$port" -U tdsteer -d postgres -Atc \
+  "SELECT '== stored rows: ' || count(*) FROM tdsteer.evaluations" || true
