@@ -1,5 +1,10 @@
 //! The HTTP API end to end: the real router on an ephemeral port over a real SQLite file,
 //! driven with reqwest. One test per endpoint behaviour and per error case.
+//!
+//! The same suite runs twice (tests/it/main.rs): on SQLite, and with everything stored in a
+//! real PostgreSQL server started for each test (`http_postgres`, `--database
+//! postgres://…`), skipped with one line where no server can be started.
+//! `super::STORE_ON_POSTGRES` says which.
 
 use crate::common;
 
@@ -9,6 +14,17 @@ use common::{TestApp, empty_snapshot, four_obstacles_two_edges, pointers, proble
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 use tdsteer::service::config::Retention;
+
+/// The app on this suite's backend, or `None` (the test is skipped) when that is PostgreSQL
+/// and no server can be started here.
+async fn spawn() -> Option<TestApp> {
+    builder().try_spawn().await
+}
+
+/// A builder on this suite's backend.
+fn builder() -> common::TestAppBuilder {
+    TestApp::builder().postgres(super::STORE_ON_POSTGRES)
+}
 
 async fn assert_422_at(app: &TestApp, body: &Value, pointer: &str) -> Value {
     let p = problem(app.evaluate(body).await, StatusCode::UNPROCESSABLE_ENTITY).await;
@@ -21,7 +37,7 @@ async fn assert_422_at(app: &TestApp, body: &Value, pointer: &str) -> Value {
 
 #[tokio::test]
 async fn health_and_readiness() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let r = app.get("/healthz").await;
     assert_eq!(r.status(), StatusCode::OK);
     assert_eq!(r.json::<Value>().await.expect("json")["status"], "ok");
@@ -31,14 +47,14 @@ async fn health_and_readiness() {
 
 #[tokio::test]
 async fn readyz_is_503_when_the_database_is_gone() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     app.state.store.pool().close().await;
     problem(app.get("/readyz").await, StatusCode::SERVICE_UNAVAILABLE).await;
 }
 
 #[tokio::test]
 async fn body_that_is_not_json_is_400() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     problem(
         app.evaluate_raw("this is not json", "application/json")
             .await,
@@ -56,7 +72,7 @@ async fn body_that_is_not_json_is_400() {
 
 #[tokio::test]
 async fn number_out_of_range_is_400() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let body = r#"{"ego":{"position":{"x":0,"y":0},"yaw":1e999,"velocity":{"x":20,"y":0}}}"#;
     problem(
         app.evaluate_raw(body, "application/json").await,
@@ -67,7 +83,7 @@ async fn number_out_of_range_is_400() {
 
 #[tokio::test]
 async fn wrong_content_type_is_415() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let body = serde_json::to_string(&empty_snapshot()).expect("json");
     problem(
         app.evaluate_raw(body.clone(), "text/plain").await,
@@ -83,13 +99,13 @@ async fn wrong_content_type_is_415() {
 
 #[tokio::test]
 async fn missing_ego_is_422_at_ego() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     assert_422_at(&app, &json!({"obstacles": []}), "/ego").await;
 }
 
 #[tokio::test]
 async fn missing_ego_position_x_is_422_at_its_pointer() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let mut body = empty_snapshot();
     body["ego"]["position"] = json!({"y": 0.0});
     assert_422_at(&app, &body, "/ego/position/x").await;
@@ -97,7 +113,7 @@ async fn missing_ego_position_x_is_422_at_its_pointer() {
 
 #[tokio::test]
 async fn wrong_type_and_unknown_field_are_422_at_their_pointers() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let mut body = empty_snapshot();
     body["ego"]["yaw"] = json!("north");
     assert_422_at(&app, &body, "/ego/yaw").await;
@@ -111,7 +127,7 @@ async fn wrong_type_and_unknown_field_are_422_at_their_pointers() {
 
 #[tokio::test]
 async fn negative_and_zero_sizes_are_422_every_one_listed() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let mut body = four_obstacles_two_edges();
     body["ego"]["width"] = json!(-1.7);
     body["obstacles"][2]["length"] = json!(0.0);
@@ -125,7 +141,7 @@ async fn negative_and_zero_sizes_are_422_every_one_listed() {
 
 #[tokio::test]
 async fn non_positive_sample_time_is_422() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     for ts in [0.0, -0.04] {
         let mut body = empty_snapshot();
         body["sample_time"] = json!(ts);
@@ -135,7 +151,7 @@ async fn non_positive_sample_time_is_422() {
 
 #[tokio::test]
 async fn road_edge_with_one_point_is_422() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let mut body = four_obstacles_two_edges();
     body["road_edges"][0]["points"] = json!([{"x": 0.0, "y": 5.0}]);
     assert_422_at(&app, &body, "/road_edges/0/points").await;
@@ -143,7 +159,7 @@ async fn road_edge_with_one_point_is_422() {
 
 #[tokio::test]
 async fn more_than_1000_obstacles_is_422() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let obstacle = |i: usize| {
         json!({"id": format!("o{i}"), "position": {"x": 50.0 + 10.0 * i as f64, "y": 0.0},
                "yaw": 0.0, "velocity": {"x": 0.0, "y": 0.0}, "length": 4.4, "width": 1.7})
@@ -158,7 +174,7 @@ async fn more_than_1000_obstacles_is_422() {
 
 #[tokio::test]
 async fn duplicate_ids_are_422() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let mut body = four_obstacles_two_edges();
     body["road_edges"][1]["id"] = json!("lead");
     assert_422_at(&app, &body, "/road_edges/1/id").await;
@@ -166,7 +182,9 @@ async fn duplicate_ids_are_422() {
 
 #[tokio::test]
 async fn body_over_the_limit_is_413() {
-    let app = TestApp::builder().max_body_bytes(1024).spawn().await;
+    let Some(app) = builder().max_body_bytes(1024).try_spawn().await else {
+        return;
+    };
     let mut body = four_obstacles_two_edges();
     body["session"] = json!("x".repeat(2000));
     problem(app.evaluate(&body).await, StatusCode::PAYLOAD_TOO_LARGE).await;
@@ -179,7 +197,7 @@ async fn body_over_the_limit_is_413() {
 
 #[tokio::test]
 async fn unknown_evaluation_is_404() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     problem(
         app.get("/v1/evaluations/7d3c2d0e-8a56-4b7e-9b0e-3f1f2f9b1c11")
             .await,
@@ -195,7 +213,7 @@ async fn unknown_evaluation_is_404() {
 
 #[tokio::test]
 async fn unknown_path_is_404_and_wrong_method_is_405_as_problems() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     problem(app.get("/v1/nothing-here").await, StatusCode::NOT_FOUND).await;
     problem(
         app.get("/v1/snapshots/evaluate").await,
@@ -206,7 +224,7 @@ async fn unknown_path_is_404_and_wrong_method_is_405_as_problems() {
 
 #[tokio::test]
 async fn store_false_gives_a_null_id_and_stores_nothing() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let mut body = four_obstacles_two_edges();
     body["store"] = json!(false);
     let r = app.evaluate(&body).await;
@@ -231,7 +249,7 @@ async fn store_false_gives_a_null_id_and_stores_nothing() {
 
 #[tokio::test]
 async fn stored_evaluation_reads_back_identically() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let body = four_obstacles_two_edges();
     let r = app.evaluate(&body).await;
     assert_eq!(r.status(), StatusCode::OK);
@@ -283,7 +301,7 @@ async fn post_in_session(app: &TestApp, session: &str, time: Option<f64>) -> Str
 
 #[tokio::test]
 async fn session_pages_in_time_order_with_tokens() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     // Posted out of order, with a tie, one untimed, and another session mixed in.
     let times = [3.0, 1.0, 2.5, 0.5, 2.5, 4.0, 1.5];
     let mut ids = Vec::new();
@@ -331,7 +349,7 @@ async fn session_pages_in_time_order_with_tokens() {
 
 #[tokio::test]
 async fn bad_paging_parameters_are_422() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     for (query, pointer) in [
         ("page_size=0", "/page_size"),
         ("page_size=1001", "/page_size"),
@@ -354,7 +372,7 @@ async fn bad_paging_parameters_are_422() {
 /// problem+json 422s naming the parameter, like the values the handlers refuse.
 #[tokio::test]
 async fn malformed_query_strings_and_path_parameters_are_422_problems() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     for (path, pointer) in [
         (
             "/v1/sessions/s/evaluations?format=json&format=csv",
@@ -383,7 +401,7 @@ async fn malformed_query_strings_and_path_parameters_are_422_problems() {
 
 #[tokio::test]
 async fn session_as_csv() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     for t in [2.0, 1.0, 3.0] {
         post_in_session(&app, "csv-drive", Some(t)).await;
     }
@@ -467,10 +485,13 @@ async fn session_as_csv() {
 
 #[tokio::test]
 async fn retention_by_count_prunes_the_oldest() {
-    let app = TestApp::builder()
+    let Some(app) = builder()
         .retention(Retention::MaxCount(3))
-        .spawn()
-        .await;
+        .try_spawn()
+        .await
+    else {
+        return;
+    };
     let mut ids = Vec::new();
     for t in 0..6 {
         ids.push(post_in_session(&app, "kept", Some(f64::from(t))).await);
@@ -506,7 +527,7 @@ async fn retention_by_count_prunes_the_oldest() {
 
 #[tokio::test]
 async fn retention_by_age_keeps_recent_evaluations() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let id = post_in_session(&app, "recent", Some(0.0)).await;
     let deleted = app
         .state
@@ -523,7 +544,7 @@ async fn retention_by_age_keeps_recent_evaluations() {
 
 #[tokio::test]
 async fn retention_by_age_prunes_what_is_older_than_the_age() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let old = post_in_session(&app, "old", Some(0.0)).await;
     tokio::time::sleep(Duration::from_millis(20)).await;
     let deleted = app
@@ -541,7 +562,7 @@ async fn retention_by_age_prunes_what_is_older_than_the_age() {
 
 #[tokio::test]
 async fn openapi_document_matches_the_committed_file() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let served: Value = app.get("/openapi.json").await.json().await.expect("json");
     let generated: Value =
         serde_json::from_str(&tdsteer::service::openapi::document_json()).expect("json");
@@ -576,7 +597,7 @@ async fn openapi_document_matches_the_committed_file() {
 
 #[tokio::test]
 async fn docs_ui_is_served() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let r = app.get("/docs/").await;
     assert_eq!(r.status(), StatusCode::OK);
     assert!(
@@ -610,7 +631,7 @@ fn closed_form_body() -> Value {
 
 #[tokio::test]
 async fn closed_form_stationary_obstacle_ahead() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let r = app.evaluate(&closed_form_body()).await;
     assert_eq!(r.status(), StatusCode::OK);
     let v: Value = r.json().await.expect("json");
@@ -631,7 +652,7 @@ async fn closed_form_stationary_obstacle_ahead() {
 
 #[tokio::test]
 async fn mirrored_scene_mirrors_the_steering() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     // A car alongside on the left drifting toward the ego: the relative motion is lateral, so
     // the gain is dominated by the lateral term and the driver steers right, away from it.
     // (A wall dead ahead is not a mirror case: its per-object request points toward its own

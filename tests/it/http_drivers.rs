@@ -1,6 +1,10 @@
 //! Driver profiles and fits over HTTP, on a real SQLite file: the profile lifecycle, fits
 //! from JSON and multipart CSV logs (simulated traces of the 90° turn), every bad-log case
 //! with its row and column, `driver_id` in a snapshot and an implausible fit.
+//!
+//! The same suite runs twice (tests/it/main.rs): on SQLite, and with everything stored in a
+//! real PostgreSQL server started for each test (`http_drivers_postgres`), skipped with one
+//! line where no server can be started. `super::STORE_ON_POSTGRES` says which.
 
 use crate::common;
 
@@ -9,8 +13,8 @@ use std::sync::OnceLock;
 use common::TestApp;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
-use sqlx::Row;
 use tdsteer::model::scenario::{RunResult, ScenarioSpec, simulate};
+use tdsteer::service::store::Pool;
 
 /// The logged driver (driver 3 of Table 4: the one that stays on the road of the turn at
 /// 30 km/h on the 14-DOF plant; see tests/fitting_recovery.rs).
@@ -163,11 +167,20 @@ async fn count(app: &TestApp, table: &str) -> i64 {
         "driver_logs" => "SELECT COUNT(*) AS n FROM driver_logs",
         other => panic!("no table {other}"),
     };
-    sqlx::query(sql)
-        .fetch_one(app.state.store.pool())
+    let counted = match app.state.store.pool() {
+        Pool::Sqlite(pool) => sqlx::query_scalar(sql).fetch_one(pool).await,
+        Pool::Postgres(pool) => sqlx::query_scalar(sql).fetch_one(pool).await,
+    };
+    counted.expect("counted")
+}
+
+/// The app on this suite's backend, or `None` (the test is skipped) when that is PostgreSQL
+/// and no server can be started here.
+async fn spawn() -> Option<TestApp> {
+    TestApp::builder()
+        .postgres(super::STORE_ON_POSTGRES)
+        .try_spawn()
         .await
-        .expect("counted")
-        .get("n")
 }
 
 fn assert_near_truth(parameters: &Value) {
@@ -179,7 +192,7 @@ fn assert_near_truth(parameters: &Value) {
 
 #[tokio::test]
 async fn profiles_are_created_listed_read_and_deleted_with_their_fits_and_logs() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let alice = create(&app, "Alice").await;
     let _bob = create(&app, "Bob").await;
     let _alina = create(&app, "alina").await;
@@ -274,7 +287,7 @@ async fn profiles_are_created_listed_read_and_deleted_with_their_fits_and_logs()
 
 #[tokio::test]
 async fn a_json_fit_recovers_the_driver_and_becomes_the_profile() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let id = create(&app, "Driver 2").await;
     let (status, fit) = post_fit(&app, &id, &json_log()).await;
     assert_eq!(status, StatusCode::CREATED, "{fit}");
@@ -358,7 +371,7 @@ async fn a_json_fit_recovers_the_driver_and_becomes_the_profile() {
 
 #[tokio::test]
 async fn a_multipart_csv_fit_matches_the_json_one() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let id = create(&app, "CSV").await;
     let csv = trace().trace.to_csv();
     let (status, fit) = post_multipart(&app, &id, environment().to_string(), csv).await;
@@ -366,13 +379,14 @@ async fn a_multipart_csv_fit_matches_the_json_one() {
     assert_near_truth(&fit["parameters"]);
     // The stored log keeps every column the fit used, the trace's accelerations included:
     // 11 little-endian f64 a row, row-major.
-    let row = sqlx::query("SELECT rows, columns, samples FROM driver_logs")
-        .fetch_one(app.state.store.pool())
-        .await
-        .expect("one stored log");
-    let (rows, columns): (i64, i64) = (row.get("rows"), row.get("columns"));
-    let bytes = tdsteer::service::store::evaluations::decompress(&row.get::<Vec<u8>, _>("samples"))
-        .expect("a deflated blob");
+    let sql = "SELECT rows, columns, samples FROM driver_logs";
+    let row: Result<(i64, i64, Vec<u8>), _> = match app.state.store.pool() {
+        Pool::Sqlite(pool) => sqlx::query_as(sql).fetch_one(pool).await,
+        Pool::Postgres(pool) => sqlx::query_as(sql).fetch_one(pool).await,
+    };
+    let (rows, columns, samples) = row.expect("one stored log");
+    let bytes =
+        tdsteer::service::store::evaluations::decompress(&samples).expect("a deflated blob");
     let tr = &trace().trace;
     assert_eq!((rows as usize, columns), (tr.len(), 11));
     assert_eq!(bytes.len(), tr.len() * 11 * 8);
@@ -410,7 +424,7 @@ async fn a_multipart_csv_fit_matches_the_json_one() {
 
 #[tokio::test]
 async fn bad_logs_are_422_naming_the_row_and_column() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let id = create(&app, "Bad").await;
 
     // Time not increasing at index 3.
@@ -518,7 +532,7 @@ async fn bad_logs_are_422_naming_the_row_and_column() {
 
 #[tokio::test]
 async fn an_implausible_fit_is_reported_and_leaves_the_profile_alone() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let id = create(&app, "Mirror").await;
     let (_, good) = post_fit(&app, &id, &json_log()).await;
     // The same trajectory with the steering mirrored: the driver turned toward the edges.
@@ -543,7 +557,7 @@ async fn an_implausible_fit_is_reported_and_leaves_the_profile_alone() {
 
 #[tokio::test]
 async fn a_snapshot_with_driver_id_uses_the_profile() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let id = create(&app, "Snap").await;
     let (_, fit) = post_fit(&app, &id, &json_log()).await;
     // A car alongside on the left drifting toward the ego: the driver steers away.
@@ -594,7 +608,7 @@ async fn a_snapshot_with_driver_id_uses_the_profile() {
 
 #[tokio::test]
 async fn the_fit_route_takes_bodies_over_the_general_limit() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let id = create(&app, "Big").await;
     let logs: Vec<Value> = (0..48).map(|_| json_log()).collect();
     let body = json!({ "logs": logs });
@@ -629,7 +643,7 @@ async fn the_fit_route_takes_bodies_over_the_general_limit() {
 #[tokio::test]
 async fn malformed_query_strings_and_path_parameters_are_422_problems() {
     use reqwest::Method;
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     for (method, path, pointer) in [
         (Method::GET, "/v1/drivers?name=a&name=b", "/name"),
         (
@@ -655,7 +669,7 @@ async fn malformed_query_strings_and_path_parameters_are_422_problems() {
 /// the row and column.
 #[tokio::test]
 async fn a_fit_reports_its_reading_and_refuses_unknown_timings_and_coarse_logs() {
-    let app = TestApp::spawn().await;
+    let Some(app) = spawn().await else { return };
     let id = create(&app, "reading").await;
     // The trace without its acceleration columns, declared commanded.
     let mut log = json_log();

@@ -8,6 +8,9 @@ mod common;
 /// The suites run twice read this: here, at the crate's root, the SQLite instance
 /// (`http_jobs_postgres` sets its own).
 const JOBS_ON_POSTGRES: bool = false;
+/// Likewise for the evaluation and driver suites (`http_postgres`, `http_drivers_postgres`
+/// set their own).
+const STORE_ON_POSTGRES: bool = false;
 
 mod access;
 mod assess;
@@ -19,17 +22,23 @@ mod fit_limits;
 mod fitting;
 mod fitting_logs;
 mod fitting_recovery;
+// Also compiled as `http_postgres::suite` and `http_drivers_postgres::suite`, on purpose.
+#[allow(clippy::duplicate_mod)]
 mod http;
+#[allow(clippy::duplicate_mod)]
 mod http_drivers;
+mod http_drivers_postgres;
 // Also compiled as `http_jobs_postgres::suite`, on purpose.
 #[allow(clippy::duplicate_mod)]
 mod http_jobs;
 mod http_jobs_postgres;
+mod http_postgres;
 mod long_drive;
 mod model_snapshot;
 mod operability;
 mod osi;
 mod postgres_jobs;
+mod postgres_store;
 mod scenario;
 mod stream;
 mod surprises;

@@ -20,12 +20,12 @@ use tdsteer::service::store::pg_jobs::PgJobQueue;
 use tdsteer::service::store::postgres;
 
 /// A child process of the real binary, SIGKILLed and reaped when dropped.
-struct Proc {
+pub(crate) struct Proc {
     child: Child,
 }
 
 impl Proc {
-    fn spawn(args: &[&str]) -> Self {
+    pub(crate) fn spawn(args: &[&str]) -> Self {
         let child = Command::new(env!("CARGO_BIN_EXE_tdsteer"))
             .args(args)
             .env("RUST_LOG", "warn")
@@ -49,7 +49,7 @@ impl Drop for Proc {
     }
 }
 
-fn free_port() -> u16 {
+pub(crate) fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .expect("a free port")
@@ -93,7 +93,7 @@ fn worker(pg: &PgServer) -> Proc {
     ])
 }
 
-async fn ready(client: &reqwest::Client, base: &str) {
+pub(crate) async fn ready(client: &reqwest::Client, base: &str) {
     let deadline = Instant::now() + Duration::from_secs(30);
     loop {
         if let Ok(r) = client.get(format!("{base}/healthz")).send().await
@@ -106,7 +106,7 @@ async fn ready(client: &reqwest::Client, base: &str) {
     }
 }
 
-async fn get_json(client: &reqwest::Client, url: String) -> Value {
+pub(crate) async fn get_json(client: &reqwest::Client, url: String) -> Value {
     client
         .get(url)
         .send()

@@ -1,5 +1,6 @@
-//! `TestApp`: the real router over a real SQLite file in a temporary directory, on an
-//! ephemeral port, with a reqwest client.
+//! `TestApp`: the real router over a real SQLite file in a temporary directory (or a real
+//! PostgreSQL server started for the test, [`TestAppBuilder::postgres`]), on an ephemeral
+//! port, with a reqwest client.
 
 #![allow(dead_code)]
 
@@ -22,6 +23,8 @@ pub struct TestApp {
     pub state: AppState,
     /// Keeps the database directory alive.
     _dir: tempfile::TempDir,
+    /// The PostgreSQL server, when the app stores there (stopped on drop).
+    pub postgres: Option<postgres::PgServer>,
 }
 
 /// Builder of a [`TestApp`].
@@ -30,6 +33,7 @@ pub struct TestAppBuilder {
     retention: Option<Retention>,
     max_body_bytes: Option<usize>,
     edits: Vec<ConfigEdit>,
+    postgres: bool,
 }
 
 /// A change to the configuration before the service starts.
@@ -54,10 +58,25 @@ impl TestAppBuilder {
         self
     }
 
-    /// Start the service.
-    pub async fn spawn(self) -> TestApp {
+    /// Store in a real PostgreSQL server started for this app (`--database postgres://…`)
+    /// when `on`, else in the SQLite file.
+    pub fn postgres(mut self, on: bool) -> Self {
+        self.postgres = on;
+        self
+    }
+
+    /// Start the service; `None` when it was to store in PostgreSQL and no server can be
+    /// started here (the harness printed one line; `TDSTEER_REQUIRE_POSTGRES=1` panics
+    /// instead).
+    pub async fn try_spawn(self) -> Option<TestApp> {
         let dir = tempfile::tempdir().expect("a temporary directory");
-        let url = format!("sqlite://{}", dir.path().join("tdsteer.db").display());
+        let (url, server) = if self.postgres {
+            let server = postgres::PgServer::start()?;
+            (server.url(), Some(server))
+        } else {
+            let url = format!("sqlite://{}", dir.path().join("tdsteer.db").display());
+            (url, None)
+        };
         let mut config = Config::with_database(url);
         config.retain_evaluations = self.retention;
         config.retention_interval = Duration::from_millis(50);
@@ -73,11 +92,22 @@ impl TestAppBuilder {
             .expect("an ephemeral port");
         let addr = listener.local_addr().expect("a bound address");
         serve(listener, state.clone());
-        TestApp {
+        Some(TestApp {
             addr,
             client: reqwest::Client::new(),
             state,
             _dir: dir,
+            postgres: server,
+        })
+    }
+
+    /// Start the service (on SQLite unless [`TestAppBuilder::postgres`] said otherwise and a
+    /// server exists).
+    pub async fn spawn(self) -> TestApp {
+        let postgres = self.postgres;
+        match self.try_spawn().await {
+            Some(app) => app,
+            None => panic!("no PostgreSQL server for an app that needs one ({postgres})"),
         }
     }
 }

@@ -1,0 +1,265 @@
+//! Everything stored in PostgreSQL (`serve --database postgres://…`) with real processes:
+//! two `serve` processes on one database, each evaluation acknowledged by either readable
+//! through both and stored once, profiles and jobs shared; assessments stored and read back;
+//! retention by count across processes.
+//!
+//! Every test starts its own server (tests/it/common/postgres.rs) and is skipped, with one
+//! line, where none can be started (unless `TDSTEER_REQUIRE_POSTGRES=1`).
+
+use crate::common;
+
+use std::collections::HashSet;
+use std::time::{Duration, Instant};
+
+use common::TestApp;
+use common::postgres::PgServer;
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+use tdsteer::service::examples::tight_gap_assessment;
+
+use crate::postgres_jobs::{Proc, free_port, get_json, ready};
+
+/// `serve --database <pg> --workers N` on a free port; its base URL.
+fn serve(pg: &PgServer, workers: usize, extra: &[&str]) -> (Proc, String) {
+    let port = free_port();
+    let addr = format!("127.0.0.1:{port}");
+    let url = pg.url();
+    let workers = workers.to_string();
+    let mut args = vec![
+        "serve",
+        "--addr",
+        &addr,
+        "--database",
+        &url,
+        "--workers",
+        &workers,
+    ];
+    args.extend_from_slice(extra);
+    (Proc::spawn(&args), format!("http://{addr}"))
+}
+
+fn snapshot(session: &str, time: f64, driver_id: Option<&str>) -> Value {
+    let mut body = common::four_obstacles_two_edges();
+    body["session"] = json!(session);
+    body["time"] = json!(time);
+    if let Some(id) = driver_id {
+        body["driver_id"] = json!(id);
+    }
+    body
+}
+
+/// Every evaluation of `session` through `base`, page by page (page size 7, so the cursors
+/// cross many pages).
+async fn session_ids(client: &reqwest::Client, base: &str, session: &str) -> Vec<(String, f64)> {
+    let mut out = Vec::new();
+    let mut token: Option<String> = None;
+    loop {
+        let mut url = format!("{base}/v1/sessions/{session}/evaluations?page_size=7");
+        if let Some(t) = &token {
+            url.push_str(&format!("&page_token={t}"));
+        }
+        let page = get_json(client, url).await;
+        for e in page["evaluations"].as_array().expect("evaluations") {
+            out.push((
+                e["id"].as_str().expect("an id").to_owned(),
+                e["time"].as_f64().expect("a time"),
+            ));
+        }
+        match page["next_page_token"].as_str() {
+            Some(t) => token = Some(t.to_owned()),
+            None => return out,
+        }
+    }
+}
+
+#[tokio::test]
+async fn two_serve_processes_store_into_one_database_and_read_each_others_writes() {
+    let Some(pg) = PgServer::start() else { return };
+    let client = reqwest::Client::new();
+    // A runs jobs, B only serves the API; neither has a --jobs-database: the jobs go to
+    // --database too.
+    let (_a, a) = serve(&pg, 1, &[]);
+    let (_b, b) = serve(&pg, 0, &[]);
+    ready(&client, &a).await;
+    ready(&client, &b).await;
+
+    // A profile created through A drives a snapshot posted through B.
+    let created = client
+        .post(format!("{a}/v1/drivers"))
+        .json(&json!({"name": "shared"}))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(created.status(), StatusCode::CREATED);
+    let driver: Value = created.json().await.expect("a profile");
+    let driver_id = driver["id"].as_str().expect("an id").to_owned();
+    let seen = get_json(&client, format!("{b}/v1/drivers/{driver_id}")).await;
+    assert_eq!(seen["name"], "shared");
+
+    // 400 evaluations, alternately through A and B, 16 at a time: every one acknowledged.
+    const N: usize = 400;
+    let mut acknowledged = Vec::with_capacity(N);
+    for chunk in (0..N).collect::<Vec<_>>().chunks(16) {
+        let posts = chunk.iter().map(|&i| {
+            let base = if i % 2 == 0 { &a } else { &b };
+            let driver = (i % 5 == 0).then_some(driver_id.as_str());
+            client
+                .post(format!("{base}/v1/snapshots/evaluate"))
+                .json(&snapshot("fleet", i as f64 * 0.04, driver))
+                .send()
+        });
+        for (response, &i) in futures::future::join_all(posts)
+            .await
+            .into_iter()
+            .zip(chunk)
+        {
+            let response = response.expect("sent");
+            assert_eq!(response.status(), StatusCode::OK, "evaluation {i}");
+            let body: Value = response.json().await.expect("JSON");
+            acknowledged.push((body["id"].as_str().expect("stored").to_owned(), i));
+        }
+    }
+
+    // Through both processes: each acknowledged evaluation once, in time order, and by id.
+    for base in [&a, &b] {
+        let listed = session_ids(&client, base, "fleet").await;
+        assert_eq!(listed.len(), N, "through {base}");
+        let ids: HashSet<&str> = listed.iter().map(|(id, _)| id.as_str()).collect();
+        assert_eq!(ids.len(), N, "no evaluation listed twice");
+        for (id, _) in &acknowledged {
+            assert!(ids.contains(id.as_str()), "{id} missing through {base}");
+        }
+        assert!(
+            listed.windows(2).all(|w| w[0].1 < w[1].1),
+            "time order through {base}"
+        );
+    }
+    for (id, i) in acknowledged.iter().step_by(37) {
+        let other = if i % 2 == 0 { &b } else { &a };
+        let stored = get_json(&client, format!("{other}/v1/evaluations/{id}")).await;
+        assert_eq!(stored["id"], json!(id));
+        assert_eq!(stored["request"]["time"], json!(*i as f64 * 0.04));
+    }
+
+    // A job submitted through B with a key, replayed through A: one job, run by A's worker.
+    let job = json!({"scenarios": [{"builtin": "tight_gap", "gap": 0.6, "dx": 30.0,
+                                     "speed_kmh": 40.0, "duration": 2.0}]});
+    let submit = |base: &str| {
+        client
+            .post(format!("{base}/v1/jobs"))
+            .header("idempotency-key", "fleet-job")
+            .json(&job)
+            .send()
+    };
+    let first: Value = submit(&b).await.expect("sent").json().await.expect("a job");
+    let again: Value = submit(&a).await.expect("sent").json().await.expect("a job");
+    assert_eq!(first["id"], again["id"], "{first} {again}");
+    let id = first["id"].as_str().expect("an id");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let j = get_json(&client, format!("{b}/v1/jobs/{id}")).await;
+        if j["status"] == "succeeded" {
+            break;
+        }
+        assert!(Instant::now() < deadline, "not finished: {j}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+#[tokio::test]
+async fn retention_by_count_on_postgres_keeps_the_newest_across_processes() {
+    let Some(pg) = PgServer::start() else { return };
+    let client = reqwest::Client::new();
+    let retention = ["--retain-evaluations", "5", "--retention-interval", "100ms"];
+    let (_a, a) = serve(&pg, 0, &retention);
+    let (_b, b) = serve(&pg, 0, &retention);
+    ready(&client, &a).await;
+    ready(&client, &b).await;
+    let mut ids = Vec::new();
+    for i in 0..12 {
+        let base = if i % 2 == 0 { &a } else { &b };
+        let body: Value = client
+            .post(format!("{base}/v1/snapshots/evaluate"))
+            .json(&snapshot("kept", f64::from(i), None))
+            .send()
+            .await
+            .expect("sent")
+            .json()
+            .await
+            .expect("JSON");
+        ids.push(body["id"].as_str().expect("stored").to_owned());
+    }
+    let newest: Vec<String> = ids[7..].to_vec();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let listed: Vec<String> = session_ids(&client, &a, "kept")
+            .await
+            .into_iter()
+            .map(|(id, _)| id)
+            .collect();
+        if listed == newest {
+            break;
+        }
+        assert!(Instant::now() < deadline, "still {listed:?}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let gone = client
+        .get(format!("{b}/v1/evaluations/{}", ids[0]))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(gone.status(), StatusCode::NOT_FOUND);
+}
+
+#[tokio::test]
+async fn assessments_are_stored_and_read_back_on_postgres() {
+    let Some(app) = TestApp::builder().postgres(true).try_spawn().await else {
+        return;
+    };
+    let assess = |body: Value| {
+        let client = app.client.clone();
+        let url = app.url("/v1/snapshots/assess");
+        async move {
+            let r = client.post(url).json(&body).send().await.expect("sent");
+            assert_eq!(r.status(), StatusCode::OK);
+            r.json::<Value>().await.expect("JSON")
+        }
+    };
+    let ideal = assess(tight_gap_assessment("ideal")).await;
+    let human = assess(tight_gap_assessment("table4_driver_1")).await;
+    let id = human["id"].as_str().expect("stored");
+    let stored: Value = app
+        .get(&format!("/v1/assessments/{id}"))
+        .await
+        .json()
+        .await
+        .expect("JSON");
+    assert_eq!(stored["response"], human);
+    assert_eq!(stored["request"], tight_gap_assessment("table4_driver_1"));
+    let page: Value = app
+        .get("/v1/sessions/tight-gap/assessments?page_size=1")
+        .await
+        .json()
+        .await
+        .expect("JSON");
+    assert_eq!(page["assessments"][0]["response"], ideal);
+    let token = page["next_page_token"].as_str().expect("a second page");
+    let page: Value = app
+        .get(&format!(
+            "/v1/sessions/tight-gap/assessments?page_size=1&page_token={token}"
+        ))
+        .await
+        .json()
+        .await
+        .expect("JSON");
+    assert_eq!(page["assessments"][0]["response"], human);
+    assert_eq!(page["next_page_token"], Value::Null);
+    // The plot is drawn again from the stored model input.
+    let plot = app.get(&format!("/v1/assessments/{id}/plot.svg")).await;
+    assert_eq!(plot.status(), StatusCode::OK);
+    assert!(plot.text().await.expect("text").contains("ideal driver"));
+    let missing = app
+        .get("/v1/assessments/0190d7a1-0000-7000-8000-000000000000")
+        .await;
+    common::problem(missing, StatusCode::NOT_FOUND).await;
+}
