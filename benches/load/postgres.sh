@@ -35,4 +35,6 @@ url="postgres://tdsteer:bench-secret@127.0.0.1:$port/postgres"
 echo "== PostgreSQL $("$pgbin/postgres" --version | awk '{print $3}'), fsync on, synchronous_commit on"
 TDSTEER_BENCH_DATABASE="$url" "$here/$script" "$@"
 PGPASSWORD=bench-secret "$pgbin/psql" -h 127.0.0.1 -p "$port" -U tdsteer -d postgres -Atc \
-  "SELECT '== stored rows: ' || count(*) FROM tdsteer.evaluations" || true
+  "SELECT '== stored rows: ' || count(*) || ', bytes per row (table, TOAST, indexes): ' \
+   || pg_total_relation_size('tdsteer.evaluations') / greatest(count(*), 1) \
+   FROM tdsteer.evaluations" || true
