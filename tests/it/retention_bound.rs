@@ -12,7 +12,7 @@ use crate::common::{TestApp, empty_snapshot};
 
 async fn count(state: &AppState) -> i64 {
     sqlx::query_scalar("SELECT count(*) FROM evaluations")
-        .fetch_one(state.store.pool())
+        .fetch_one(state.store.sqlite().expect("the SQLite store").pool())
         .await
         .expect("a count")
 }
@@ -20,7 +20,7 @@ async fn count(state: &AppState) -> i64 {
 /// (lowest, highest) sequence number stored.
 async fn seq_range(state: &AppState) -> (i64, i64) {
     sqlx::query_as("SELECT min(seq), max(seq) FROM evaluations")
-        .fetch_one(state.store.pool())
+        .fetch_one(state.store.sqlite().expect("the SQLite store").pool())
         .await
         .expect("a range")
 }
