@@ -216,6 +216,14 @@ pub fn request_examples() -> Vec<BodyExample> {
         summary: "The README's snapshot as an ASAM OSI GroundTruth (protobuf JSON mapping)",
         value: parse("osi-groundtruth.json", OSI_GROUNDTRUTH_JSON),
     });
+    out.push(BodyExample {
+        method: "post",
+        path: "/v1/snapshots/assess",
+        content_type: crate::service::osi::OSI_JSON,
+        name: "osi_groundtruth",
+        summary: "The same GroundTruth assessed for the ideal driver over the default horizon",
+        value: parse("osi-groundtruth.json", OSI_GROUNDTRUTH_JSON),
+    });
     for (name, summary) in BUILTINS {
         out.push(BodyExample {
             method: "post",
