@@ -300,8 +300,8 @@ mod tests {
         );
         assert_eq!(batch[1]["anyOf"][0]["required"], json!(["scenarios"]));
         assert_eq!(
-            schemas["MaxSpeedRequest"]["properties"]["min_kmh"]["maximum"],
-            json!(400.0)
+            schemas["MaxSpeedRequest"]["properties"]["min_kmh"]["maximum"].as_f64(),
+            Some(400.0)
         );
         assert!(schemas["ParameterDto"]["properties"]["default"]["oneOf"].is_array());
         let run = &doc["paths"]["/v1/scenarios/run"]["post"];
