@@ -98,6 +98,9 @@ fn serve(url: &str, port: u16) -> Child {
             url,
             "--workers",
             "1",
+            // Well inside `exited`'s 30 s: a graceful stop under load must not race it.
+            "--shutdown-timeout",
+            "5s",
         ])
         .env("RUST_LOG", "warn")
         .stdout(Stdio::null())
