@@ -11,7 +11,11 @@ scenario="${1:-slowloris}"
 cargo build --release --bin tdsteer
 work="$(mktemp -d)"
 port="$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
+# 65,536 descriptors for the slowloris case, or the shell's hard limit when that is lower
+# (1,032 sockets need far fewer); 1,024 for the idle case.
+hard="$(ulimit -Hn)"
 limit=65536
+[ "$hard" != unlimited ] && [ "$hard" -lt "$limit" ] && limit="$hard"
 [ "$scenario" = idle ] && limit=1024
 (
     ulimit -n "$limit"
