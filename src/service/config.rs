@@ -16,6 +16,17 @@ pub const DEFAULT_MAX_FIT_BODY_BYTES: usize = 128 * 1024 * 1024;
 /// row, and its resampled copies).
 pub const DEFAULT_MAX_CONCURRENT_FITS: usize = 2;
 
+/// Default number of assessments (`POST /v1/snapshots/assess`) admitted at once, running or
+/// waiting for a thread: four per core, at least four. An assessment costs 5–20 ms of one
+/// core (docs/performance.md), so a full queue waits at most tens of milliseconds; beyond it
+/// the service answers 503 at once instead of letting requests queue for seconds.
+pub fn default_max_pending_assessments() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get() * 4)
+        .unwrap_or(4)
+        .max(4)
+}
+
 /// Configuration of `tdsteer serve`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Config {
@@ -58,6 +69,13 @@ pub struct Config {
     #[arg(long, env = "TDSTEER_MAX_CONCURRENT_FITS", default_value_t = DEFAULT_MAX_CONCURRENT_FITS,
           value_parser = parse_positive)]
     pub max_concurrent_fits: usize,
+
+    /// Assessments admitted at once, running or waiting for a thread (default four per
+    /// core); one over it is answered 503 `assessments-busy` with `Retry-After` at once.
+    /// Assessments asked for by a stream are not counted: a stream waits for its own.
+    #[arg(long, env = "TDSTEER_MAX_PENDING_ASSESSMENTS",
+          default_value_t = default_max_pending_assessments(), value_parser = parse_positive)]
+    pub max_pending_assessments: usize,
 
     /// A WebSocket stream that receives no message for this long is closed (`30s`, `5m`).
     #[arg(long, env = "TDSTEER_STREAM_IDLE_TIMEOUT", default_value = "60s", value_parser = parse_duration)]
@@ -142,6 +160,7 @@ impl Config {
             max_body_bytes: DEFAULT_MAX_BODY_BYTES,
             max_fit_body_bytes: DEFAULT_MAX_FIT_BODY_BYTES,
             max_concurrent_fits: DEFAULT_MAX_CONCURRENT_FITS,
+            max_pending_assessments: default_max_pending_assessments(),
             stream_idle_timeout: Duration::from_secs(60),
             workers: default_workers(),
             jobs_database: None,

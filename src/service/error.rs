@@ -17,6 +17,10 @@ pub const RETRY_AFTER_UNAVAILABLE_SECONDS: u64 = 5;
 /// seconds: about one fit of a long log.
 pub const FIT_RETRY_AFTER_SECONDS: u64 = 2;
 
+/// `Retry-After` of a 503 for an assessment over the admission cap
+/// ([`ApiError::AssessmentsBusy`]), seconds.
+pub const ASSESSMENT_RETRY_AFTER_SECONDS: u64 = 1;
+
 /// One offending field of a request.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
 pub struct FieldError {
@@ -119,6 +123,11 @@ pub enum ApiError {
     /// the body is read.
     #[error("{0} fits are running, the most allowed at once (--max-concurrent-fits): retry later")]
     FitsBusy(usize),
+    /// As many assessments as admitted at once are running or waiting: retry later.
+    #[error(
+        "{0} assessments are running or waiting, the most admitted at once (--max-pending-assessments): retry later"
+    )]
+    AssessmentsBusy(usize),
     /// A bug or an unexpected failure; logged, not shown to the client in detail.
     #[error("internal error")]
     Internal(#[from] anyhow::Error),
@@ -155,7 +164,9 @@ impl ApiError {
             Self::IdempotencyKeyReused(_) => StatusCode::UNPROCESSABLE_ENTITY,
             Self::QueueFull { .. } => StatusCode::TOO_MANY_REQUESTS,
             Self::UpgradeRequired(_) => StatusCode::UPGRADE_REQUIRED,
-            Self::Unavailable(_) | Self::FitsBusy(_) => StatusCode::SERVICE_UNAVAILABLE,
+            Self::Unavailable(_) | Self::FitsBusy(_) | Self::AssessmentsBusy(_) => {
+                StatusCode::SERVICE_UNAVAILABLE
+            }
             Self::RequestTimeout(_) => StatusCode::REQUEST_TIMEOUT,
             Self::Unauthorized(_) => StatusCode::UNAUTHORIZED,
             Self::Forbidden(_) => StatusCode::FORBIDDEN,
@@ -183,6 +194,7 @@ impl ApiError {
             Self::Forbidden(_) => ("forbidden", "Forbidden"),
             Self::MisdirectedRequest(_) => ("misdirected-request", "Host not allowed"),
             Self::FitsBusy(_) => ("fits-busy", "Too many fits running"),
+            Self::AssessmentsBusy(_) => ("assessments-busy", "Too many assessments at once"),
             Self::Internal(_) => ("internal", "Internal server error"),
         }
     }
@@ -297,6 +309,12 @@ impl IntoResponse for ApiError {
             response.headers_mut().insert(
                 header::RETRY_AFTER,
                 HeaderValue::from(FIT_RETRY_AFTER_SECONDS),
+            );
+        }
+        if let Self::AssessmentsBusy(_) = self {
+            response.headers_mut().insert(
+                header::RETRY_AFTER,
+                HeaderValue::from(ASSESSMENT_RETRY_AFTER_SECONDS),
             );
         }
         if let Self::UpgradeRequired(_) = self {

@@ -35,6 +35,9 @@ pub struct AppState {
     pub metrics: Arc<super::metrics::Metrics>,
     /// Permits of the fits running at once (`--max-concurrent-fits`).
     pub fits: Arc<tokio::sync::Semaphore>,
+    /// Permits of the assessments admitted at once on the request path
+    /// (`--max-pending-assessments`).
+    pub assessments: Arc<tokio::sync::Semaphore>,
 }
 
 /// The shutdown signal of the long-lived connections: each WebSocket stream holds a
@@ -115,8 +118,12 @@ impl AppState {
         let fits = Arc::new(tokio::sync::Semaphore::new(
             config.max_concurrent_fits.max(1),
         ));
+        let assessments = Arc::new(tokio::sync::Semaphore::new(
+            config.max_pending_assessments.max(1),
+        ));
         Ok(Self {
             fits,
+            assessments,
             config: Arc::new(config),
             store,
             jobs,

@@ -14,6 +14,7 @@ const STORE_ON_POSTGRES: bool = false;
 
 mod access;
 mod assess;
+mod assess_admission;
 mod bodies;
 mod crash_restart;
 mod examples;

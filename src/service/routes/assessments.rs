@@ -87,6 +87,16 @@ pub(crate) async fn run_model(
     Ok((input, assessment))
 }
 
+/// One of the `--max-pending-assessments` permits of the request path, or 503
+/// `assessments-busy` at once when all are taken.
+fn admit(state: &AppState) -> Result<tokio::sync::OwnedSemaphorePermit, ApiError> {
+    state
+        .assessments
+        .clone()
+        .try_acquire_owned()
+        .map_err(|_| ApiError::AssessmentsBusy(state.config.max_pending_assessments))
+}
+
 /// An assessment answered: its id when stored and the response JSON.
 #[derive(Debug)]
 pub(crate) struct Assessed {
@@ -104,6 +114,11 @@ pub(crate) async fn assess_and_store(
     request: &[u8],
     pool: Pool,
 ) -> Result<Assessed, ApiError> {
+    // The request path admits a bounded number at once (a stream waits for its own).
+    let _admitted = match pool {
+        Pool::Blocking => Some(admit(state)?),
+        Pool::Simulation => None,
+    };
     let (input, assessment) = run_model(valid.input(), pool).await?;
     let id = valid.valid.store.then(Uuid::now_v7);
     let response = AssessResponse::new(id.map(|id| id.to_string()), &input, &assessment);
@@ -371,7 +386,9 @@ async fn prepare(
             content_type = "application/problem+json"),
         (status = 422, description = "Invalid fields (a horizon outside (0, 10] s, an unknown preset, profile or plant among them), with JSON pointers", body = Problem,
             content_type = "application/problem+json"),
-        (status = 503, description = "The assessment could not be stored", body = Problem,
+        (status = 503, description = "The assessment could not be stored, the request overran \
+            --request-timeout, or as many assessments as `--max-pending-assessments` are running \
+            or waiting (`assessments-busy`); retry after the given seconds", body = Problem,
             content_type = "application/problem+json"),
     ))]
 pub async fn assess(State(state): State<AppState>, body: AssessBody) -> Result<Response, ApiError> {
@@ -444,6 +461,10 @@ pub async fn get_assessment(
             content_type = "application/problem+json"),
         (status = 422, description = "Invalid path parameter", body = Problem,
             content_type = "application/problem+json"),
+        (status = 503, description = "The database failed, the request overran \
+            --request-timeout, or as many assessments as `--max-pending-assessments` are running \
+            or waiting (`assessments-busy`); retry after the given seconds", body = Problem,
+            content_type = "application/problem+json"),
     ))]
 pub async fn get_plot(
     State(state): State<AppState>,
@@ -456,6 +477,7 @@ pub async fn get_plot(
         .ok_or_else(|| ApiError::NotFound(format!("no assessment {id:?}")))?;
     let input: AssessmentInput =
         serde_json::from_slice(&input).context("a stored assessment input does not parse")?;
+    let _admitted = admit(&state)?;
     let (_, assessment) = run_model(input, Pool::Blocking).await?;
     let svg = report::assessment_svg(&assessment);
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response())
