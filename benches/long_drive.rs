@@ -14,6 +14,8 @@
 //! duration itself (the model has no such bound). Usage: `cargo bench --bench long_drive --
 //! DIR`, or from the warm test binary `TDSTEER_LONG_DRIVE_DIR=DIR cargo test --release
 //! --test it long_drive -- --ignored --nocapture`. Writes DIR/log.csv and DIR/environment.json.
+//! `cargo bench --bench long_drive -- fit DIR [ROWS] [closed]` parses and fits the log (or its
+//! first ROWS rows) without HTTP, printing the phases and the peak RSS ([`fit`]).
 
 use std::io::Write as _;
 
@@ -155,11 +157,101 @@ pub fn write(dir: &str, seed: u64) -> usize {
     log.len()
 }
 
+/// Peak resident set size of this process so far (Linux `VmHWM`), MB.
+pub fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// Parse DIR/log.csv (all of it, streamed from the file, or only its first `rows` rows) and
+/// fit it in DIR/environment.json as the service does (`fit_scenario_logs`: align, resample,
+/// the T_p profile, estimate, the open-loop replay), the closed-loop replay only when
+/// `closed_loop`; prints each phase's time, the peak RSS after the parse and after the fit,
+/// and the fitted driver. The service's own path is `benches/load/fit_1m.sh`; this one has no
+/// HTTP, no storage, and can take a cut of the log for profiling.
+pub fn fit(dir: &str, rows: Option<usize>, closed_loop: bool) {
+    use std::io::Read as _;
+    use tdsteer::model::fitting::{FitOptions, Log};
+    use tdsteer::model::scenario::replay::fit_scenario_logs_with;
+    let text = std::fs::read_to_string(format!("{dir}/environment.json")).expect("environment");
+    let (_, env) = tdsteer::fit::parse_environment_text(&text).expect("a valid environment");
+    let path = format!("{dir}/log.csv");
+    let started = std::time::Instant::now();
+    let log = match rows {
+        None => {
+            let file = std::fs::File::open(&path).expect("log.csv");
+            Log::from_csv(std::io::BufReader::new(file), 2_000_000)
+        }
+        Some(n) => {
+            // The header and the first n rows (a cut small enough to hold).
+            let mut bytes = Vec::new();
+            std::fs::File::open(&path)
+                .expect("log.csv")
+                .read_to_end(&mut bytes)
+                .expect("read");
+            let end = bytes
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| **b == b'\n')
+                .nth(n)
+                .map_or(bytes.len(), |(i, _)| i + 1);
+            bytes.truncate(end);
+            Log::from_csv(bytes.as_slice(), 2_000_000)
+        }
+    }
+    .expect("the log parses");
+    let parsed = started.elapsed().as_secs_f64();
+    let rss_parsed = peak_rss_mb();
+    let len = log.len();
+    let fitted = fit_scenario_logs_with(vec![(log, &env)], &FitOptions::default(), closed_loop)
+        .expect("the log fits");
+    let total = started.elapsed().as_secs_f64();
+    let r = &fitted.result;
+    let p = &r.parameters;
+    println!(
+        "long drive fit: {len} rows; parse {parsed:.3} s, phases {:.3?} s ([estimate, open-loop \
+         replay, closed-loop replay]), total {total:.3} s; VmHWM {:.1} MB after the parse, \
+         {:.1} MB after the fit",
+        fitted.phase_seconds,
+        rss_parsed.unwrap_or(f64::NAN),
+        peak_rss_mb().unwrap_or(f64::NAN),
+    );
+    println!(
+        "  K_sen {:.6}, TD_min {:.6}, rate {:?}, T_p {:?} ± {:?} (stride {}), steps {:?}, \
+         open-loop corr {:?}, mean |e| {:.4} deg, closed loop {:?}",
+        p.sensitivity_gain,
+        p.min_difficulty,
+        p.max_steering_wheel_rate,
+        r.preview.preview_time,
+        r.preview.uncertainty,
+        r.preview.profile_stride,
+        r.samples,
+        r.open_loop.correlation,
+        r.open_loop.mean_abs_error_deg,
+        r.closed_loop.map(|c| (c.correlation, c.mean_abs_error_deg)),
+    );
+}
+
+/// `cargo bench --bench long_drive -- DIR` writes the log; `-- fit DIR [ROWS] [closed]`
+/// fits it (or its first ROWS rows), with the closed-loop replay when `closed` is given.
 #[allow(dead_code)]
 fn main() {
-    let dir = std::env::args()
+    let args: Vec<String> = std::env::args()
         .skip(1)
-        .find(|a| !a.starts_with('-'))
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    if args.first().map(String::as_str) == Some("fit") {
+        let dir = args.get(1).map_or("target/long_drive", String::as_str);
+        let rows = args.get(2).and_then(|r| r.parse().ok());
+        let closed = args.iter().any(|a| a == "closed");
+        fit(dir, rows, closed);
+        return;
+    }
+    let dir = args
+        .first()
+        .cloned()
         .unwrap_or_else(|| "target/long_drive".to_owned());
     write(&dir, 7);
 }

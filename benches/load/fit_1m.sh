@@ -34,8 +34,10 @@ fi
 echo "== machine: $(nproc) cores, $(lscpu | sed -n 's/^Model name: *//p'); $(uptime)"
 echo "== log: $(($(wc -l <"$data/log.csv") - 1)) rows, $(du -m "$data/log.csv" | cut -f1) MB"
 
+# The fit of the whole log outlasts the server's default request timeout (120 s) on a loaded
+# machine: the bench's server allows it 15 minutes.
 RUST_LOG="${RUST_LOG:-info}" "$bin" serve --addr "$addr" --database "sqlite://$dir/bench.db" \
-  >"$dir/server.log" 2>&1 &
+  --request-timeout "${TDSTEER_BENCH_REQUEST_TIMEOUT:-900s}" >"$dir/server.log" 2>&1 &
 server=$!
 for _ in $(seq 100); do
   curl -fsS "http://$addr/readyz" >/dev/null 2>&1 && break
