@@ -378,17 +378,21 @@ fn segment_foot(points: &[Vec2], i: usize, p: Vec2) -> Option<(f64, PolylineFoot
     ))
 }
 
-/// An axis-aligned box around a run of consecutive segments of a polyline.
+/// An axis-aligned box around a run of consecutive segments of a polyline: a node of
+/// [`IndexedPolyline`]'s tree.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Chunk {
+struct Node {
     min: Vec2,
     max: Vec2,
     /// The segments `first..end` (segment i joins points i and i + 1).
     first: usize,
     end: usize,
+    /// The two halves of the run, as indices into the node list; `None` for a leaf, whose
+    /// segments are scanned.
+    children: Option<[usize; 2]>,
 }
 
-impl Chunk {
+impl Node {
     /// Squared distance from `p` to the box (0 inside).
     #[inline]
     fn distance2(&self, p: Vec2) -> f64 {
@@ -406,10 +410,19 @@ impl Chunk {
     }
 }
 
-/// A polyline with bounding boxes over runs of about √n consecutive segments, for nearest-point
-/// and distance queries that give exactly the brute-force results ([`nearest_on_polyline`],
-/// [`Rectangle::distance_to_polyline`]) in O(√n) instead of O(n) for a query near the
-/// polyline. Build it once per polyline and query it many times.
+/// Most segments of a leaf of [`IndexedPolyline`]'s tree.
+const LEAF_SEGMENTS: usize = 8;
+
+/// Deepest a stack of the tree's descent can be: two entries a level, and a balanced tree
+/// over at most `usize::MAX` segments has fewer than 64 levels.
+const STACK: usize = 2 * 64 + 2;
+
+/// A polyline with a tree of axis-aligned boxes over runs of consecutive segments (each node
+/// the two halves of its run, leaves of at most [`LEAF_SEGMENTS`] segments), for
+/// nearest-point and distance queries that give exactly the brute-force results
+/// ([`nearest_on_polyline`], [`Rectangle::distance_to_polyline`]) in about O(log n) instead
+/// of O(n) for a query near the polyline (a road edge of 3,300 points: a few dozen boxes and
+/// segments instead of 3,300 segments). Build it once per polyline and query it many times.
 ///
 /// // Why the pruning is exact. The brute-force nearest point is the first segment (lowest
 /// // index) with the least computed squared distance d²: the argmin of (d², index) in
@@ -417,17 +430,22 @@ impl Chunk {
 /// // may be skipped when every one of them has d² > the best d² found so far; the box's
 /// // distance is a lower bound of the distance to any point of its segments. The computed
 /// // foot q = a + e·s can lie outside the exact segment by rounding (about 1e-16 of the
-/// // coordinates), so each box is padded by 1e-9·(1 + the largest |coordinate|), far above
-/// // that rounding: a point of a segment is then at least the pad inside its box on the side
-/// // facing p, and the computed d² strictly exceeds the computed box distance² whenever it
-/// // is skipped.
+/// // coordinates), so each leaf's box is padded by 1e-9·(1 + the largest |coordinate|), far
+/// // above that rounding: a point of a segment is then at least the pad inside its box on
+/// // the side facing p, and the computed d² strictly exceeds the computed box distance²
+/// // whenever it is skipped. An inner node's box is the union of its children's, so its
+/// // computed distance is at most theirs (the clamped differences are monotone in the box's
+/// // bounds, in floating point too): skipping a node skips only what its leaves would skip.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IndexedPolyline<'a> {
     points: &'a [Vec2],
-    chunks: Vec<Chunk>,
+    /// The tree, its root first; empty for fewer than two points.
+    nodes: Vec<Node>,
     /// Every coordinate finite and moderate: otherwise the queries fall back to the scans
     /// (NaN makes the bounds meaningless, and huge values overflow the squares).
     prunable: bool,
+    /// Every coordinate finite.
+    finite: bool,
 }
 
 /// A point whose squared distances cannot overflow and whose bounds are meaningful.
@@ -436,38 +454,64 @@ fn prunable(p: Vec2) -> bool {
     p.x.abs() < 1e100 && p.y.abs() < 1e100
 }
 
+/// Append the subtree over the segments `first..end` (non-empty) of `points` to `nodes`;
+/// returns its root's index.
+fn build_node(points: &[Vec2], first: usize, end: usize, nodes: &mut Vec<Node>) -> usize {
+    let index = nodes.len();
+    if end - first <= LEAF_SEGMENTS {
+        let (mut min, mut max) = (points[first], points[first]);
+        let mut scale = 0.0f64;
+        for q in &points[first..=end] {
+            min = Vec2::new(min.x.min(q.x), min.y.min(q.y));
+            max = Vec2::new(max.x.max(q.x), max.y.max(q.y));
+            scale = scale.max(q.x.abs()).max(q.y.abs());
+        }
+        let pad = 1e-9 * (1.0 + scale);
+        nodes.push(Node {
+            min: min - Vec2::new(pad, pad),
+            max: max + Vec2::new(pad, pad),
+            first,
+            end,
+            children: None,
+        });
+        return index;
+    }
+    // A placeholder, filled once the children's boxes are known.
+    nodes.push(Node {
+        min: Vec2::zeros(),
+        max: Vec2::zeros(),
+        first,
+        end,
+        children: None,
+    });
+    let mid = first + (end - first) / 2;
+    let a = build_node(points, first, mid, nodes);
+    let b = build_node(points, mid, end, nodes);
+    let (na, nb) = (nodes[a], nodes[b]);
+    nodes[index] = Node {
+        min: Vec2::new(na.min.x.min(nb.min.x), na.min.y.min(nb.min.y)),
+        max: Vec2::new(na.max.x.max(nb.max.x), na.max.y.max(nb.max.y)),
+        first,
+        end,
+        children: Some([a, b]),
+    };
+    index
+}
+
 impl<'a> IndexedPolyline<'a> {
     /// Index `points` (any number; fewer than two gives an empty index whose queries find
     /// nothing, like the brute-force ones).
     pub fn new(points: &'a [Vec2]) -> Self {
         let segments = points.len().saturating_sub(1);
-        // √n segments a run balances the boxes scanned against the segments scanned.
-        let run = ((segments as f64).sqrt().ceil() as usize).max(4);
-        let mut chunks = Vec::with_capacity(segments.div_ceil(run));
-        let mut first = 0;
-        while first < segments {
-            let end = (first + run).min(segments);
-            let (mut min, mut max) = (points[first], points[first]);
-            let mut scale = 0.0f64;
-            for q in &points[first..=end] {
-                min = Vec2::new(min.x.min(q.x), min.y.min(q.y));
-                max = Vec2::new(max.x.max(q.x), max.y.max(q.y));
-                scale = scale.max(q.x.abs()).max(q.y.abs());
-            }
-            let pad = 1e-9 * (1.0 + scale);
-            chunks.push(Chunk {
-                min: min - Vec2::new(pad, pad),
-                max: max + Vec2::new(pad, pad),
-                first,
-                end,
-            });
-            first = end;
+        let mut nodes = Vec::with_capacity(2 * segments.div_ceil(LEAF_SEGMENTS));
+        if segments > 0 {
+            build_node(points, 0, segments, &mut nodes);
         }
-        let prunable = points.iter().all(|q| prunable(*q));
         Self {
             points,
-            chunks,
-            prunable,
+            nodes,
+            prunable: points.iter().all(|q| prunable(*q)),
+            finite: points.iter().all(|q| is_finite(*q)),
         }
     }
 
@@ -476,34 +520,53 @@ impl<'a> IndexedPolyline<'a> {
         self.points
     }
 
+    /// `true` when every point is finite (`points().iter().all(is_finite)`, found once when
+    /// the index is built).
+    pub fn all_finite(&self) -> bool {
+        self.finite
+    }
+
     /// The nearest point of the polyline to `p`: the same foot as [`nearest_on_polyline`]
-    /// (bit for bit), found by scanning first the run whose box is nearest and then only the
-    /// runs whose box could hold a nearer point.
+    /// (bit for bit), found by a descent of the tree, the nearer half first, that skips every
+    /// box farther than the best foot so far.
     pub fn nearest(&self, p: Vec2) -> Option<PolylineFoot> {
         if !(self.prunable && prunable(p)) {
             return nearest_on_polyline(self.points, p);
         }
-        let start = self
-            .chunks
-            .iter()
-            .enumerate()
-            .min_by(|a, b| a.1.distance2(p).total_cmp(&b.1.distance2(p)))
-            .map(|(i, _)| i)?;
+        let root = self.nodes.first()?;
         let mut best: Option<(f64, PolylineFoot)> = None;
-        self.scan(start, p, &mut best);
-        for (k, c) in self.chunks.iter().enumerate() {
-            let skip = k == start || best.is_some_and(|(bd, _)| c.distance2(p) > bd);
-            if !skip {
-                self.scan(k, p, &mut best);
+        let mut stack = [(0usize, 0.0f64); STACK];
+        stack[0] = (0, root.distance2(p));
+        let mut len = 1;
+        while len > 0 {
+            len -= 1;
+            let (k, d2) = stack[len];
+            if best.is_some_and(|(bd, _)| d2 > bd) {
+                continue;
+            }
+            let node = &self.nodes[k];
+            match node.children {
+                None => self.scan(node.first, node.end, p, &mut best),
+                Some([a, b]) => {
+                    let (da, db) = (self.nodes[a].distance2(p), self.nodes[b].distance2(p));
+                    // The farther half below the nearer, so the nearer is searched first.
+                    let (near, far) = if db < da {
+                        ((b, db), (a, da))
+                    } else {
+                        ((a, da), (b, db))
+                    };
+                    stack[len] = far;
+                    stack[len + 1] = near;
+                    len += 2;
+                }
             }
         }
         best.map(|(_, f)| f)
     }
 
-    /// Fold the segments of run `k` into `best`, the least (d², segment index).
-    fn scan(&self, k: usize, p: Vec2, best: &mut Option<(f64, PolylineFoot)>) {
-        let c = &self.chunks[k];
-        for i in c.first..c.end {
+    /// Fold the segments `first..end` into `best`, the least (d², segment index).
+    fn scan(&self, first: usize, end: usize, p: Vec2, best: &mut Option<(f64, PolylineFoot)>) {
+        for i in first..end {
             if let Some((d2, foot)) = segment_foot(self.points, i, p)
                 && best.is_none_or(|(bd, bf)| d2 < bd || (d2 == bd && i < bf.segment))
             {
@@ -513,13 +576,14 @@ impl<'a> IndexedPolyline<'a> {
     }
 
     /// Euclidean distance from `rect` to the polyline (infinity for fewer than two points): the
-    /// same value as [`Rectangle::distance_to_polyline`], with the runs whose box lies
-    /// farther from the rectangle's bounding box than the best distance so far skipped.
+    /// same value as [`Rectangle::distance_to_polyline`], with the boxes (runs, and single
+    /// segments) that lie farther from the rectangle's bounding box than the best distance so
+    /// far skipped.
     ///
-    /// // The minimum of the per-segment distances does not depend on the order; a run (or a
-    /// // single segment) is skipped only when its box lies more than 1e-6·(1 + best) m beyond
-    /// // the best distance from the rectangle's bounding box, far more than parry's error on
-    /// // a cuboid–segment distance, so no skipped segment could have lowered the minimum.
+    /// // The minimum of the per-segment distances does not depend on the order; a box is
+    /// // skipped only when it lies more than 1e-6·(1 + best) m beyond the best distance from
+    /// // the rectangle's bounding box, far more than parry's error on a cuboid–segment
+    /// // distance, so no skipped segment could have lowered the minimum.
     pub fn distance_to_rectangle(&self, rect: &Rectangle) -> f64 {
         let v = rect.vertices();
         let lo = Vec2::new(
@@ -533,16 +597,7 @@ impl<'a> IndexedPolyline<'a> {
         if !(self.prunable && prunable(lo) && prunable(hi)) {
             return rect.distance_to_polyline(self.points);
         }
-        let Some(start) = self
-            .chunks
-            .iter()
-            .enumerate()
-            .min_by(|a, b| {
-                a.1.box_distance(lo, hi)
-                    .total_cmp(&b.1.box_distance(lo, hi))
-            })
-            .map(|(i, _)| i)
-        else {
+        let Some(root) = self.nodes.first() else {
             return f64::INFINITY;
         };
         let margin = |best: f64| best + 1e-6 * (1.0 + best);
@@ -557,13 +612,32 @@ impl<'a> IndexedPolyline<'a> {
                 best.min(rect.distance_to_segment(a, b))
             }
         };
-        let c = self.chunks[start];
-        let mut best = (c.first..c.end).fold(f64::INFINITY, fold);
-        for (k, c) in self.chunks.iter().enumerate() {
-            if k == start || c.box_distance(lo, hi) > margin(best) {
+        let mut best = f64::INFINITY;
+        let mut stack = [(0usize, 0.0f64); STACK];
+        stack[0] = (0, root.box_distance(lo, hi));
+        let mut len = 1;
+        while len > 0 {
+            len -= 1;
+            let (k, d) = stack[len];
+            if d > margin(best) {
                 continue;
             }
-            best = (c.first..c.end).fold(best, fold);
+            let node = &self.nodes[k];
+            match node.children {
+                None => best = (node.first..node.end).fold(best, fold),
+                Some([a, b]) => {
+                    let da = self.nodes[a].box_distance(lo, hi);
+                    let db = self.nodes[b].box_distance(lo, hi);
+                    let (near, far) = if db < da {
+                        ((b, db), (a, da))
+                    } else {
+                        ((a, da), (b, db))
+                    };
+                    stack[len] = far;
+                    stack[len + 1] = near;
+                    len += 2;
+                }
+            }
         }
         best
     }
@@ -748,6 +822,62 @@ mod tests {
                     index.distance_to_rectangle(&r),
                     r.distance_to_polyline(&points)
                 );
+            }
+        }
+    }
+
+    /// A long polyline like a road edge: 1,000 to 5,000 points, steps of 0–30 m whose
+    /// heading drifts (a winding road, some steps repeating a point), so that many boxes lie
+    /// near each other and the descent's pruning is exercised.
+    fn long_polyline_strategy() -> impl Strategy<Value = Vec<Vec2>> {
+        (
+            1000usize..5000,
+            proptest::collection::vec((0.0f64..30.0, -0.3f64..0.3, 0u8..30), 5000),
+        )
+            .prop_map(|(n, steps)| {
+                let mut p = Vec2::new(-1000.0, 250.0);
+                let mut heading = 0.0f64;
+                let mut out = vec![p];
+                for &(len, turn, repeat) in steps.iter().take(n - 1) {
+                    heading = (heading + turn).clamp(-1.3, 1.3);
+                    if repeat != 0 {
+                        p += Vec2::new(heading.cos(), heading.sin()) * len;
+                    }
+                    out.push(p);
+                }
+                out
+            })
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+        #[test]
+        fn indexed_queries_match_the_brute_force_on_long_polylines(
+            points in long_polyline_strategy(),
+            near in proptest::collection::vec(
+                (0usize..5000, -40.0f64..40.0, -40.0f64..40.0, -3.2f64..3.2),
+                60,
+            ),
+        ) {
+            let index = IndexedPolyline::new(&points);
+            // Queries within 40 m of a point of the polyline, where the boxes overlap and
+            // the pruning has to be exact, and a car there for the distance.
+            for (k, (i, dx, dy, yaw)) in near.into_iter().enumerate() {
+                let p = points[i % points.len()] + Vec2::new(dx, dy);
+                proptest::prop_assert_eq!(index.nearest(p), nearest_on_polyline(&points, p));
+                if k % 4 == 0 {
+                    let r = Rectangle::new(p, yaw, 4.4, 1.7);
+                    proptest::prop_assert_eq!(
+                        index.distance_to_rectangle(&r),
+                        r.distance_to_polyline(&points)
+                    );
+                }
+            }
+            // Exact ties on the vertices and midpoints of a stretch of the polyline.
+            for w in points.windows(2).step_by(7) {
+                for p in [w[0], (w[0] + w[1]) * 0.5] {
+                    proptest::prop_assert_eq!(index.nearest(p), nearest_on_polyline(&points, p));
+                }
             }
         }
     }

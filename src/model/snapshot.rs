@@ -494,7 +494,8 @@ fn evaluate_indexed_road_edge(
     driver: &DriverParameters,
 ) -> ObjectEvaluation {
     let points = edge.points.as_slice();
-    let finite = ego.is_finite() && points.iter().all(|p| is_finite(*p));
+    // The edge's own finiteness was found once, when it was indexed.
+    let finite = ego.is_finite() && indexed.all_finite();
     let nearest_side = || {
         indexed
             .nearest(ego.rectangle.centre)
@@ -581,7 +582,7 @@ pub fn evaluate(snapshot: &Snapshot) -> Evaluation {
 
 /// Road edges with their polylines indexed ([`IndexedPolyline`]) once, for many evaluations
 /// against the same edges (a replay, a fit): building the index is linear in the points,
-/// each query then about √n.
+/// each query then about log n ([`IndexedPolyline`]'s tree).
 #[derive(Debug, Clone)]
 pub struct PreparedEdges<'a> {
     edges: &'a [RoadEdge],
