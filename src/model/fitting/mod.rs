@@ -486,7 +486,7 @@ pub(crate) fn estimate_parameters_with(
     }
 
     // The fit of K_sen, TD_min (and δ̇_max) given T_p; T_p by its profile ([`preview`]).
-    let estimate_at = |preview_time: f64, stride: usize| -> Result<Conditional, FitError> {
+    let samples_at = |preview_time: f64, stride: usize| -> Vec<RegressionSample> {
         let mut samples = Vec::new();
         for (r, (_, env)) in resampled.iter().zip(logs) {
             samples.extend(regression_samples_strided(
@@ -497,6 +497,10 @@ pub(crate) fn estimate_parameters_with(
                 stride,
             ));
         }
+        samples
+    };
+    let estimate_at = |preview_time: f64, stride: usize| -> Result<Conditional, FitError> {
+        let samples = samples_at(preview_time, stride);
         let informative = samples.iter().filter(|s| s.is_informative()).count();
         if informative == 0 {
             return Err(FitError::NoInformativeSamples);
@@ -532,8 +536,8 @@ pub(crate) fn estimate_parameters_with(
     } else if !has_edges {
         not_told("the environment has no road edges: the log cannot tell the preview time")
     } else {
-        // The profile's stride (see [`preview`]) and its memo: the grid, the golden section
-        // and the interval ask for some T_p more than once.
+        // The profile's stride (see [`preview`]) and its memo: the grid, the refinement and
+        // the interval ask for some T_p more than once.
         let steps: usize = resampled.iter().map(|r| r.len().saturating_sub(1)).sum();
         let stride = steps
             .div_ceil(options.preview.max_profile_steps.max(1))
@@ -547,9 +551,22 @@ pub(crate) fn estimate_parameters_with(
             {
                 return *v;
             }
-            let v = estimate_at(t, stride)
-                .ok()
-                .and_then(|c| chosen_of(&c).ok())
+            // Only the estimator whose residual is the profile's cost runs (the other's
+            // result at a trial T_p is never read): the same value as `estimate_at`'s.
+            let samples = samples_at(t, stride);
+            let v = samples
+                .iter()
+                .any(RegressionSample::is_informative)
+                .then(|| {
+                    estimator::estimate(
+                        options.estimator,
+                        &samples,
+                        selected_rate,
+                        &options.selection,
+                    )
+                    .ok()
+                })
+                .flatten()
                 .map(|f| (f.residual_std, f.samples_used));
             memo.borrow_mut().push((t, v));
             v
