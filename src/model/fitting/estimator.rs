@@ -574,16 +574,18 @@ fn censored_terms(
 /// clamp is odd), so a negative gain is found and reported, never excluded.
 fn censored_gain(terms: &[CensoredTerm], order: &mut Vec<(f64, usize)>) -> (f64, f64) {
     let mut best = (f64::INFINITY, 0.0);
+    // The breakpoints c/|g| do not depend on the sign: sorted once for both sweeps (the
+    // same order the sweep of each sign sorted for itself, so the same sums).
+    order.clear();
+    order.extend(
+        terms
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.g != 0.0)
+            .map(|(i, t)| (t.c / t.g.abs(), i)),
+    );
+    order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
     for sign in [1.0, -1.0] {
-        order.clear();
-        order.extend(
-            terms
-                .iter()
-                .enumerate()
-                .filter(|(_, t)| t.g != 0.0)
-                .map(|(i, t)| (t.c / t.g.abs(), i)),
-        );
-        order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
         let (mut sgy, mut sgg, mut syy_u, mut r_clamped) = (0.0, 0.0, 0.0, 0.0);
         for t in terms {
             let g = sign * t.g;
