@@ -295,9 +295,9 @@ pub struct FittedLogs {
     pub series: Vec<SteeringSeries>,
     /// The logs back, each with its environment JSON, for storage.
     pub logs: Vec<(String, Log)>,
-    /// Wall-clock seconds of the estimation and of the closed-loop replay
-    /// ([`ScenarioFit::phase_seconds`]).
-    pub phase_seconds: [f64; 2],
+    /// Wall-clock seconds of the estimation, the open-loop replay and the closed-loop
+    /// replay ([`ScenarioFit::phase_seconds`]).
+    pub phase_seconds: [f64; 3],
 }
 
 /// The closed-loop replay's normalised mean |error| above which a fit is implausible
@@ -426,6 +426,20 @@ fn report_of(
             warnings.push(format!(
                 "log {i}: no ax, ay, yaw_acceleration columns and only {} rows, too few for                  the differentiator: the snapshots used the bicycle model's accelerations,                  which can bias K_sen and TD_min where the logged car's differ",
                 s.rows
+            ));
+        }
+    }
+    for (i, s) in fitted.series.iter().enumerate() {
+        let driven = s.closed_loop.len();
+        if driven > 0 && driven < s.times.len() {
+            let span = |k: usize| s.times[k] - s.times[0];
+            warnings.push(format!(
+                "log {i}: the closed-loop replay drove the first {:.1} s of the log's {:.1} s \
+                 (options.closed_loop_max_seconds, default {:.0} s); the closed-loop statistics \
+                 cover that stretch, the open-loop ones the whole log",
+                span(driven - 1),
+                span(s.times.len() - 1),
+                crate::model::fitting::DEFAULT_CLOSED_LOOP_MAX_SECONDS,
             ));
         }
     }

@@ -133,7 +133,15 @@ pub struct FitOptions {
     pub differentiate_accelerations: bool,
     /// The profile search over the preview time (default: on, 0 to 2.5 s).
     pub preview: PreviewSearch,
+    /// Longest stretch of each log, s from its first sample, that the scenario fit's
+    /// closed-loop replay drives ([`crate::model::scenario::replay::fit_scenario_logs`]);
+    /// the closed-loop statistics then cover that stretch. Default 600 s (a scenario spec's
+    /// longest `duration`); `null`: the whole log. The open-loop replay always covers all.
+    pub closed_loop_max_seconds: Option<f64>,
 }
+
+/// The default of [`FitOptions::closed_loop_max_seconds`], s.
+pub const DEFAULT_CLOSED_LOOP_MAX_SECONDS: f64 = 600.0;
 
 /// The steering timing of a fit: one convention, or both tried.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -159,6 +167,7 @@ impl Default for FitOptions {
             steering_timing: TimingChoice::Auto,
             differentiate_accelerations: true,
             preview: PreviewSearch::default(),
+            closed_loop_max_seconds: Some(DEFAULT_CLOSED_LOOP_MAX_SECONDS),
         }
     }
 }

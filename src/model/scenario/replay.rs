@@ -218,7 +218,10 @@ pub struct SteeringSeries {
     pub driver: Vec<f64>,
     /// The fitted driver along the logged trajectory (open loop).
     pub open_loop: Vec<f64>,
-    /// The fitted driver driving the scenario's plant from the log's initial state.
+    /// The fitted driver driving the scenario's plant from the log's initial state: one
+    /// angle per time, or per time of the log's first
+    /// [`FitOptions::closed_loop_max_seconds`] when the replay was capped (fewer than
+    /// `times`), none when it was not run.
     pub closed_loop: Vec<f64>,
 }
 
@@ -265,9 +268,11 @@ pub struct ScenarioFit {
     pub timings_coincide: bool,
     /// How each log was read, in order.
     pub preparation: Vec<LogPreparation>,
-    /// Wall-clock seconds of the phases: the estimation (every timing tried, the T_p
-    /// profile, the open-loop replay) and the closed-loop replay (0 when not run).
-    pub phase_seconds: [f64; 2],
+    /// Wall-clock seconds of the phases, each measured on its own: the estimation (every
+    /// timing tried: the resampling, the T_p profile, the final fit), the open-loop replays
+    /// and the closed-loop replay (0 when not run). With one timing to try the two replays
+    /// run at the same time, so the three add up to more than the fit's wall clock.
+    pub phase_seconds: [f64; 3],
 }
 
 /// One closed-loop replay's steering-wheel angles, or why it failed.
@@ -300,7 +305,9 @@ pub fn log_preparation(log: &Log, differentiate: bool) -> LogPreparation {
 /// differentiated from its velocities where it has none. Under [`TimingChoice::Auto`] the
 /// fit runs under both timings and keeps the one whose open-loop replay has the smaller
 /// mean |error| against its own reading of the log (a wrong timing puts the model a step
-/// out of phase with the angles); the closed-loop replay then runs for that one only.
+/// out of phase with the angles); the closed-loop replay then runs for that one only, over
+/// at most [`FitOptions::closed_loop_max_seconds`] of each log from its first sample (the
+/// series' `closed_loop` is then that stretch, and so are the closed-loop statistics).
 pub fn fit_scenario_logs(
     logs: Vec<(Log, &ScenarioEnvironment)>,
     options: &FitOptions,
@@ -317,7 +324,6 @@ pub fn fit_scenario_logs_with(
     closed_loop: bool,
 ) -> Result<ScenarioFit, FitError> {
     let replay_closed_loop = closed_loop;
-    let started = std::time::Instant::now();
     let envs: Vec<&ScenarioEnvironment> = logs.iter().map(|(_, e)| *e).collect();
     let pairs: Vec<(Log, &dyn Environment)> = logs
         .into_iter()
@@ -343,30 +349,64 @@ pub fn fit_scenario_logs_with(
         TimingChoice::Auto => &[SteeringTiming::Commanded, SteeringTiming::Measured],
     };
     let timings_coincide = options.steering_timing == TimingChoice::Auto && timings.len() == 1;
+    // With one timing to try, the closed-loop replay needs nothing from the open-loop one:
+    // both run at once (`rayon::join`), each on its own thread.
+    let overlap = replay_closed_loop && timings.len() == 1;
+    let cap = options
+        .closed_loop_max_seconds
+        .filter(|s| s.is_finite() && *s > 0.0);
     let mut trials = Vec::new();
-    let mut best: Option<(SteeringTiming, fitting::Estimated, Vec<Vec<f64>>, FitResult)> = None;
+    type Best = (
+        SteeringTiming,
+        fitting::Estimated,
+        Vec<Vec<f64>>,
+        FitResult,
+        Option<Vec<Replayed>>,
+    );
+    let mut best: Option<Best> = None;
     let mut first_error = None;
+    // Wall-clock seconds: the estimations, the open-loop replays, the closed-loop replay.
+    let (mut estimate_s, mut open_loop_s, mut closed_loop_s) = (0.0, 0.0, 0.0);
     for &timing in timings {
         // Resampled to T_s straight from the originals: no full-rate copy is made.
+        let clock = std::time::Instant::now();
         let estimated =
             fitting::estimate_parameters_with(&pairs, options, &PaperModel, |log, ts| {
                 let half =
                     log_preparation(log, options.differentiate_accelerations).half_window_rows;
                 log.resample_for_fit(ts, timing, half)
             });
+        estimate_s += clock.elapsed().as_secs_f64();
         let outcome = estimated.and_then(|e| {
             let driver = e.parameters;
-            let open_loop: Vec<Vec<f64>> = e
-                .resampled
-                .par_iter()
-                .zip(envs.par_iter())
-                .map(|(r, env)| fitting::open_loop_replay(r, *env, &PaperModel, &driver))
-                .collect();
+            let open = || {
+                let clock = std::time::Instant::now();
+                let series: Vec<Vec<f64>> = e
+                    .resampled
+                    .par_iter()
+                    .zip(envs.par_iter())
+                    .map(|(r, env)| fitting::open_loop_replay(r, *env, &PaperModel, &driver))
+                    .collect();
+                (series, clock.elapsed().as_secs_f64())
+            };
+            let closed = || {
+                overlap.then(|| {
+                    let clock = std::time::Instant::now();
+                    let replayed = closed_loop_replays(&e, &envs, &driver, cap);
+                    (replayed, clock.elapsed().as_secs_f64())
+                })
+            };
+            let ((open_loop, open_s), closed) = rayon::join(open, closed);
+            open_loop_s += open_s;
+            let closed = closed.map(|(replayed, seconds)| {
+                closed_loop_s += seconds;
+                replayed
+            });
             let result = e.finish(&open_loop)?;
-            Ok((e, open_loop, result))
+            Ok((e, open_loop, result, closed))
         });
         match outcome {
-            Ok((e, open_loop, result)) => {
+            Ok((e, open_loop, result, closed)) => {
                 let mae = result.open_loop.mean_abs_error_deg;
                 trials.push(TimingTrial {
                     timing,
@@ -376,9 +416,9 @@ pub fn fit_scenario_logs_with(
                 });
                 let better = best
                     .as_ref()
-                    .is_none_or(|(_, _, _, b)| mae < b.open_loop.mean_abs_error_deg);
+                    .is_none_or(|(_, _, _, b, _)| mae < b.open_loop.mean_abs_error_deg);
                 if better {
-                    best = Some((timing, e, open_loop, result));
+                    best = Some((timing, e, open_loop, result, closed));
                 }
             }
             Err(err) => {
@@ -392,23 +432,20 @@ pub fn fit_scenario_logs_with(
             }
         }
     }
-    let Some((timing, estimated, open_loop, mut result)) = best else {
+    let Some((timing, estimated, open_loop, mut result, closed)) = best else {
         return Err(first_error.unwrap_or(FitError::NoLogs));
     };
     let driver = estimated.parameters;
-    let estimated_at = started.elapsed().as_secs_f64();
-    let closed_loop: Vec<Replayed> = estimated
-        .resampled
-        .par_iter()
-        .zip(envs.par_iter())
-        .map(|(r, env)| {
-            if replay_closed_loop {
-                env.replay(&driver, &r.sample(0), r.times())
-            } else {
-                Ok(Vec::new())
-            }
-        })
-        .collect();
+    let closed_loop: Vec<Replayed> = match closed {
+        Some(replayed) => replayed,
+        None if replay_closed_loop => {
+            let clock = std::time::Instant::now();
+            let replayed = closed_loop_replays(&estimated, &envs, &driver, cap);
+            closed_loop_s += clock.elapsed().as_secs_f64();
+            replayed
+        }
+        None => estimated.resampled.iter().map(|_| Ok(Vec::new())).collect(),
+    };
     let series = open_loop
         .into_iter()
         .zip(closed_loop)
@@ -439,21 +476,19 @@ pub fn fit_scenario_logs_with(
         .iter()
         .flat_map(|s| s.closed_loop.iter().copied())
         .collect();
+    // Against the rows the closed loop drove (its first rows when it was capped).
     let logged: Vec<f64> = series
         .iter()
-        .flat_map(|s| s.driver.iter().copied())
+        .flat_map(|s| {
+            s.driver[..s.closed_loop.len().min(s.driver.len())]
+                .iter()
+                .copied()
+        })
         .collect();
     if replay_closed_loop {
         result.closed_loop = Some(fitting::statistics(&model, &logged)?);
     }
-    let phase_seconds = [
-        estimated_at,
-        if replay_closed_loop {
-            started.elapsed().as_secs_f64() - estimated_at
-        } else {
-            0.0
-        },
-    ];
+    let phase_seconds = [estimate_s, open_loop_s, closed_loop_s];
     Ok(ScenarioFit {
         phase_seconds,
         result,
@@ -464,6 +499,30 @@ pub fn fit_scenario_logs_with(
         timings_coincide,
         preparation,
     })
+}
+
+/// The closed-loop replay of `driver` from each resampled log's first sample on its
+/// environment's plant, the logs in parallel: over the whole log, or over its rows within
+/// `cap` seconds of the first ([`FitOptions::closed_loop_max_seconds`]; at least one row).
+fn closed_loop_replays(
+    estimated: &fitting::Estimated,
+    envs: &[&ScenarioEnvironment],
+    driver: &DriverParameters,
+    cap: Option<f64>,
+) -> Vec<Replayed> {
+    estimated
+        .resampled
+        .par_iter()
+        .zip(envs.par_iter())
+        .map(|(r, env)| {
+            let times = r.times();
+            let rows = cap.map_or(times.len(), |c| {
+                let t0 = times.first().copied().unwrap_or(0.0);
+                times.partition_point(|&t| t - t0 <= c).max(1)
+            });
+            env.replay(driver, &r.sample(0), &times[..rows.min(times.len())])
+        })
+        .collect()
 }
 
 /// The log with each row's steering-wheel angle replaced by the previous row's (the first

@@ -600,17 +600,19 @@ pub async fn create_fit(
         parse_json_streaming(request, &limit).await?
     };
     let parsed_at = started.elapsed().as_secs_f64();
+    let peak_after_parse = peak_rss_mb();
     let rows: usize = logs.iter().map(|l| l.log.len()).sum();
     let FittedLogs {
         mut report,
         series,
         logs,
-        phase_seconds: [estimate_s, replay_s],
+        phase_seconds: [estimate_s, open_loop_s, replay_s],
     } = tokio::task::spawn_blocking(move || fit::fit_logs(logs, &options))
         .await
         .context("the fit failed")
         .map_err(ApiError::Internal)??;
     let fitted_at = started.elapsed().as_secs_f64();
+    let peak_after_fit = peak_rss_mb();
 
     let fit_id = Uuid::new_v4().to_string();
     let created_at_ms = now_ms();
@@ -651,9 +653,13 @@ pub async fn create_fit(
         rows,
         parse_s = parsed_at,
         estimate_s,
+        open_loop_replay_s = open_loop_s,
         closed_loop_replay_s = replay_s,
         fit_s = fitted_at - parsed_at,
         store_s = started.elapsed().as_secs_f64() - fitted_at,
+        peak_rss_after_parse_mb = peak_after_parse,
+        peak_rss_after_fit_mb = peak_after_fit,
+        peak_rss_after_store_mb = peak_rss_mb(),
         "fit phase timings"
     );
     Ok(json_response(
@@ -661,6 +667,16 @@ pub async fn create_fit(
         result,
         Some(format!("/v1/fits/{fit_id}")),
     ))
+}
+
+/// The process's peak resident set size so far (`VmHWM` of /proc/self/status), MB; `None`
+/// where there is no such file (not Linux). For the fit's phase log: the peak is the whole
+/// process's (other requests' included), and it only grows.
+fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some((kb / 1024.0 * 10.0).round() / 10.0)
 }
 
 /// List a profile's fits, newest first.
