@@ -9,7 +9,8 @@
 #
 # The log is generated once into DIR (log.csv, environment.json) by the warm test binary:
 #   TDSTEER_LONG_DRIVE_DIR=DIR cargo test --release --test it long_drive::write -- --ignored
-# `TDSTEER_FIT_REPLAY_SECONDS` (unset: the whole log) caps the closed-loop replay.
+# The closed-loop replay drives the log's first 600 s (the fit option closed_loop_max_seconds,
+# which a JSON body's `options` can set; multipart uses the default).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$here/../.."
