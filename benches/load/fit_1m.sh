@@ -9,7 +9,8 @@
 #
 # The log is generated once into DIR (log.csv, environment.json) by the warm test binary:
 #   TDSTEER_LONG_DRIVE_DIR=DIR cargo test --release --test it long_drive::write -- --ignored
-# `TDSTEER_FIT_REPLAY_SECONDS` (unset: the whole log) caps the closed-loop replay.
+# The closed-loop replay drives the log's first 600 s (the fit option closed_loop_max_seconds,
+# which a JSON body's `options` can set; multipart uses the default).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$here/../.."
@@ -34,8 +35,10 @@ fi
 echo "== machine: $(nproc) cores, $(lscpu | sed -n 's/^Model name: *//p'); $(uptime)"
 echo "== log: $(($(wc -l <"$data/log.csv") - 1)) rows, $(du -m "$data/log.csv" | cut -f1) MB"
 
+# The fit of the whole log outlasts the server's default request timeout (120 s) on a loaded
+# machine: the bench's server allows it 15 minutes.
 RUST_LOG="${RUST_LOG:-info}" "$bin" serve --addr "$addr" --database "sqlite://$dir/bench.db" \
-  >"$dir/server.log" 2>&1 &
+  --request-timeout "${TDSTEER_BENCH_REQUEST_TIMEOUT:-900s}" >"$dir/server.log" 2>&1 &
 server=$!
 for _ in $(seq 100); do
   curl -fsS "http://$addr/readyz" >/dev/null 2>&1 && break
