@@ -51,6 +51,82 @@ impl<T: DeserializeOwned> FromRequest<AppState> for JsonBody<T> {
     }
 }
 
+/// An encoding a body may take instead of JSON, told by its `Content-Type` (matched before
+/// the JSON rules) and read as raw bytes by [`JsonOr`]; the OSI GroundTruth encodings
+/// ([`crate::service::osi::Encoding`]) are the one there is.
+pub trait OtherEncoding: Sized + Send {
+    /// The encoding a `Content-Type` value names, if any.
+    fn of_content_type(value: &str) -> Option<Self>;
+    /// What a 415 adds after the media type it found, e.g. `(or … as …)`.
+    fn also_accepted() -> String;
+    /// The error for a body that could not be read (not for one over the limit).
+    fn unreadable(detail: String) -> ApiError;
+}
+
+/// A body that is tdsteer's JSON `T`, or one in another encoding `E` with its query
+/// parameters `Q` (which stand for the fields the JSON form carries in its body).
+///
+/// `E` is matched first on the `Content-Type`. Anything else goes to [`JsonBody`], whose
+/// 415 then names `E`'s media types too. For `E`, the query is read first (a 422 at the
+/// parameter), then the declared length is checked and the body read whole (a 413 over
+/// the limit), and the bytes are left to the route to decode.
+#[derive(Debug)]
+pub enum JsonOr<T, E, Q> {
+    /// A JSON body, parsed.
+    Json(JsonBody<T>),
+    /// A body in the other encoding, as received.
+    Other {
+        /// Its encoding.
+        encoding: E,
+        /// The body as received.
+        body: Bytes,
+        /// The query parameters.
+        query: Q,
+    },
+}
+
+impl<T, E, Q> FromRequest<AppState> for JsonOr<T, E, Q>
+where
+    T: DeserializeOwned,
+    E: OtherEncoding,
+    Q: DeserializeOwned + Send,
+{
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
+        let encoding = req
+            .headers()
+            .get(header::CONTENT_TYPE)
+            .and_then(|v| v.to_str().ok())
+            .and_then(E::of_content_type);
+        let Some(encoding) = encoding else {
+            return JsonBody::<T>::from_request(req, state)
+                .await
+                .map(Self::Json)
+                .map_err(|e| match e {
+                    ApiError::UnsupportedMediaType(found) => {
+                        ApiError::UnsupportedMediaType(format!("{found} {}", E::also_accepted()))
+                    }
+                    other => other,
+                });
+        };
+        let query: Q = parse_query(req.uri().query().unwrap_or_default())?;
+        check_content_length(&req, state.config.max_body_bytes)?;
+        let body = Bytes::from_request(req, state).await.map_err(|rejection| {
+            if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                ApiError::PayloadTooLarge(state.config.max_body_bytes)
+            } else {
+                E::unreadable(rejection.body_text())
+            }
+        })?;
+        Ok(Self::Other {
+            encoding,
+            body,
+            query,
+        })
+    }
+}
+
 /// A declared `Content-Length` over `limit` is a 413 before any of the body is read.
 pub fn check_content_length(req: &Request, limit: usize) -> Result<(), ApiError> {
     let declared = req

@@ -11,7 +11,7 @@ use anyhow::Context;
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Request, State};
-use axum::http::{HeaderValue, StatusCode, header};
+use axum::http::{HeaderValue, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use uuid::Uuid;
@@ -24,7 +24,7 @@ use crate::service::assess_dto::{
 };
 use crate::service::dto::DriverDto;
 use crate::service::error::{ApiError, FieldError, Problem};
-use crate::service::extract::{JsonBody, Path, Query, parse_query};
+use crate::service::extract::{JsonOr, Path, Query};
 use crate::service::osi;
 use crate::service::paging::Paging;
 use crate::service::state::AppState;
@@ -212,39 +212,23 @@ impl FromRequest<AppState> for AssessBody {
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
-        let encoding = req
-            .headers()
-            .get(header::CONTENT_TYPE)
-            .and_then(|v| v.to_str().ok())
-            .and_then(osi::Encoding::of_content_type);
-        let Some(encoding) = encoding else {
-            let body = JsonBody::<AssessRequest>::from_request(req, state)
-                .await
-                .map_err(|e| match e {
-                    ApiError::UnsupportedMediaType(found) => {
-                        ApiError::UnsupportedMediaType(format!(
-                            "{found} (or an OSI GroundTruth as {} or {})",
-                            osi::OSI_PROTOBUF,
-                            osi::OSI_JSON
-                        ))
-                    }
-                    other => other,
-                })?;
-            return Ok(Self {
-                request: body.value,
-                stored_request: body.raw,
-                origins: None,
-            });
-        };
-        let query: OsiAssessQuery = parse_query(req.uri().query().unwrap_or_default())?;
-        crate::service::extract::check_content_length(&req, state.config.max_body_bytes)?;
-        let body = Bytes::from_request(req, state).await.map_err(|rejection| {
-            if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                ApiError::PayloadTooLarge(state.config.max_body_bytes)
-            } else {
-                ApiError::MalformedProtobuf(rejection.body_text())
-            }
-        })?;
+        let (encoding, body, query) =
+            match JsonOr::<AssessRequest, osi::Encoding, OsiAssessQuery>::from_request(req, state)
+                .await?
+            {
+                JsonOr::Json(body) => {
+                    return Ok(Self {
+                        request: body.value,
+                        stored_request: body.raw,
+                        origins: None,
+                    });
+                }
+                JsonOr::Other {
+                    encoding,
+                    body,
+                    query,
+                } => (encoding, body, query),
+            };
         let mapped = osi::read(
             encoding,
             body,

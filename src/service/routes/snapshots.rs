@@ -6,14 +6,14 @@ use std::sync::atomic::Ordering;
 
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Request, State};
-use axum::http::{HeaderValue, StatusCode, header};
+use axum::http::{HeaderValue, header};
 use axum::response::{IntoResponse, Response};
 use uuid::Uuid;
 
 use crate::model::snapshot::{self, Evaluation, Snapshot};
 use crate::service::dto::{EvaluateRequest, EvaluateResponse, ValidRequest};
 use crate::service::error::{ApiError, Problem};
-use crate::service::extract::{JsonBody, parse_query};
+use crate::service::extract::{JsonOr, OtherEncoding};
 use crate::service::osi;
 use crate::service::state::AppState;
 use crate::service::store::evaluations::{compress, now_ms};
@@ -22,6 +22,26 @@ use crate::service::store::{NewEvaluation, Original};
 /// Snapshots larger than this (obstacles plus road-edge points) are evaluated on the
 /// blocking pool so they do not stall the runtime's workers.
 const INLINE_WORK_LIMIT: usize = 256;
+
+/// The OSI GroundTruth encodings as the other encoding of a snapshot or assessment body
+/// ([`JsonOr`]); a body that cannot be read is a 400 `malformed-protobuf`.
+impl OtherEncoding for osi::Encoding {
+    fn of_content_type(value: &str) -> Option<Self> {
+        osi::Encoding::of_content_type(value)
+    }
+
+    fn also_accepted() -> String {
+        format!(
+            "(or an OSI GroundTruth as {} or {})",
+            osi::OSI_PROTOBUF,
+            osi::OSI_JSON
+        )
+    }
+
+    fn unreadable(detail: String) -> ApiError {
+        ApiError::MalformedProtobuf(detail)
+    }
+}
 
 /// A snapshot body in any accepted encoding: tdsteer's JSON (`application/json`,
 /// `application/*+json`), or an OSI GroundTruth ([`osi::OSI_PROTOBUF`], [`osi::OSI_JSON`],
@@ -40,39 +60,23 @@ impl FromRequest<AppState> for SnapshotBody {
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
-        let encoding = req
-            .headers()
-            .get(header::CONTENT_TYPE)
-            .and_then(|v| v.to_str().ok())
-            .and_then(osi::Encoding::of_content_type);
-        let Some(encoding) = encoding else {
-            let body = JsonBody::<EvaluateRequest>::from_request(req, state)
-                .await
-                .map_err(|e| match e {
-                    ApiError::UnsupportedMediaType(found) => {
-                        ApiError::UnsupportedMediaType(format!(
-                            "{found} (or an OSI GroundTruth as {} or {})",
-                            osi::OSI_PROTOBUF,
-                            osi::OSI_JSON
-                        ))
-                    }
-                    other => other,
-                })?;
-            return Ok(Self {
-                request: body.value,
-                stored_request: body.raw,
-                osi: None,
-            });
-        };
-        let query: osi::OsiQuery = parse_query(req.uri().query().unwrap_or_default())?;
-        crate::service::extract::check_content_length(&req, state.config.max_body_bytes)?;
-        let body = Bytes::from_request(req, state).await.map_err(|rejection| {
-            if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                ApiError::PayloadTooLarge(state.config.max_body_bytes)
-            } else {
-                ApiError::MalformedProtobuf(rejection.body_text())
-            }
-        })?;
+        let (encoding, body, query) =
+            match JsonOr::<EvaluateRequest, osi::Encoding, osi::OsiQuery>::from_request(req, state)
+                .await?
+            {
+                JsonOr::Json(body) => {
+                    return Ok(Self {
+                        request: body.value,
+                        stored_request: body.raw,
+                        osi: None,
+                    });
+                }
+                JsonOr::Other {
+                    encoding,
+                    body,
+                    query,
+                } => (encoding, body, query),
+            };
         let mapped = osi::read(encoding, body, &query)?;
         let stored_request =
             serde_json::to_vec(&mapped.request).context("failed to serialize a mapped snapshot")?;
