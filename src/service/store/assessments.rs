@@ -4,14 +4,14 @@
 //! [`super::evaluations::compress`].
 //!
 //! The interface is four functions over either backend's [`Pool`] and two row types; a
-//! PostgreSQL pool is handed to [`super::pg_assessments`], which implements the same four.
+//! PostgreSQL pool is handed to [`super::pg_assessments`], which implements the same four
+//! with its own SQL; both read their rows with [`super::shared::assessment_of`].
 
-use sqlx::Row;
-use sqlx::sqlite::SqliteRow;
 use uuid::Uuid;
 
+use super::codec::decompress;
 use super::database::Pool;
-use super::evaluations::decompress;
+use super::shared::{after_or_start, assessment_columns, assessment_of};
 use super::{Cursor, StoreError, pg_assessments as pg};
 
 /// An assessment to store; the bodies already compressed.
@@ -56,27 +56,6 @@ pub struct AssessmentRow {
     pub cursor: Cursor,
 }
 
-const COLUMNS: &str = "seq, id, session, time, created_at, model_version, request, response";
-
-fn decode(row: &SqliteRow) -> Result<AssessmentRow, StoreError> {
-    let id: Vec<u8> = row.try_get("id")?;
-    let id = Uuid::from_slice(&id).map_err(|e| StoreError::Corrupt(format!("bad id: {e}")))?;
-    let time: f64 = row.try_get("time")?;
-    let seq: i64 = row.try_get("seq")?;
-    let request: Vec<u8> = row.try_get("request")?;
-    let response: Vec<u8> = row.try_get("response")?;
-    Ok(AssessmentRow {
-        id,
-        session: row.try_get("session")?,
-        time: time.is_finite().then_some(time),
-        created_at_ms: row.try_get("created_at")?,
-        model_version: row.try_get("model_version")?,
-        request: decompress(&request)?,
-        response: decompress(&response)?,
-        cursor: Cursor { time, seq },
-    })
-}
-
 /// Store `row`; returns once committed.
 pub async fn insert(pool: &Pool, row: &NewAssessment) -> Result<(), StoreError> {
     let pool = match pool {
@@ -107,12 +86,16 @@ pub async fn get(pool: &Pool, id: Uuid) -> Result<Option<AssessmentRow>, StoreEr
         Pool::Sqlite(pool) => pool,
         Pool::Postgres(pool) => return pg::get(pool, id).await,
     };
-    let sql = format!("SELECT {COLUMNS} FROM assessments WHERE id = ?");
-    let row = sqlx::query(sqlx::AssertSqlSafe(sql))
+    let sql = concat!(
+        "SELECT ",
+        assessment_columns!(),
+        " FROM assessments WHERE id = ?"
+    );
+    let row = sqlx::query(sql)
         .bind(id.as_bytes().as_slice())
         .fetch_optional(pool)
         .await?;
-    row.as_ref().map(decode).transpose()
+    row.as_ref().map(assessment_of).transpose()
 }
 
 /// The model input of assessment `id` (JSON, decompressed), if stored.
@@ -135,24 +118,23 @@ pub async fn session_page(
     after: Option<Cursor>,
     limit: u32,
 ) -> Result<Vec<AssessmentRow>, StoreError> {
-    let after = after.unwrap_or(Cursor {
-        time: f64::NEG_INFINITY,
-        seq: -1,
-    });
+    let after = after_or_start(after);
     let pool = match pool {
         Pool::Sqlite(pool) => pool,
         Pool::Postgres(pool) => return pg::session_page(pool, session, after, limit).await,
     };
-    let sql = format!(
-        "SELECT {COLUMNS} FROM assessments WHERE session = ? AND (time, seq) > (?, ?) \
+    let sql = concat!(
+        "SELECT ",
+        assessment_columns!(),
+        " FROM assessments WHERE session = ? AND (time, seq) > (?, ?) \
          ORDER BY time, seq LIMIT ?"
     );
-    let rows = sqlx::query(sqlx::AssertSqlSafe(sql))
+    let rows = sqlx::query(sql)
         .bind(session)
         .bind(after.time)
         .bind(after.seq)
         .bind(i64::from(limit))
         .fetch_all(pool)
         .await?;
-    rows.iter().map(decode).collect()
+    rows.iter().map(assessment_of).collect()
 }

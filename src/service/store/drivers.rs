@@ -16,7 +16,7 @@ use sqlx::sqlite::SqliteRow;
 
 use super::database::Pool;
 use super::evaluations::{compress, decompress};
-use super::{StoreError, pg_drivers as pg};
+use super::{StoreError, pg_drivers as pg, shared};
 use crate::model::fitting::{Column, Log};
 use crate::model::types::DriverParameters;
 
@@ -94,54 +94,10 @@ pub struct NewFit {
     pub logs: Vec<NewLog>,
 }
 
-fn parameters_of(row: &SqliteRow) -> Result<Option<DriverParameters>, StoreError> {
-    let k: Option<f64> = row.try_get("sensitivity_gain")?;
-    let td: Option<f64> = row.try_get("min_difficulty")?;
-    let rate: Option<f64> = row.try_get("max_steering_wheel_rate")?;
-    let preview: Option<f64> = row.try_get("preview_time")?;
-    Ok(match (k, td) {
-        (Some(sensitivity_gain), Some(min_difficulty)) => Some(DriverParameters {
-            sensitivity_gain,
-            min_difficulty,
-            max_steering_wheel_rate: rate,
-            // A fit that could not tell T_p drives without preview.
-            preview_time: preview.unwrap_or(0.0),
-        }),
-        _ => None,
-    })
-}
-
-fn driver_of(row: &SqliteRow) -> Result<DriverRow, StoreError> {
-    Ok(DriverRow {
-        seq: row.try_get("seq")?,
-        id: row.try_get("id")?,
-        name: row.try_get("name")?,
-        notes: row.try_get("notes")?,
-        created_at_ms: row.try_get("created_at")?,
-        parameters: parameters_of(row)?,
-        current_fit: row.try_get("current_fit")?,
-        preview_time: row.try_get("preview_time")?,
-        preview_time_reason: row.try_get("preview_time_reason")?,
-    })
-}
-
+/// A fit's row, its `plausible` stored as an integer.
 fn fit_of(row: &SqliteRow) -> Result<FitRow, StoreError> {
     let plausible: i64 = row.try_get("plausible")?;
-    let result: Vec<u8> = row.try_get("result")?;
-    Ok(FitRow {
-        id: row.try_get("id")?,
-        driver_id: row.try_get("driver_id")?,
-        created_at_ms: row.try_get("created_at")?,
-        plausible: plausible != 0,
-        result: decompress(&result)?,
-    })
-}
-
-macro_rules! driver_columns {
-    () => {
-        "seq, id, name, notes, created_at, sensitivity_gain, min_difficulty, \
-         max_steering_wheel_rate, current_fit, preview_time, preview_time_reason"
-    };
+    shared::fit_of(row, plausible != 0)
 }
 
 /// Insert a new profile.
@@ -160,7 +116,7 @@ pub async fn create_driver(
     };
     let row = sqlx::query(concat!(
         "INSERT INTO drivers (id, name, notes, created_at) VALUES (?, ?, ?, ?) RETURNING ",
-        driver_columns!()
+        shared::driver_columns!()
     ))
     .bind(id)
     .bind(name)
@@ -168,7 +124,7 @@ pub async fn create_driver(
     .bind(created_at_ms)
     .fetch_one(pool)
     .await?;
-    driver_of(&row)
+    shared::driver_of(&row)
 }
 
 /// One profile by id.
@@ -179,13 +135,13 @@ pub async fn get_driver(pool: &Pool, id: &str) -> Result<Option<DriverRow>, Stor
     };
     let row = sqlx::query(concat!(
         "SELECT ",
-        driver_columns!(),
+        shared::driver_columns!(),
         " FROM drivers WHERE id = ?"
     ))
     .bind(id)
     .fetch_optional(pool)
     .await?;
-    row.as_ref().map(driver_of).transpose()
+    row.as_ref().map(shared::driver_of).transpose()
 }
 
 /// Up to `limit` profiles after `after_seq` in insertion order, those whose name contains
@@ -202,7 +158,7 @@ pub async fn list_drivers(
     };
     let rows = sqlx::query(concat!(
         "SELECT ",
-        driver_columns!(),
+        shared::driver_columns!(),
         " FROM drivers WHERE seq > ? AND (? IS NULL OR instr(lower(name), lower(?)) > 0) \
          ORDER BY seq LIMIT ?"
     ))
@@ -212,7 +168,7 @@ pub async fn list_drivers(
     .bind(i64::from(limit))
     .fetch_all(pool)
     .await?;
-    rows.iter().map(driver_of).collect()
+    rows.iter().map(shared::driver_of).collect()
 }
 
 /// Delete a profile with its fits and logs; whether it existed.
@@ -331,10 +287,11 @@ pub async fn list_fits(pool: &Pool, driver_id: &str) -> Result<Vec<FitRow>, Stor
         Pool::Sqlite(pool) => pool,
         Pool::Postgres(pool) => return pg::list_fits(pool, driver_id).await,
     };
-    let rows = sqlx::query(
-        "SELECT id, driver_id, created_at, plausible, result FROM driver_fits \
-         WHERE driver_id = ? ORDER BY seq DESC",
-    )
+    let rows = sqlx::query(concat!(
+        "SELECT ",
+        shared::fit_columns!(),
+        " FROM driver_fits WHERE driver_id = ? ORDER BY seq DESC"
+    ))
     .bind(driver_id)
     .fetch_all(pool)
     .await?;
@@ -347,9 +304,11 @@ pub async fn get_fit(pool: &Pool, id: &str) -> Result<Option<FitRow>, StoreError
         Pool::Sqlite(pool) => pool,
         Pool::Postgres(pool) => return pg::get_fit(pool, id).await,
     };
-    let row = sqlx::query(
-        "SELECT id, driver_id, created_at, plausible, result FROM driver_fits WHERE id = ?",
-    )
+    let row = sqlx::query(concat!(
+        "SELECT ",
+        shared::fit_columns!(),
+        " FROM driver_fits WHERE id = ?"
+    ))
     .bind(id)
     .fetch_optional(pool)
     .await?;

@@ -8,12 +8,15 @@
 //! rather than the single writer; JSON keeps them readable by any tool after decompression,
 //! and the bytes are exactly what was received and sent.
 
-use sqlx::sqlite::{SqliteConnection, SqlitePool, SqliteRow};
-use sqlx::{Connection, Row};
-use tokio::sync::{mpsc, oneshot};
+use sqlx::Connection;
+use sqlx::sqlite::{SqliteConnection, SqlitePool};
+use tokio::sync::mpsc;
 use uuid::Uuid;
 
 pub use super::codec::{compress, decompress};
+use super::shared::{
+    WriteJob, after_or_start, evaluation_columns, evaluation_of, original_of, v7_lower_bound,
+};
 use super::{Store, StoreError, TailCheckpoint};
 pub use crate::service::clock::now_ms;
 use crate::service::config::Retention;
@@ -31,12 +34,6 @@ const INSERT: &str = "INSERT INTO evaluations \
      original_media_type) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)";
 /// Parameters of one row of [`INSERT`].
 const ROW_PARAMETERS: &str = ", (?, ?, ?, ?, ?, ?, ?, ?, ?)";
-macro_rules! columns {
-    () => {
-        "seq, id, session, time, created_at, model_version, request, response, \
-         original_media_type"
-    };
-}
 
 /// An evaluation to store; the bodies are already compressed ([`compress`]).
 #[derive(Debug, Clone)]
@@ -100,13 +97,6 @@ pub struct Cursor {
     pub(crate) time: f64,
     /// The evaluation's insertion sequence number.
     pub(crate) seq: i64,
-}
-
-/// A row and the channel on which its commit is reported.
-#[derive(Debug)]
-pub(crate) struct WriteJob {
-    row: NewEvaluation,
-    done: oneshot::Sender<Result<(), String>>,
 }
 
 /// The writer task: one transaction per batch of queued rows; each job is answered after
@@ -335,48 +325,24 @@ async fn write_batch(
     query.execute(&mut *connection).await.map(drop)
 }
 
-fn decode_row(row: &SqliteRow) -> Result<EvaluationRow, StoreError> {
-    let id: Vec<u8> = row.try_get("id")?;
-    let id = Uuid::from_slice(&id).map_err(|e| StoreError::Corrupt(format!("bad id: {e}")))?;
-    let time: f64 = row.try_get("time")?;
-    let seq: i64 = row.try_get("seq")?;
-    let request: Vec<u8> = row.try_get("request")?;
-    let response: Vec<u8> = row.try_get("response")?;
-    Ok(EvaluationRow {
-        id,
-        session: row.try_get("session")?,
-        time: time.is_finite().then_some(time),
-        created_at_ms: row.try_get("created_at")?,
-        model_version: row.try_get("model_version")?,
-        request: decompress(&request)?,
-        response: decompress(&response)?,
-        original_media_type: row.try_get("original_media_type")?,
-        cursor: Cursor { time, seq },
-    })
-}
-
 impl Store {
     /// Store `row`; returns once its transaction has committed.
     pub async fn insert(&self, row: NewEvaluation) -> Result<(), StoreError> {
-        let (done, committed) = oneshot::channel();
-        self.writer
-            .send(WriteJob { row, done })
-            .await
-            .map_err(|_| StoreError::WriterGone)?;
-        committed
-            .await
-            .map_err(|_| StoreError::WriterGone)?
-            .map_err(|e| StoreError::Database(sqlx::Error::Protocol(e)))
+        WriteJob::queue(&self.writer, row).await
     }
 
     /// The evaluation `id`, if stored.
     pub async fn get(&self, id: Uuid) -> Result<Option<EvaluationRow>, StoreError> {
-        let sql = concat!("SELECT ", columns!(), " FROM evaluations WHERE id = ?");
+        let sql = concat!(
+            "SELECT ",
+            evaluation_columns!(),
+            " FROM evaluations WHERE id = ?"
+        );
         let row = sqlx::query(sql)
             .bind(id.as_bytes().as_slice())
             .fetch_optional(&self.pool)
             .await?;
-        row.as_ref().map(decode_row).transpose()
+        row.as_ref().map(evaluation_of).transpose()
     }
 
     /// The body of evaluation `id` as received: its original (media type and bytes,
@@ -390,15 +356,7 @@ impl Store {
         .bind(id.as_bytes().as_slice())
         .fetch_optional(&self.pool)
         .await?;
-        let Some(row) = row else {
-            return Ok(None);
-        };
-        let media_type: Option<String> = row.try_get("original_media_type")?;
-        let body: Vec<u8> = row.try_get("body")?;
-        Ok(Some(Original {
-            media_type: media_type.unwrap_or_else(|| "application/json".to_owned()),
-            bytes: decompress(&body)?,
-        }))
+        row.as_ref().map(original_of).transpose()
     }
 
     /// Up to `limit` evaluations of `session` after `after`, in time order (ties by
@@ -409,13 +367,10 @@ impl Store {
         after: Option<Cursor>,
         limit: u32,
     ) -> Result<Vec<EvaluationRow>, StoreError> {
-        let after = after.unwrap_or(Cursor {
-            time: f64::NEG_INFINITY,
-            seq: -1,
-        });
+        let after = after_or_start(after);
         let sql = concat!(
             "SELECT ",
-            columns!(),
+            evaluation_columns!(),
             " FROM evaluations WHERE session = ? AND (time, seq) > (?, ?) \
              ORDER BY time, seq LIMIT ?"
         );
@@ -426,7 +381,7 @@ impl Store {
             .bind(i64::from(limit))
             .fetch_all(&self.pool)
             .await?;
-        rows.iter().map(decode_row).collect()
+        rows.iter().map(evaluation_of).collect()
     }
 }
 
@@ -486,35 +441,9 @@ pub(crate) async fn prune(pool: &SqlitePool, retention: Retention) -> Result<u64
     Ok(deleted)
 }
 
-/// The smallest UUID v7 created at `ms` (Unix milliseconds): its 48-bit big-endian time
-/// prefix, then zeros. Every id created before `ms` sorts below it (migration 0005).
-fn v7_lower_bound(ms: i64) -> [u8; 16] {
-    let ms = u64::try_from(ms.max(0)).unwrap_or(0).min((1 << 48) - 1);
-    let mut bytes = [0u8; 16];
-    bytes[..6].copy_from_slice(&ms.to_be_bytes()[2..]);
-    bytes
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn the_v7_bound_orders_ids_by_their_creation_millisecond() {
-        let at = |ms: u64| {
-            let ts = uuid::Timestamp::from_unix(
-                uuid::NoContext,
-                ms / 1000,
-                (ms % 1000) as u32 * 1_000_000,
-            );
-            *Uuid::new_v7(ts).as_bytes()
-        };
-        let ms = 1_765_500_000_123u64;
-        let bound = v7_lower_bound(ms as i64);
-        assert!(at(ms - 1) < bound, "an id a millisecond older sorts below");
-        assert!(at(ms) >= bound && at(ms + 1) > bound);
-        assert_eq!(v7_lower_bound(-5), [0u8; 16]);
-    }
 
     #[tokio::test]
     async fn hundreds_of_queued_rows_go_in_as_one_statement_a_batch() {

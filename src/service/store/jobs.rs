@@ -6,23 +6,17 @@
 //! workers never claim the same run; the claim's `attempt` is a lease token checked on
 //! completion, so a claim voided by a requeue cannot store a result.
 
-use sqlx::sqlite::{SqlitePool, SqliteRow};
+use sqlx::sqlite::SqlitePool;
 use sqlx::{Row, Sqlite, Transaction};
 use uuid::Uuid;
 
-use crate::service::jobs::plan::RunWork;
+use super::job_rows::{claim_of, corrupt, job_columns, job_of, run_of, status_of, trace_of};
 use crate::service::jobs::queue::{
     ClaimedRun, JobQueue, JobRecord, NewJob, QueueError, QueueFuture, RunOutput, RunRecord, Status,
     StoredTrace, Submitted,
 };
 
 use crate::service::clock::now_ms;
-
-/// The job's columns, with the count of its cancelled runs (the primary key of `job_runs`
-/// starts with `job_seq`, so the count reads one job's rows).
-const JOB_COLUMNS: &str = "seq, id, status, total, completed, failed, \
-    (SELECT count(*) FROM job_runs r WHERE r.job_seq = jobs.seq AND r.status = 'cancelled') \
-    AS cancelled, created_at, started_at, finished_at, error";
 
 /// The job queue in the service's SQLite database.
 #[derive(Debug, Clone)]
@@ -41,44 +35,11 @@ impl SqliteJobQueue {
     }
 }
 
-fn corrupt(what: impl std::fmt::Display) -> QueueError {
-    QueueError::Corrupt(what.to_string())
-}
-
-fn status_of(s: &str) -> Result<Status, QueueError> {
-    Status::parse(s).ok_or_else(|| corrupt(format!("unknown status {s:?}")))
-}
-
-fn job_of(row: &SqliteRow) -> Result<JobRecord, QueueError> {
-    let id: String = row.try_get("id")?;
-    let count = |name: &str| -> Result<u64, QueueError> {
-        let n: i64 = row.try_get(name)?;
-        u64::try_from(n).map_err(corrupt)
-    };
-    Ok(JobRecord {
-        id: Uuid::parse_str(&id).map_err(corrupt)?,
-        status: status_of(&row.try_get::<String, _>("status")?)?,
-        total: count("total")?,
-        completed: count("completed")?,
-        failed: count("failed")?,
-        cancelled: count("cancelled")?,
-        created_at_ms: row.try_get("created_at")?,
-        started_at_ms: row.try_get("started_at")?,
-        finished_at_ms: row.try_get("finished_at")?,
-        error: row.try_get("error")?,
-        cursor: row.try_get("seq")?,
-    })
-}
-
-fn work_of(text: &str) -> Result<RunWork, QueueError> {
-    serde_json::from_str(text).map_err(|e| corrupt(format!("a stored run: {e}")))
-}
-
 async fn job_by_seq(
     tx: &mut Transaction<'static, Sqlite>,
     seq: i64,
 ) -> Result<Option<JobRecord>, QueueError> {
-    let sql = sqlx::AssertSqlSafe(format!("SELECT {JOB_COLUMNS} FROM jobs WHERE seq = ?"));
+    let sql = concat!("SELECT ", job_columns!(), " FROM jobs WHERE seq = ?");
     let row = sqlx::query(sql).bind(seq).fetch_optional(&mut **tx).await?;
     row.as_ref().map(job_of).transpose()
 }
@@ -123,9 +84,11 @@ impl JobQueue for SqliteJobQueue {
         Box::pin(async move {
             let mut tx = self.write().await?;
             if let Some(key) = &job.idempotency_key {
-                let sql = sqlx::AssertSqlSafe(format!(
-                    "SELECT {JOB_COLUMNS}, request_hash FROM jobs WHERE idempotency_key = ?"
-                ));
+                let sql = concat!(
+                    "SELECT ",
+                    job_columns!(),
+                    ", request_hash FROM jobs WHERE idempotency_key = ?"
+                );
                 if let Some(row) = sqlx::query(sql).bind(key).fetch_optional(&mut *tx).await? {
                     let hash: Vec<u8> = row.try_get("request_hash")?;
                     let existing = job_of(&row)?;
@@ -223,13 +186,7 @@ impl JobQueue for SqliteJobQueue {
             .fetch_one(&mut *tx)
             .await?;
             tx.commit().await?;
-            Ok(Some(ClaimedRun {
-                job_id: Uuid::parse_str(&id).map_err(corrupt)?,
-                job_key: job_seq,
-                index: u32::try_from(index).map_err(corrupt)?,
-                attempt,
-                work: work_of(&work)?,
-            }))
+            claim_of(&id, job_seq, index, attempt, &work).map(Some)
         })
     }
 
@@ -383,7 +340,7 @@ impl JobQueue for SqliteJobQueue {
 
     fn get(&self, id: Uuid) -> QueueFuture<'_, Option<JobRecord>> {
         Box::pin(async move {
-            let sql = sqlx::AssertSqlSafe(format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?"));
+            let sql = concat!("SELECT ", job_columns!(), " FROM jobs WHERE id = ?");
             let row = sqlx::query(sql)
                 .bind(id.to_string())
                 .fetch_optional(&self.pool)
@@ -399,10 +356,12 @@ impl JobQueue for SqliteJobQueue {
         limit: u32,
     ) -> QueueFuture<'_, Vec<JobRecord>> {
         Box::pin(async move {
-            let sql = sqlx::AssertSqlSafe(format!(
-                "SELECT {JOB_COLUMNS} FROM jobs WHERE seq < ?1 AND (?2 IS NULL OR status = ?2) \
+            let sql = concat!(
+                "SELECT ",
+                job_columns!(),
+                " FROM jobs WHERE seq < ?1 AND (?2 IS NULL OR status = ?2) \
                  ORDER BY seq DESC LIMIT ?3"
-            ));
+            );
             let rows = sqlx::query(sql)
                 .bind(after.unwrap_or(i64::MAX))
                 .bind(status.map(Status::as_str))
@@ -440,16 +399,7 @@ impl JobQueue for SqliteJobQueue {
             .await?;
             let runs = rows
                 .iter()
-                .map(|row| {
-                    let index: i64 = row.try_get("run_index")?;
-                    Ok(RunRecord {
-                        index: u32::try_from(index).map_err(corrupt)?,
-                        status: status_of(&row.try_get::<String, _>("status")?)?,
-                        work: work_of(&row.try_get::<String, _>("work")?)?,
-                        summary: row.try_get("summary")?,
-                        error: row.try_get("error")?,
-                    })
-                })
+                .map(run_of)
                 .collect::<Result<Vec<_>, QueueError>>()?;
             Ok(Some(runs))
         })
@@ -465,15 +415,7 @@ impl JobQueue for SqliteJobQueue {
             .bind(i64::from(index))
             .fetch_optional(&self.pool)
             .await?;
-            row.map(|row| {
-                let rows: i64 = row.try_get("trace_rows")?;
-                Ok(StoredTrace {
-                    summary: row.try_get("summary")?,
-                    trace_gz: row.try_get("trace")?,
-                    rows: u64::try_from(rows).unwrap_or(0),
-                })
-            })
-            .transpose()
+            row.as_ref().map(trace_of).transpose()
         })
     }
 

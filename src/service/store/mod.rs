@@ -2,18 +2,24 @@
 //! is needed to build). Writes go through one writer task that commits them in batches
 //! ([`evaluations`]); reads use a small pool. The same concerns on PostgreSQL are in the
 //! `pg_*` modules; [`database`] chooses between the two.
+//!
+//! Each backend writes its own SQL (placeholders, locking and batching differ); reading a
+//! row into the store's types is written once, for a row of either backend, in [`shared`]
+//! (and [`job_rows`] for the job queue), with the column lists those reads expect.
 
 pub mod assessments;
 pub mod codec;
 pub mod database;
 pub mod drivers;
 pub mod evaluations;
+pub mod job_rows;
 pub mod jobs;
 pub mod pg_assessments;
 pub mod pg_drivers;
 pub mod pg_evaluations;
 pub mod pg_jobs;
 pub mod postgres;
+pub mod shared;
 
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -59,7 +65,7 @@ pub enum StoreError {
 #[derive(Debug, Clone)]
 pub struct Store {
     pool: SqlitePool,
-    writer: mpsc::Sender<evaluations::WriteJob>,
+    writer: mpsc::Sender<shared::WriteJob>,
 }
 
 /// Connection options for `url`: file created if missing, WAL, synchronous=NORMAL (a commit

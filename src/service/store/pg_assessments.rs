@@ -1,34 +1,13 @@
 //! Stored assessments on PostgreSQL (migrations/postgres/0005): the four statements of
 //! [`super::assessments`] for the other backend, which dispatches here.
 
-use sqlx::Row;
-use sqlx::postgres::{PgPool, PgRow};
+use sqlx::postgres::PgPool;
 use uuid::Uuid;
 
 use super::assessments::{AssessmentRow, NewAssessment};
 use super::codec::decompress;
+use super::shared::{assessment_columns, assessment_of};
 use super::{Cursor, StoreError};
-
-const COLUMNS: &str = "seq, id, session, time, created_at, model_version, request, response";
-
-fn decode(row: &PgRow) -> Result<AssessmentRow, StoreError> {
-    let id: Vec<u8> = row.try_get("id")?;
-    let id = Uuid::from_slice(&id).map_err(|e| StoreError::Corrupt(format!("bad id: {e}")))?;
-    let time: f64 = row.try_get("time")?;
-    let seq: i64 = row.try_get("seq")?;
-    let request: Vec<u8> = row.try_get("request")?;
-    let response: Vec<u8> = row.try_get("response")?;
-    Ok(AssessmentRow {
-        id,
-        session: row.try_get("session")?,
-        time: time.is_finite().then_some(time),
-        created_at_ms: row.try_get("created_at")?,
-        model_version: row.try_get("model_version")?,
-        request: decompress(&request)?,
-        response: decompress(&response)?,
-        cursor: Cursor { time, seq },
-    })
-}
 
 pub(crate) async fn insert(pool: &PgPool, row: &NewAssessment) -> Result<(), StoreError> {
     sqlx::query(
@@ -50,12 +29,16 @@ pub(crate) async fn insert(pool: &PgPool, row: &NewAssessment) -> Result<(), Sto
 }
 
 pub(crate) async fn get(pool: &PgPool, id: Uuid) -> Result<Option<AssessmentRow>, StoreError> {
-    let sql = format!("SELECT {COLUMNS} FROM assessments WHERE id = $1");
-    let row = sqlx::query(sqlx::AssertSqlSafe(sql))
+    let sql = concat!(
+        "SELECT ",
+        assessment_columns!(),
+        " FROM assessments WHERE id = $1"
+    );
+    let row = sqlx::query(sql)
         .bind(id.as_bytes().as_slice())
         .fetch_optional(pool)
         .await?;
-    row.as_ref().map(decode).transpose()
+    row.as_ref().map(assessment_of).transpose()
 }
 
 pub(crate) async fn get_input(pool: &PgPool, id: Uuid) -> Result<Option<Vec<u8>>, StoreError> {
@@ -72,16 +55,18 @@ pub(crate) async fn session_page(
     after: Cursor,
     limit: u32,
 ) -> Result<Vec<AssessmentRow>, StoreError> {
-    let sql = format!(
-        "SELECT {COLUMNS} FROM assessments WHERE session = $1 AND (time, seq) > ($2, $3) \
+    let sql = concat!(
+        "SELECT ",
+        assessment_columns!(),
+        " FROM assessments WHERE session = $1 AND (time, seq) > ($2, $3) \
          ORDER BY time, seq LIMIT $4"
     );
-    let rows = sqlx::query(sqlx::AssertSqlSafe(sql))
+    let rows = sqlx::query(sql)
         .bind(session)
         .bind(after.time)
         .bind(after.seq)
         .bind(i64::from(limit))
         .fetch_all(pool)
         .await?;
-    rows.iter().map(decode).collect()
+    rows.iter().map(assessment_of).collect()
 }

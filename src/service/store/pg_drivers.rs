@@ -9,51 +9,13 @@
 use sqlx::Row;
 use sqlx::postgres::{PgPool, PgRow};
 
-use super::StoreError;
 use super::codec::{compress, decompress};
 use super::drivers::{DriverRow, FitRow, NewFit};
-use crate::model::types::DriverParameters;
+use super::{StoreError, shared};
 
-const DRIVER_COLUMNS: &str = "seq, id, name, notes, created_at, sensitivity_gain, \
-     min_difficulty, max_steering_wheel_rate, current_fit, preview_time, preview_time_reason";
-
-fn driver_of(row: &PgRow) -> Result<DriverRow, StoreError> {
-    let k: Option<f64> = row.try_get("sensitivity_gain")?;
-    let td: Option<f64> = row.try_get("min_difficulty")?;
-    let rate: Option<f64> = row.try_get("max_steering_wheel_rate")?;
-    let preview: Option<f64> = row.try_get("preview_time")?;
-    let parameters = match (k, td) {
-        (Some(sensitivity_gain), Some(min_difficulty)) => Some(DriverParameters {
-            sensitivity_gain,
-            min_difficulty,
-            max_steering_wheel_rate: rate,
-            // A fit that could not tell T_p drives without preview.
-            preview_time: preview.unwrap_or(0.0),
-        }),
-        _ => None,
-    };
-    Ok(DriverRow {
-        seq: row.try_get("seq")?,
-        id: row.try_get("id")?,
-        name: row.try_get("name")?,
-        notes: row.try_get("notes")?,
-        created_at_ms: row.try_get("created_at")?,
-        parameters,
-        current_fit: row.try_get("current_fit")?,
-        preview_time: preview,
-        preview_time_reason: row.try_get("preview_time_reason")?,
-    })
-}
-
+/// A fit's row, its `plausible` stored as a boolean.
 fn fit_of(row: &PgRow) -> Result<FitRow, StoreError> {
-    let result: Vec<u8> = row.try_get("result")?;
-    Ok(FitRow {
-        id: row.try_get("id")?,
-        driver_id: row.try_get("driver_id")?,
-        created_at_ms: row.try_get("created_at")?,
-        plausible: row.try_get("plausible")?,
-        result: decompress(&result)?,
-    })
+    shared::fit_of(row, row.try_get("plausible")?)
 }
 
 pub(crate) async fn create_driver(
@@ -63,27 +25,31 @@ pub(crate) async fn create_driver(
     notes: Option<&str>,
     created_at_ms: i64,
 ) -> Result<DriverRow, StoreError> {
-    let sql = format!(
-        "INSERT INTO drivers (id, name, notes, created_at) VALUES ($1, $2, $3, $4) \
-         RETURNING {DRIVER_COLUMNS}"
+    let sql = concat!(
+        "INSERT INTO drivers (id, name, notes, created_at) VALUES ($1, $2, $3, $4) RETURNING ",
+        shared::driver_columns!()
     );
-    let row = sqlx::query(sqlx::AssertSqlSafe(sql))
+    let row = sqlx::query(sql)
         .bind(id)
         .bind(name)
         .bind(notes)
         .bind(created_at_ms)
         .fetch_one(pool)
         .await?;
-    driver_of(&row)
+    shared::driver_of(&row)
 }
 
 pub(crate) async fn get_driver(pool: &PgPool, id: &str) -> Result<Option<DriverRow>, StoreError> {
-    let sql = format!("SELECT {DRIVER_COLUMNS} FROM drivers WHERE id = $1");
-    let row = sqlx::query(sqlx::AssertSqlSafe(sql))
+    let sql = concat!(
+        "SELECT ",
+        shared::driver_columns!(),
+        " FROM drivers WHERE id = $1"
+    );
+    let row = sqlx::query(sql)
         .bind(id)
         .fetch_optional(pool)
         .await?;
-    row.as_ref().map(driver_of).transpose()
+    row.as_ref().map(shared::driver_of).transpose()
 }
 
 /// The name filter compares ASCII case-insensitively, as SQLite's `lower` does: `lower`
@@ -94,19 +60,21 @@ pub(crate) async fn list_drivers(
     after_seq: i64,
     limit: u32,
 ) -> Result<Vec<DriverRow>, StoreError> {
-    let sql = format!(
-        "SELECT {DRIVER_COLUMNS} FROM drivers WHERE seq > $1 AND ($2::text IS NULL OR \
+    let sql = concat!(
+        "SELECT ",
+        shared::driver_columns!(),
+        " FROM drivers WHERE seq > $1 AND ($2::text IS NULL OR \
          strpos(translate(name, 'ABCDEFGHIJKLMNOPQRSTUVWXYZ', 'abcdefghijklmnopqrstuvwxyz'), \
          translate($2::text, 'ABCDEFGHIJKLMNOPQRSTUVWXYZ', 'abcdefghijklmnopqrstuvwxyz')) > 0) \
          ORDER BY seq LIMIT $3"
     );
-    let rows = sqlx::query(sqlx::AssertSqlSafe(sql))
+    let rows = sqlx::query(sql)
         .bind(after_seq)
         .bind(name)
         .bind(i64::from(limit))
         .fetch_all(pool)
         .await?;
-    rows.iter().map(driver_of).collect()
+    rows.iter().map(shared::driver_of).collect()
 }
 
 pub(crate) async fn delete_driver(pool: &PgPool, id: &str) -> Result<bool, StoreError> {
@@ -180,10 +148,11 @@ pub(crate) async fn insert_fit(
 }
 
 pub(crate) async fn list_fits(pool: &PgPool, driver_id: &str) -> Result<Vec<FitRow>, StoreError> {
-    let rows = sqlx::query(
-        "SELECT id, driver_id, created_at, plausible, result FROM driver_fits \
-         WHERE driver_id = $1 ORDER BY seq DESC",
-    )
+    let rows = sqlx::query(concat!(
+        "SELECT ",
+        shared::fit_columns!(),
+        " FROM driver_fits WHERE driver_id = $1 ORDER BY seq DESC"
+    ))
     .bind(driver_id)
     .fetch_all(pool)
     .await?;
@@ -191,9 +160,11 @@ pub(crate) async fn list_fits(pool: &PgPool, driver_id: &str) -> Result<Vec<FitR
 }
 
 pub(crate) async fn get_fit(pool: &PgPool, id: &str) -> Result<Option<FitRow>, StoreError> {
-    let row = sqlx::query(
-        "SELECT id, driver_id, created_at, plausible, result FROM driver_fits WHERE id = $1",
-    )
+    let row = sqlx::query(concat!(
+        "SELECT ",
+        shared::fit_columns!(),
+        " FROM driver_fits WHERE id = $1"
+    ))
     .bind(id)
     .fetch_optional(pool)
     .await?;

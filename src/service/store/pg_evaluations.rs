@@ -15,12 +15,13 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use sqlx::Row;
-use sqlx::postgres::{PgPool, PgRow};
-use tokio::sync::{Semaphore, mpsc, oneshot};
+use sqlx::postgres::PgPool;
+use tokio::sync::{Semaphore, mpsc};
 use uuid::Uuid;
 
-use super::codec::decompress;
+use super::shared::{
+    WriteJob, after_or_start, evaluation_columns, evaluation_of, original_of, v7_lower_bound,
+};
 use super::{Cursor, EvaluationRow, NewEvaluation, Original, StoreError};
 use crate::service::clock::now_ms;
 use crate::service::config::Retention;
@@ -39,16 +40,6 @@ const INSERT: &str = "INSERT INTO evaluations \
      original_media_type) \
      SELECT * FROM unnest($1::bytea[], $2::text[], $3::float8[], $4::int8[], $5::text[], \
      $6::bytea[], $7::bytea[], $8::bytea[], $9::text[])";
-
-const COLUMNS: &str = "seq, id, session, time, created_at, model_version, request, response, \
-     original_media_type";
-
-/// A row and the channel on which its commit is reported.
-#[derive(Debug)]
-struct WriteJob {
-    row: NewEvaluation,
-    done: oneshot::Sender<Result<(), String>>,
-}
 
 /// The evaluations of a PostgreSQL database; cheap to clone.
 #[derive(Debug, Clone)]
@@ -79,25 +70,21 @@ impl PgStore {
 
     /// Store `row`; returns once its batch has committed.
     pub async fn insert(&self, row: NewEvaluation) -> Result<(), StoreError> {
-        let (done, committed) = oneshot::channel();
-        self.writer
-            .send(WriteJob { row, done })
-            .await
-            .map_err(|_| StoreError::WriterGone)?;
-        committed
-            .await
-            .map_err(|_| StoreError::WriterGone)?
-            .map_err(|e| StoreError::Database(sqlx::Error::Protocol(e)))
+        WriteJob::queue(&self.writer, row).await
     }
 
     /// The evaluation `id`, if stored.
     pub async fn get(&self, id: Uuid) -> Result<Option<EvaluationRow>, StoreError> {
-        let sql = format!("SELECT {COLUMNS} FROM evaluations WHERE id = $1");
-        let row = sqlx::query(sqlx::AssertSqlSafe(sql))
+        let sql = concat!(
+            "SELECT ",
+            evaluation_columns!(),
+            " FROM evaluations WHERE id = $1"
+        );
+        let row = sqlx::query(sql)
             .bind(id.as_bytes().as_slice())
             .fetch_optional(&self.pool)
             .await?;
-        row.as_ref().map(decode_row).transpose()
+        row.as_ref().map(evaluation_of).transpose()
     }
 
     /// The body of evaluation `id` as received: its original when it was not tdsteer's
@@ -110,15 +97,7 @@ impl PgStore {
         .bind(id.as_bytes().as_slice())
         .fetch_optional(&self.pool)
         .await?;
-        let Some(row) = row else {
-            return Ok(None);
-        };
-        let media_type: Option<String> = row.try_get("original_media_type")?;
-        let body: Vec<u8> = row.try_get("body")?;
-        Ok(Some(Original {
-            media_type: media_type.unwrap_or_else(|| "application/json".to_owned()),
-            bytes: decompress(&body)?,
-        }))
+        row.as_ref().map(original_of).transpose()
     }
 
     /// Up to `limit` evaluations of `session` after `after`, in time order (ties by
@@ -129,48 +108,27 @@ impl PgStore {
         after: Option<Cursor>,
         limit: u32,
     ) -> Result<Vec<EvaluationRow>, StoreError> {
-        let after = after.unwrap_or(Cursor {
-            time: f64::NEG_INFINITY,
-            seq: -1,
-        });
-        let sql = format!(
-            "SELECT {COLUMNS} FROM evaluations WHERE session = $1 AND (time, seq) > ($2, $3) \
+        let after = after_or_start(after);
+        let sql = concat!(
+            "SELECT ",
+            evaluation_columns!(),
+            " FROM evaluations WHERE session = $1 AND (time, seq) > ($2, $3) \
              ORDER BY time, seq LIMIT $4"
         );
-        let rows = sqlx::query(sqlx::AssertSqlSafe(sql))
+        let rows = sqlx::query(sql)
             .bind(session)
             .bind(after.time)
             .bind(after.seq)
             .bind(i64::from(limit))
             .fetch_all(&self.pool)
             .await?;
-        rows.iter().map(decode_row).collect()
+        rows.iter().map(evaluation_of).collect()
     }
 
     /// Delete what `retention` does not keep, in chunks; returns the number deleted.
     pub async fn apply_retention(&self, retention: Retention) -> Result<u64, StoreError> {
         prune(&self.pool, retention).await
     }
-}
-
-fn decode_row(row: &PgRow) -> Result<EvaluationRow, StoreError> {
-    let id: Vec<u8> = row.try_get("id")?;
-    let id = Uuid::from_slice(&id).map_err(|e| StoreError::Corrupt(format!("bad id: {e}")))?;
-    let time: f64 = row.try_get("time")?;
-    let seq: i64 = row.try_get("seq")?;
-    let request: Vec<u8> = row.try_get("request")?;
-    let response: Vec<u8> = row.try_get("response")?;
-    Ok(EvaluationRow {
-        id,
-        session: row.try_get("session")?,
-        time: time.is_finite().then_some(time),
-        created_at_ms: row.try_get("created_at")?,
-        model_version: row.try_get("model_version")?,
-        request: decompress(&request)?,
-        response: decompress(&response)?,
-        original_media_type: row.try_get("original_media_type")?,
-        cursor: Cursor { time, seq },
-    })
 }
 
 /// The writer: takes what is queued, up to [`MAX_BATCH`] rows, and inserts it on a pool
@@ -297,15 +255,6 @@ async fn prune(pool: &PgPool, retention: Retention) -> Result<u64, StoreError> {
     Ok(deleted)
 }
 
-/// The smallest UUID v7 of Unix millisecond `ms`: the 48-bit big-endian time, then zeros;
-/// every id created earlier sorts below it as bytea.
-fn v7_lower_bound(ms: i64) -> [u8; 16] {
-    let ms = u64::try_from(ms.max(0)).unwrap_or(0).min((1 << 48) - 1);
-    let mut bytes = [0u8; 16];
-    bytes[..6].copy_from_slice(&ms.to_be_bytes()[2..]);
-    bytes
-}
-
 /// Run [`PgStore::apply_retention`] every `interval`, forever (spawn it). Every `serve`
 /// process on the database runs one; their deletes of the same rows simply find fewer.
 pub async fn retention_task(store: PgStore, retention: Retention, interval: Duration) {
@@ -318,20 +267,5 @@ pub async fn retention_task(store: PgStore, retention: Retention, interval: Dura
             Ok(deleted) => tracing::info!(deleted, ?retention, "retention pruned evaluations"),
             Err(error) => tracing::warn!(%error, "retention failed; retrying next interval"),
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_bound_is_the_v7_time_prefix() {
-        let ts = uuid::Timestamp::from_unix(uuid::NoContext, 1_765_500_000, 123_000_000);
-        let id = *Uuid::new_v7(ts).as_bytes();
-        let bound = v7_lower_bound(1_765_500_000_123);
-        assert!(id >= bound);
-        assert!(id < v7_lower_bound(1_765_500_000_124));
-        assert_eq!(v7_lower_bound(-1), [0u8; 16]);
     }
 }

@@ -16,12 +16,12 @@
 
 use std::time::Duration;
 
-use sqlx::postgres::{PgPool, PgRow};
+use sqlx::postgres::PgPool;
 use sqlx::{Postgres, Row, Transaction};
 use uuid::Uuid;
 
 use crate::service::clock::now_ms;
-use crate::service::jobs::plan::RunWork;
+use super::job_rows::{claim_of, corrupt, job_columns, job_of, run_of, status_of, trace_of};
 use crate::service::jobs::queue::{
     ClaimedRun, JobQueue, JobRecord, NewJob, QueueError, QueueFuture, RunOutput, RunRecord, Status,
     StoredTrace, Submitted,
@@ -40,11 +40,6 @@ const SUBMIT_LOCK: i64 = 7_242_032;
 const CLAIM_QUEUED: &str = "status = 'queued' ORDER BY job_seq, run_index LIMIT 1";
 /// The claimable running run: the one whose lease expired first (`$1` is now).
 const CLAIM_EXPIRED: &str = "status = 'running' AND lease_until < $1 ORDER BY lease_until LIMIT 1";
-
-/// The job's columns, with the count of its cancelled runs.
-const JOB_COLUMNS: &str = "seq, id, status, total, completed, failed, \
-    (SELECT count(*) FROM job_runs r WHERE r.job_seq = jobs.seq AND r.status = 'cancelled') \
-    AS cancelled, created_at, started_at, finished_at, error";
 
 /// The job queue in a PostgreSQL database.
 #[derive(Debug, Clone)]
@@ -74,44 +69,11 @@ impl PgJobQueue {
     }
 }
 
-fn corrupt(what: impl std::fmt::Display) -> QueueError {
-    QueueError::Corrupt(what.to_string())
-}
-
-fn status_of(s: &str) -> Result<Status, QueueError> {
-    Status::parse(s).ok_or_else(|| corrupt(format!("unknown status {s:?}")))
-}
-
-fn job_of(row: &PgRow) -> Result<JobRecord, QueueError> {
-    let id: String = row.try_get("id")?;
-    let count = |name: &str| -> Result<u64, QueueError> {
-        let n: i64 = row.try_get(name)?;
-        u64::try_from(n).map_err(corrupt)
-    };
-    Ok(JobRecord {
-        id: Uuid::parse_str(&id).map_err(corrupt)?,
-        status: status_of(&row.try_get::<String, _>("status")?)?,
-        total: count("total")?,
-        completed: count("completed")?,
-        failed: count("failed")?,
-        cancelled: count("cancelled")?,
-        created_at_ms: row.try_get("created_at")?,
-        started_at_ms: row.try_get("started_at")?,
-        finished_at_ms: row.try_get("finished_at")?,
-        error: row.try_get("error")?,
-        cursor: row.try_get("seq")?,
-    })
-}
-
-fn work_of(text: &str) -> Result<RunWork, QueueError> {
-    serde_json::from_str(text).map_err(|e| corrupt(format!("a stored run: {e}")))
-}
-
 async fn job_by_seq(
     tx: &mut Transaction<'static, Postgres>,
     seq: i64,
 ) -> Result<Option<JobRecord>, QueueError> {
-    let sql = sqlx::AssertSqlSafe(format!("SELECT {JOB_COLUMNS} FROM jobs WHERE seq = $1"));
+    let sql = concat!("SELECT ", job_columns!(), " FROM jobs WHERE seq = $1");
     let row = sqlx::query(sql).bind(seq).fetch_optional(&mut **tx).await?;
     row.as_ref().map(job_of).transpose()
 }
@@ -186,9 +148,11 @@ impl JobQueue for PgJobQueue {
                 .await?;
             // Under the lock, a key committed by any process is seen here.
             if let Some(key) = &job.idempotency_key {
-                let sql = sqlx::AssertSqlSafe(format!(
-                    "SELECT {JOB_COLUMNS}, request_hash FROM jobs WHERE idempotency_key = $1"
-                ));
+                let sql = concat!(
+                    "SELECT ",
+                    job_columns!(),
+                    ", request_hash FROM jobs WHERE idempotency_key = $1"
+                );
                 if let Some(row) = sqlx::query(sql).bind(key).fetch_optional(&mut *tx).await? {
                     let hash: Vec<u8> = row.try_get("request_hash")?;
                     let existing = job_of(&row)?;
@@ -291,13 +255,7 @@ impl JobQueue for PgJobQueue {
                 .fetch_one(&mut *tx)
                 .await?;
             tx.commit().await?;
-            Ok(Some(ClaimedRun {
-                job_id: Uuid::parse_str(&id).map_err(corrupt)?,
-                job_key: job_seq,
-                index: u32::try_from(index).map_err(corrupt)?,
-                attempt,
-                work: work_of(&work)?,
-            }))
+            claim_of(&id, job_seq, index, attempt, &work).map(Some)
         })
     }
 
@@ -417,7 +375,7 @@ impl JobQueue for PgJobQueue {
 
     fn get(&self, id: Uuid) -> QueueFuture<'_, Option<JobRecord>> {
         Box::pin(async move {
-            let sql = sqlx::AssertSqlSafe(format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = $1"));
+            let sql = concat!("SELECT ", job_columns!(), " FROM jobs WHERE id = $1");
             let row = sqlx::query(sql)
                 .bind(id.to_string())
                 .fetch_optional(&self.pool)
@@ -433,10 +391,12 @@ impl JobQueue for PgJobQueue {
         limit: u32,
     ) -> QueueFuture<'_, Vec<JobRecord>> {
         Box::pin(async move {
-            let sql = sqlx::AssertSqlSafe(format!(
-                "SELECT {JOB_COLUMNS} FROM jobs WHERE seq < $1 \
+            let sql = concat!(
+                "SELECT ",
+                job_columns!(),
+                " FROM jobs WHERE seq < $1 \
                  AND ($2::text IS NULL OR status = $2::text) ORDER BY seq DESC LIMIT $3"
-            ));
+            );
             let rows = sqlx::query(sql)
                 .bind(after.unwrap_or(i64::MAX))
                 .bind(status.map(Status::as_str))
@@ -474,16 +434,7 @@ impl JobQueue for PgJobQueue {
             .await?;
             let runs = rows
                 .iter()
-                .map(|row| {
-                    let index: i64 = row.try_get("run_index")?;
-                    Ok(RunRecord {
-                        index: u32::try_from(index).map_err(corrupt)?,
-                        status: status_of(&row.try_get::<String, _>("status")?)?,
-                        work: work_of(&row.try_get::<String, _>("work")?)?,
-                        summary: row.try_get("summary")?,
-                        error: row.try_get("error")?,
-                    })
-                })
+                .map(run_of)
                 .collect::<Result<Vec<_>, QueueError>>()?;
             Ok(Some(runs))
         })
@@ -499,15 +450,7 @@ impl JobQueue for PgJobQueue {
             .bind(i64::from(index))
             .fetch_optional(&self.pool)
             .await?;
-            row.map(|row| {
-                let rows: i64 = row.try_get("trace_rows")?;
-                Ok(StoredTrace {
-                    summary: row.try_get("summary")?,
-                    trace_gz: row.try_get("trace")?,
-                    rows: u64::try_from(rows).unwrap_or(0),
-                })
-            })
-            .transpose()
+            row.as_ref().map(trace_of).transpose()
         })
     }
 
