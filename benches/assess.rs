@@ -1,6 +1,6 @@
 //! Cost of one assessment (`POST /v1/snapshots/assess`, issue 18): the benchmark snapshot of
-//! the evaluate endpoint (four obstacles, two road edges, `tests/it/common`'s
-//! `four_obstacles_two_edges`) over a 4 s horizon, with a driver who collides so that the
+//! the evaluate endpoint (four obstacles, two road edges, tests/it/common/snapshot.rs's
+//! `four_obstacles_two_edges`, included here) over a 4 s horizon, with a driver who collides so that the
 //! `intervene_by` search runs, on the single track and on the 14-DOF.
 //!
 //! `cargo bench --bench assess`. Targets: ≤ 5 ms single track, ≤ 20 ms 14-DOF, in-process,
@@ -14,38 +14,25 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use tdsteer::model::assess::{AssessmentInput, assess};
 use tdsteer::service::assess_dto::AssessRequest;
 
+#[path = "../tests/it/common/snapshot.rs"]
+mod snapshot;
+
 fn thread_cpu_time() -> Option<Duration> {
     let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
     let ns: u64 = text.split_whitespace().next()?.parse().ok()?;
     Some(Duration::from_nanos(ns))
 }
 
-/// The benchmark snapshot, as the service validates it.
+/// The benchmark snapshot, without its session and time, as the service validates it.
 pub fn input(plant: &str, driver: &str) -> AssessmentInput {
-    let body = serde_json::json!({
-        "store": false,
-        "horizon": 4.0,
-        "plant": plant,
-        "driver": {"preset": driver},
-        "ego": {"position": {"x": 0.0, "y": 0.0}, "yaw": 0.0, "velocity": {"x": 20.0, "y": 0.0},
-                "acceleration": {"x": 0.0, "y": 0.0}, "yaw_rate": 0.0, "steering_angle": 0.01},
-        "obstacles": [
-            {"id": "lead", "position": {"x": 30.0, "y": 0.0}, "yaw": 0.0,
-             "velocity": {"x": 10.0, "y": 0.0}, "length": 4.4, "width": 1.7},
-            {"id": "left-lane", "position": {"x": 15.0, "y": 3.5}, "yaw": 0.0,
-             "velocity": {"x": 18.0, "y": 0.0}, "length": 4.4, "width": 1.7},
-            {"id": "right-lane", "position": {"x": 5.0, "y": -3.5}, "yaw": 0.0,
-             "velocity": {"x": 22.0, "y": 0.0}, "length": 4.4, "width": 1.7},
-            {"id": "oncoming", "position": {"x": 120.0, "y": 3.5}, "yaw": std::f64::consts::PI,
-             "velocity": {"x": -20.0, "y": 0.0}, "length": 4.8, "width": 1.9}
-        ],
-        "road_edges": [
-            {"id": "left-edge", "points": [{"x": -50.0, "y": 5.25}, {"x": 200.0, "y": 5.25}],
-             "side": "left"},
-            {"id": "right-edge", "points": [{"x": -50.0, "y": -5.25}, {"x": 200.0, "y": -5.25}],
-             "side": "right"}
-        ]
-    });
+    let mut body = snapshot::four_obstacles_two_edges();
+    let fields = body.as_object_mut().expect("the snapshot is an object");
+    fields.remove("session");
+    fields.remove("time");
+    fields.insert("store".to_owned(), false.into());
+    fields.insert("horizon".to_owned(), 4.0.into());
+    fields.insert("plant".to_owned(), plant.into());
+    fields.insert("driver".to_owned(), serde_json::json!({"preset": driver}));
     let request: AssessRequest = serde_json::from_value(body).expect("the bench body parses");
     request.validate().expect("the bench body is valid").input()
 }

@@ -15,6 +15,9 @@ use std::time::{Duration, Instant};
 
 use serde_json::json;
 
+#[path = "../tests/it/common/snapshot.rs"]
+mod snapshot;
+
 struct Options {
     addr: String,
     rate: f64,
@@ -47,31 +50,17 @@ fn options() -> Options {
     o
 }
 
+/// The benchmark snapshot in session `assess-load` at 1 s, with the horizon, the plant
+/// and the driver.
 fn body(plant: &str) -> Vec<u8> {
-    json!({
-        "session": "assess-load", "time": 1.0, "horizon": 4.0, "plant": plant,
-        "driver": {"preset": "table4_driver_1"},
-        "ego": {"position": {"x": 0.0, "y": 0.0}, "yaw": 0.0, "velocity": {"x": 20.0, "y": 0.0},
-                "acceleration": {"x": 0.0, "y": 0.0}, "yaw_rate": 0.0, "steering_angle": 0.01},
-        "obstacles": [
-            {"id": "lead", "position": {"x": 30.0, "y": 0.0}, "yaw": 0.0,
-             "velocity": {"x": 10.0, "y": 0.0}, "length": 4.4, "width": 1.7},
-            {"id": "left-lane", "position": {"x": 15.0, "y": 3.5}, "yaw": 0.0,
-             "velocity": {"x": 18.0, "y": 0.0}, "length": 4.4, "width": 1.7},
-            {"id": "right-lane", "position": {"x": 5.0, "y": -3.5}, "yaw": 0.0,
-             "velocity": {"x": 22.0, "y": 0.0}, "length": 4.4, "width": 1.7},
-            {"id": "oncoming", "position": {"x": 120.0, "y": 3.5}, "yaw": std::f64::consts::PI,
-             "velocity": {"x": -20.0, "y": 0.0}, "length": 4.8, "width": 1.9}
-        ],
-        "road_edges": [
-            {"id": "left-edge", "points": [{"x": -50.0, "y": 5.25}, {"x": 200.0, "y": 5.25}],
-             "side": "left"},
-            {"id": "right-edge", "points": [{"x": -50.0, "y": -5.25}, {"x": 200.0, "y": -5.25}],
-             "side": "right"}
-        ]
-    })
-    .to_string()
-    .into_bytes()
+    let mut body = snapshot::four_obstacles_two_edges();
+    let fields = body.as_object_mut().expect("the snapshot is an object");
+    fields.insert("session".to_owned(), "assess-load".into());
+    fields.insert("time".to_owned(), 1.0.into());
+    fields.insert("horizon".to_owned(), 4.0.into());
+    fields.insert("plant".to_owned(), plant.into());
+    fields.insert("driver".to_owned(), json!({"preset": "table4_driver_1"}));
+    body.to_string().into_bytes()
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {

@@ -8,7 +8,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::{TestApp, empty_snapshot, problem};
-use reqwest::StatusCode;
+use reqwest::{Method, StatusCode};
 use serde_json::json;
 use tdsteer::service::auth::{Scope, new_key};
 
@@ -32,7 +32,8 @@ async fn keyed() -> Keyed {
 async fn writes_need_a_write_key_and_reads_a_read_key() {
     let k = keyed().await;
     let app = &k.app;
-    let url = app.url("/v1/drivers");
+    let path = "/v1/drivers";
+    let url = app.url(path);
     let body = json!({"name": "keyed"});
 
     // No key: 401 with the challenge.
@@ -59,98 +60,49 @@ async fn writes_need_a_write_key_and_reads_a_read_key() {
 
     // An unknown key: 401.
     let (stranger, _) = new_key(Scope::Write, "");
-    let response = app
-        .client
-        .get(&url)
-        .bearer_auth(&stranger)
-        .send()
-        .await
-        .expect("sent");
+    let response = app.send_as(Method::GET, path, &stranger, None)
+        .await;
     problem(response, StatusCode::UNAUTHORIZED).await;
 
     // A read key reads, and gets 403 writing; nothing is written.
-    let response = app
-        .client
-        .get(&url)
-        .bearer_auth(&k.read)
-        .send()
-        .await
-        .expect("sent");
+    let response = app.send_as(Method::GET, path, &k.read, None)
+        .await;
     assert_eq!(response.status(), StatusCode::OK);
-    let response = app
-        .client
-        .post(&url)
-        .bearer_auth(&k.read)
-        .json(&body)
-        .send()
-        .await
-        .expect("sent");
+    let response = app.send_as(Method::POST, path, &k.read, Some(&body))
+        .await;
     let p = problem(response, StatusCode::FORBIDDEN).await;
     assert!(
         p["detail"].as_str().is_some_and(|d| d.contains("`write`")),
         "{p}"
     );
-    let listed: serde_json::Value = app
-        .client
-        .get(&url)
-        .bearer_auth(&k.read)
-        .send()
+    let listed: serde_json::Value = app.send_as(Method::GET, path, &k.read, None)
         .await
-        .expect("sent")
         .json()
         .await
         .expect("JSON");
     assert_eq!(listed["drivers"], json!([]), "{listed}");
 
     // A write key writes and reads.
-    let response = app
-        .client
-        .post(&url)
-        .bearer_auth(&k.write)
-        .json(&body)
-        .send()
-        .await
-        .expect("sent");
+    let response = app.send_as(Method::POST, path, &k.write, Some(&body))
+        .await;
     assert_eq!(response.status(), StatusCode::CREATED);
     let id = response.json::<serde_json::Value>().await.expect("JSON")["id"]
         .as_str()
         .expect("an id")
         .to_owned();
-    let response = app
-        .client
-        .delete(app.url(&format!("/v1/drivers/{id}")))
-        .bearer_auth(&k.read)
-        .send()
-        .await
-        .expect("sent");
+    let response = app.send_as(Method::DELETE, &format!("/v1/drivers/{id}"), &k.read, None)
+        .await;
     problem(response, StatusCode::FORBIDDEN).await;
-    let response = app
-        .client
-        .get(app.url(&format!("/v1/drivers/{id}")))
-        .bearer_auth(&k.write)
-        .send()
-        .await
-        .expect("sent");
+    let response = app.send_as(Method::GET, &format!("/v1/drivers/{id}"), &k.write, None)
+        .await;
     assert_eq!(response.status(), StatusCode::OK);
 
     // Evaluating a snapshot writes an evaluation: write scope.
-    let response = app
-        .client
-        .post(app.url("/v1/snapshots/evaluate"))
-        .bearer_auth(&k.read)
-        .json(&empty_snapshot())
-        .send()
-        .await
-        .expect("sent");
+    let response = app.send_as(Method::POST, "/v1/snapshots/evaluate", &k.read, Some(&empty_snapshot()))
+        .await;
     problem(response, StatusCode::FORBIDDEN).await;
-    let response = app
-        .client
-        .post(app.url("/v1/snapshots/evaluate"))
-        .bearer_auth(&k.write)
-        .json(&empty_snapshot())
-        .send()
-        .await
-        .expect("sent");
+    let response = app.send_as(Method::POST, "/v1/snapshots/evaluate", &k.write, Some(&empty_snapshot()))
+        .await;
     assert_eq!(response.status(), StatusCode::OK);
 }
 
@@ -191,13 +143,8 @@ async fn without_keys_nothing_needs_one() {
 async fn a_foreign_host_is_refused_keys_or_not() {
     let app = TestApp::spawn().await;
     // DNS rebinding: the browser sends the attacker's name.
-    let response = app
-        .client
-        .get(app.url("/v1/jobs"))
-        .header("host", format!("rebind.example:{}", app.addr.port()))
-        .send()
-        .await
-        .expect("sent");
+    let response = app.get_with("/v1/jobs", "host", &format!("rebind.example:{}", app.addr.port()))
+        .await;
     let p = problem(response, StatusCode::MISDIRECTED_REQUEST).await;
     assert!(
         p["detail"]
@@ -206,23 +153,13 @@ async fn a_foreign_host_is_refused_keys_or_not() {
         "{p}"
     );
     for host in ["localhost", "127.0.0.1:1", "[::1]:8080"] {
-        let response = app
-            .client
-            .get(app.url("/v1/jobs"))
-            .header("host", host)
-            .send()
-            .await
-            .expect("sent");
+        let response = app.get_with("/v1/jobs", "host", host)
+            .await;
         assert_eq!(response.status(), StatusCode::OK, "{host}");
     }
     // The probes answer whatever the Host (orchestrators probe by address).
-    let response = app
-        .client
-        .get(app.url("/healthz"))
-        .header("host", "10.1.2.3:8080")
-        .send()
-        .await
-        .expect("sent");
+    let response = app.get_with("/healthz", "host", "10.1.2.3:8080")
+        .await;
     assert_eq!(response.status(), StatusCode::OK);
 
     // A configured list replaces the default.
@@ -232,13 +169,8 @@ async fn a_foreign_host_is_refused_keys_or_not() {
         .await;
     let response = app.get("/v1/jobs").await;
     problem(response, StatusCode::MISDIRECTED_REQUEST).await;
-    let response = app
-        .client
-        .get(app.url("/v1/jobs"))
-        .header("host", "TDSTEER.internal:443")
-        .send()
-        .await
-        .expect("sent");
+    let response = app.get_with("/v1/jobs", "host", "TDSTEER.internal:443")
+        .await;
     assert_eq!(response.status(), StatusCode::OK);
 }
 
@@ -286,13 +218,8 @@ async fn a_cross_site_form_post_is_refused() {
         .configure(|c| c.allowed_origins = vec!["https://app.example".to_owned()])
         .spawn()
         .await;
-    let response = app
-        .client
-        .get(app.url("/v1/jobs"))
-        .header("origin", "https://app.example")
-        .send()
-        .await
-        .expect("sent");
+    let response = app.get_with("/v1/jobs", "origin", "https://app.example")
+        .await;
     assert_eq!(response.status(), StatusCode::OK);
 }
 
@@ -359,34 +286,16 @@ async fn keys_new_makes_a_key_the_service_admits() {
     let dir = tempfile::tempdir().expect("a directory");
     let keys_file = dir.path().join("keys");
     std::fs::write(&keys_file, format!("# mounted secret\n{line}\n")).expect("written");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .expect("a port")
-        .local_addr()
-        .expect("an address")
-        .port();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tdsteer"))
-        .args(["serve", "--addr", &format!("127.0.0.1:{port}")])
-        .arg("--database")
-        .arg(format!("sqlite://{}", dir.path().join("k.db").display()))
+    let port = common::free_port();
+    let mut child = common::serve_command(port, &dir.path().join("k.db"))
         .arg("--api-keys-file")
         .arg(&keys_file)
-        .env_remove("TDSTEER_API_KEYS")
-        .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .expect("serve starts");
     let client = reqwest::Client::new();
     let base = format!("http://127.0.0.1:{port}");
-    let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        if let Ok(r) = client.get(format!("{base}/readyz")).send().await {
-            if r.status() == StatusCode::OK {
-                break;
-            }
-        }
-        assert!(Instant::now() < deadline, "the service did not start");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    common::wait_ready(&client, &base).await;
     let without = client
         .get(format!("{base}/v1/jobs"))
         .send()

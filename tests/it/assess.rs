@@ -6,33 +6,18 @@ use crate::common;
 
 use std::time::Duration;
 
-use common::{TestApp, four_obstacles_two_edges, pointers, problem};
+use common::{TestApp, assess, assess_ok, four_obstacles_two_edges, pointers, problem};
 use futures::{SinkExt, StreamExt};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 use tdsteer::service::examples::tight_gap_assessment;
 use tokio_tungstenite::tungstenite::Message;
 
-async fn assess(app: &TestApp, body: &Value) -> reqwest::Response {
-    app.client
-        .post(app.url("/v1/snapshots/assess"))
-        .json(body)
-        .send()
-        .await
-        .expect("sent")
-}
-
-async fn ok(app: &TestApp, body: &Value) -> Value {
-    let response = assess(app, body).await;
-    assert_eq!(response.status(), StatusCode::OK);
-    response.json().await.expect("JSON")
-}
-
 #[tokio::test]
 async fn the_tight_gap_is_assessed_for_both_drivers_and_stored() {
     let app = TestApp::spawn().await;
-    let ideal = ok(&app, &tight_gap_assessment("ideal")).await;
-    let human = ok(&app, &tight_gap_assessment("table4_driver_1")).await;
+    let ideal = assess_ok(&app, &tight_gap_assessment("ideal")).await;
+    let human = assess_ok(&app, &tight_gap_assessment("table4_driver_1")).await;
     for a in [&ideal, &human] {
         assert_eq!(a["plant"], "single_track");
         assert_eq!(a["horizon"], 4.0);
@@ -74,46 +59,7 @@ async fn the_tight_gap_is_assessed_for_both_drivers_and_stored() {
     );
 
     // Stored: by id, per session (in time order), and the plot.
-    let id = human["id"].as_str().expect("stored");
-    let stored: Value = app
-        .get(&format!("/v1/assessments/{id}"))
-        .await
-        .json()
-        .await
-        .expect("JSON");
-    assert_eq!(stored["response"], human);
-    assert_eq!(stored["request"], tight_gap_assessment("table4_driver_1"));
-    let page: Value = app
-        .get("/v1/sessions/tight-gap/assessments?page_size=1")
-        .await
-        .json()
-        .await
-        .expect("JSON");
-    assert_eq!(page["assessments"][0]["response"], ideal);
-    let token = page["next_page_token"].as_str().expect("a second page");
-    let page: Value = app
-        .get(&format!(
-            "/v1/sessions/tight-gap/assessments?page_size=1&page_token={token}"
-        ))
-        .await
-        .json()
-        .await
-        .expect("JSON");
-    assert_eq!(page["assessments"][0]["response"], human);
-    assert_eq!(page["next_page_token"], Value::Null);
-    let plot = app.get(&format!("/v1/assessments/{id}/plot.svg")).await;
-    assert_eq!(plot.status(), StatusCode::OK);
-    assert_eq!(common::content_type(&plot), "image/svg+xml");
-    let svg = plot.text().await.expect("text");
-    assert!(
-        svg.starts_with("<svg") && svg.contains("ideal driver"),
-        "{}",
-        &svg[..200]
-    );
-    let missing = app
-        .get("/v1/assessments/0190d7a1-0000-7000-8000-000000000000")
-        .await;
-    problem(missing, StatusCode::NOT_FOUND).await;
+    common::assessments_read_back(&app, &ideal, &human).await;
 }
 
 /// `a` and `b` equal, numbers within a relative 1e-12; the pointer of the first difference.
@@ -202,7 +148,7 @@ async fn the_fourteen_dof_is_offered_and_a_stored_profile_drives() {
     body["driver_id"] = profile["id"].clone();
     body["plant"] = json!("fourteen_dof");
     body["store"] = json!(false);
-    let a = ok(&app, &body).await;
+    let a = assess_ok(&app, &body).await;
     assert_eq!(a["plant"], "fourteen_dof");
     // A profile without a fit drives as the ideal driver.
     assert_eq!(a["driver_parameters"]["sensitivity_gain"], json!(1.0));
@@ -329,7 +275,7 @@ async fn a_stream_assesses_every_nth_message_beside_a_plain_stream() {
     post["horizon"] = json!(3.0);
     post["store"] = json!(false);
     post["ego"]["steering_angle"] = json!(0.0);
-    let answer = ok(&app, &post).await;
+    let answer = assess_ok(&app, &post).await;
     assert_eq!(stored[0]["response"]["driver"], answer["driver"]);
     assert_eq!(
         stored[0]["response"]["intervene_by"],
@@ -377,7 +323,7 @@ async fn an_osi_ground_truth_is_assessed_as_its_json_snapshot() {
     ] {
         json_form[k] = v;
     }
-    let mut reference = ok(&app, &json_form).await;
+    let mut reference = assess_ok(&app, &json_form).await;
     assert_eq!(reference["capable"], false, "the search runs: {reference}");
     reference.as_object_mut().expect("an object").remove("id");
     let query =

@@ -5,12 +5,12 @@
 use crate::common;
 
 use std::io::Read;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::str::FromStr;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use common::{TestApp, empty_snapshot, problem};
-use reqwest::StatusCode;
+use reqwest::{Method, StatusCode};
 use sqlx::ConnectOptions;
 use tdsteer::service::auth::{Scope, new_key};
 
@@ -100,35 +100,20 @@ async fn metrics_need_a_read_key_when_keys_are_configured() {
         .spawn()
         .await;
     problem(app.get("/metrics").await, StatusCode::UNAUTHORIZED).await;
-    let response = app
-        .client
-        .get(app.url("/metrics"))
-        .bearer_auth(&read)
-        .send()
-        .await
-        .expect("sent");
+    let response = app.send_as(Method::GET, "/metrics", &read, None)
+        .await;
     assert_eq!(response.status(), StatusCode::OK);
 }
 
 #[tokio::test]
 async fn the_request_id_is_taken_or_made_and_echoed() {
     let app = TestApp::spawn().await;
-    let response = app
-        .client
-        .get(app.url("/healthz"))
-        .header("x-request-id", "trace-me-42")
-        .send()
-        .await
-        .expect("sent");
+    let response = app.get_with("/healthz", "x-request-id", "trace-me-42")
+        .await;
     assert_eq!(response.headers()["x-request-id"], "trace-me-42");
     // Also on problems.
-    let response = app
-        .client
-        .get(app.url("/v1/jobs/x"))
-        .header("x-request-id", "bad-one")
-        .send()
-        .await
-        .expect("sent");
+    let response = app.get_with("/v1/jobs/x", "x-request-id", "bad-one")
+        .await;
     assert_eq!(response.headers()["x-request-id"], "bad-one");
     let made = app.get("/healthz").await;
     let id = made.headers()["x-request-id"]
@@ -140,13 +125,8 @@ async fn the_request_id_is_taken_or_made_and_echoed() {
     assert_ne!(again.headers()["x-request-id"].to_str().expect("ASCII"), id);
     // A value too long to be an id is replaced.
     let long = "x".repeat(200);
-    let response = app
-        .client
-        .get(app.url("/healthz"))
-        .header("x-request-id", &long)
-        .send()
-        .await
-        .expect("sent");
+    let response = app.get_with("/healthz", "x-request-id", &long)
+        .await;
     let echoed = response.headers()["x-request-id"].to_str().expect("ASCII");
     assert!(uuid::Uuid::parse_str(echoed).is_ok(), "{echoed}");
 }
@@ -156,29 +136,16 @@ async fn the_request_id_is_taken_or_made_and_echoed() {
 #[tokio::test]
 async fn one_info_line_per_request() {
     let dir = tempfile::tempdir().expect("a directory");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .expect("a port")
-        .local_addr()
-        .expect("an address")
-        .port();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tdsteer"))
-        .args(["serve", "--addr", &format!("127.0.0.1:{port}")])
-        .arg("--database")
-        .arg(format!("sqlite://{}", dir.path().join("log.db").display()))
+    let port = common::free_port();
+    let mut child = common::serve_command(port, &dir.path().join("log.db"))
         .env("RUST_LOG", "info")
-        .env_remove("TDSTEER_API_KEYS")
         .env_remove("TDSTEER_API_KEYS_FILE")
-        .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .expect("serve starts");
     let client = reqwest::Client::new();
     let base = format!("http://127.0.0.1:{port}");
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while client.get(format!("{base}/healthz")).send().await.is_err() {
-        assert!(Instant::now() < deadline, "the service did not start");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    common::wait_ready(&client, &base).await;
     let response = client
         .get(format!(
             "{base}/v1/jobs/00000000-0000-0000-0000-000000000000"

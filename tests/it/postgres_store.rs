@@ -216,50 +216,8 @@ async fn assessments_are_stored_and_read_back_on_postgres() {
     let Some(app) = TestApp::builder().postgres(true).try_spawn().await else {
         return;
     };
-    let assess = |body: Value| {
-        let client = app.client.clone();
-        let url = app.url("/v1/snapshots/assess");
-        async move {
-            let r = client.post(url).json(&body).send().await.expect("sent");
-            assert_eq!(r.status(), StatusCode::OK);
-            r.json::<Value>().await.expect("JSON")
-        }
-    };
-    let ideal = assess(tight_gap_assessment("ideal")).await;
-    let human = assess(tight_gap_assessment("table4_driver_1")).await;
-    let id = human["id"].as_str().expect("stored");
-    let stored: Value = app
-        .get(&format!("/v1/assessments/{id}"))
-        .await
-        .json()
-        .await
-        .expect("JSON");
-    assert_eq!(stored["response"], human);
-    assert_eq!(stored["request"], tight_gap_assessment("table4_driver_1"));
-    let page: Value = app
-        .get("/v1/sessions/tight-gap/assessments?page_size=1")
-        .await
-        .json()
-        .await
-        .expect("JSON");
-    assert_eq!(page["assessments"][0]["response"], ideal);
-    let token = page["next_page_token"].as_str().expect("a second page");
-    let page: Value = app
-        .get(&format!(
-            "/v1/sessions/tight-gap/assessments?page_size=1&page_token={token}"
-        ))
-        .await
-        .json()
-        .await
-        .expect("JSON");
-    assert_eq!(page["assessments"][0]["response"], human);
-    assert_eq!(page["next_page_token"], Value::Null);
-    // The plot is drawn again from the stored model input.
-    let plot = app.get(&format!("/v1/assessments/{id}/plot.svg")).await;
-    assert_eq!(plot.status(), StatusCode::OK);
-    assert!(plot.text().await.expect("text").contains("ideal driver"));
-    let missing = app
-        .get("/v1/assessments/0190d7a1-0000-7000-8000-000000000000")
-        .await;
-    common::problem(missing, StatusCode::NOT_FOUND).await;
+    let ideal = common::assess_ok(&app, &tight_gap_assessment("ideal")).await;
+    let human = common::assess_ok(&app, &tight_gap_assessment("table4_driver_1")).await;
+    // By id, per session in time order, and the plot drawn again from the stored input.
+    common::assessments_read_back(&app, &ideal, &human).await;
 }

@@ -5,6 +5,9 @@
 #![allow(dead_code)]
 
 pub mod postgres;
+pub mod snapshot;
+
+pub use snapshot::four_obstacles_two_edges;
 
 use std::net::SocketAddr;
 use std::time::Duration;
@@ -153,6 +156,32 @@ impl TestApp {
             .expect("the request is sent")
     }
 
+    /// GET a path with one header set.
+    pub async fn get_with(&self, path: &str, name: &str, value: &str) -> reqwest::Response {
+        self.client
+            .get(self.url(path))
+            .header(name, value)
+            .send()
+            .await
+            .expect("sent")
+    }
+
+    /// `method path` with the API key `key` as its bearer token and, when given, a JSON
+    /// body.
+    pub async fn send_as(
+        &self,
+        method: reqwest::Method,
+        path: &str,
+        key: &str,
+        body: Option<&Value>,
+    ) -> reqwest::Response {
+        let mut request = self.client.request(method, self.url(path)).bearer_auth(key);
+        if let Some(body) = body {
+            request = request.json(body);
+        }
+        request.send().await.expect("sent")
+    }
+
     /// GET a path.
     pub async fn get(&self, path: &str) -> reqwest::Response {
         self.client
@@ -178,6 +207,46 @@ pub fn serve(listener: tokio::net::TcpListener, state: AppState) {
     ));
 }
 
+/// A port free on 127.0.0.1 a moment ago, for a child process to listen on.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .expect("a port")
+        .local_addr()
+        .expect("an address")
+        .port()
+}
+
+/// `tdsteer serve` (the real binary) on 127.0.0.1:`port` over the SQLite file `database`,
+/// without the environment's API keys, its standard output discarded; the caller adds
+/// its own flags, environment and standard error.
+pub fn serve_command(port: u16, database: &std::path::Path) -> std::process::Command {
+    let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_tdsteer"));
+    command
+        .args(["serve", "--addr", &format!("127.0.0.1:{port}")])
+        .arg("--database")
+        .arg(format!("sqlite://{}", database.display()))
+        .env_remove("TDSTEER_API_KEYS")
+        .stdout(std::process::Stdio::null());
+    command
+}
+
+/// Wait (up to 20 s) until the service at `base` answers `/readyz` with 200.
+pub async fn wait_ready(client: &reqwest::Client, base: &str) {
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        if let Ok(r) = client.get(format!("{base}/readyz")).send().await
+            && r.status() == reqwest::StatusCode::OK
+        {
+            return;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the service did not start"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
 /// A minimal valid snapshot: the ego at the origin at 20 m/s and nothing else.
 pub fn empty_snapshot() -> Value {
     json!({
@@ -189,36 +258,71 @@ pub fn empty_snapshot() -> Value {
     })
 }
 
-/// The benchmark's snapshot: four obstacles and two road edges around a straight drive.
-pub fn four_obstacles_two_edges() -> Value {
-    json!({
-        "session": "drive-42",
-        "time": 12.5,
-        "ego": {
-            "position": {"x": 0.0, "y": 0.0},
-            "yaw": 0.0,
-            "velocity": {"x": 20.0, "y": 0.0},
-            "acceleration": {"x": 0.0, "y": 0.0},
-            "yaw_rate": 0.0,
-            "steering_angle": 0.01
-        },
-        "obstacles": [
-            {"id": "lead", "position": {"x": 30.0, "y": 0.0}, "yaw": 0.0,
-             "velocity": {"x": 10.0, "y": 0.0}, "length": 4.4, "width": 1.7},
-            {"id": "left-lane", "position": {"x": 15.0, "y": 3.5}, "yaw": 0.0,
-             "velocity": {"x": 18.0, "y": 0.0}, "length": 4.4, "width": 1.7},
-            {"id": "right-lane", "position": {"x": 5.0, "y": -3.5}, "yaw": 0.0,
-             "velocity": {"x": 22.0, "y": 0.0}, "length": 4.4, "width": 1.7},
-            {"id": "oncoming", "position": {"x": 120.0, "y": 3.5}, "yaw": std::f64::consts::PI,
-             "velocity": {"x": -20.0, "y": 0.0}, "length": 4.8, "width": 1.9}
-        ],
-        "road_edges": [
-            {"id": "left-edge", "points": [{"x": -50.0, "y": 5.25}, {"x": 200.0, "y": 5.25}],
-             "side": "left"},
-            {"id": "right-edge", "points": [{"x": -50.0, "y": -5.25}, {"x": 200.0, "y": -5.25}],
-             "side": "right"}
-        ]
-    })
+/// Post `body` to `POST /v1/snapshots/assess`.
+pub async fn assess(app: &TestApp, body: &Value) -> reqwest::Response {
+    app.client
+        .post(app.url("/v1/snapshots/assess"))
+        .json(body)
+        .send()
+        .await
+        .expect("sent")
+}
+
+/// Post `body` to `POST /v1/snapshots/assess` and return the 200's JSON.
+pub async fn assess_ok(app: &TestApp, body: &Value) -> Value {
+    let response = assess(app, body).await;
+    assert_eq!(response.status(), reqwest::StatusCode::OK);
+    response.json().await.expect("JSON")
+}
+
+/// The two tight-gap assessments `ideal` and `human` (posted in that order, session
+/// `tight-gap`, from [`tdsteer::service::examples::tight_gap_assessment`]) read back: the
+/// human's by id with its request as posted, the session's in time order a page at a
+/// time, the human's plot (drawn again from the stored model input), and a 404 for an id
+/// not stored.
+pub async fn assessments_read_back(app: &TestApp, ideal: &Value, human: &Value) {
+    use reqwest::StatusCode;
+    use tdsteer::service::examples::tight_gap_assessment;
+    let id = human["id"].as_str().expect("stored");
+    let stored: Value = app
+        .get(&format!("/v1/assessments/{id}"))
+        .await
+        .json()
+        .await
+        .expect("JSON");
+    assert_eq!(&stored["response"], human);
+    assert_eq!(stored["request"], tight_gap_assessment("table4_driver_1"));
+    let page: Value = app
+        .get("/v1/sessions/tight-gap/assessments?page_size=1")
+        .await
+        .json()
+        .await
+        .expect("JSON");
+    assert_eq!(&page["assessments"][0]["response"], ideal);
+    let token = page["next_page_token"].as_str().expect("a second page");
+    let page: Value = app
+        .get(&format!(
+            "/v1/sessions/tight-gap/assessments?page_size=1&page_token={token}"
+        ))
+        .await
+        .json()
+        .await
+        .expect("JSON");
+    assert_eq!(&page["assessments"][0]["response"], human);
+    assert_eq!(page["next_page_token"], Value::Null);
+    let plot = app.get(&format!("/v1/assessments/{id}/plot.svg")).await;
+    assert_eq!(plot.status(), StatusCode::OK);
+    assert_eq!(content_type(&plot), "image/svg+xml");
+    let svg = plot.text().await.expect("text");
+    assert!(
+        svg.starts_with("<svg") && svg.contains("ideal driver"),
+        "{}",
+        &svg[..svg.len().min(200)]
+    );
+    let missing = app
+        .get("/v1/assessments/0190d7a1-0000-7000-8000-000000000000")
+        .await;
+    problem(missing, StatusCode::NOT_FOUND).await;
 }
 
 /// The response's `Content-Type`, `""` when absent.
