@@ -48,6 +48,13 @@ impl From<PlantKind> for PlantDto {
 
 /// Body of `POST /v1/snapshots/assess`: a snapshot as `POST /v1/snapshots/evaluate` takes
 /// it, with the horizon and the plant.
+//
+// (Not a doc comment: utoipa would put it in the OpenAPI description.) Its first ten
+// fields are `EvaluateRequest`'s, declared again rather than embedded: serde's `flatten`
+// does not work with `deny_unknown_fields` (an unknown field must stay a 422 naming it),
+// and the descriptions the OpenAPI document shows differ (an assessment's obstacles are
+// extrapolated, its session orders assessments). The two meet in one place each way,
+// `AssessRequest::snapshot_request` and `AssessRequest::from_snapshot`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct AssessRequest {
@@ -124,6 +131,41 @@ impl AssessRequest {
             road_edges: self.road_edges.clone(),
             driver: self.driver.clone(),
             driver_id: self.driver_id.clone(),
+        }
+    }
+
+    /// The assessment of `snapshot` over `horizon` on `plant` (the inverse of
+    /// [`AssessRequest::snapshot_request`]).
+    pub fn from_snapshot(
+        snapshot: EvaluateRequest,
+        horizon: Option<f64>,
+        plant: Option<PlantDto>,
+    ) -> Self {
+        let EvaluateRequest {
+            session,
+            time,
+            sample_time,
+            store,
+            road_edge_method,
+            ego,
+            obstacles,
+            road_edges,
+            driver,
+            driver_id,
+        } = snapshot;
+        Self {
+            session,
+            time,
+            sample_time,
+            store,
+            road_edge_method,
+            ego,
+            obstacles,
+            road_edges,
+            driver,
+            driver_id,
+            horizon,
+            plant,
         }
     }
 
@@ -362,4 +404,23 @@ pub struct AssessmentPage {
     pub assessments: Vec<StoredAssessment>,
     /// Pass as `page_token` for the next page; null on the last page.
     pub next_page_token: Option<String>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_snapshot_part_goes_out_and_back_unchanged() {
+        let mut body = crate::service::examples::tight_gap_assessment("table4_driver_1");
+        body["horizon"] = serde_json::json!(3.5);
+        body["plant"] = serde_json::json!("fourteen_dof");
+        let request: AssessRequest = serde_json::from_value(body).expect("a valid request");
+        assert!(request.horizon.is_some() && request.plant.is_some() && request.driver.is_some());
+        let snapshot = request.snapshot_request();
+        assert_eq!(snapshot.ego, request.ego);
+        assert_eq!(snapshot.session.as_deref(), Some("tight-gap"));
+        let back = AssessRequest::from_snapshot(snapshot, request.horizon, request.plant);
+        assert_eq!(back, request);
+    }
 }

@@ -22,7 +22,7 @@ use crate::report;
 use crate::service::assess_dto::{
     AssessRequest, AssessResponse, AssessmentPage, PlantDto, StoredAssessment, ValidAssessment,
 };
-use crate::service::dto::DriverDto;
+use crate::service::dto::{DriverDto, EvaluateRequest};
 use crate::service::error::{ApiError, FieldError, Problem};
 use crate::service::extract::{JsonOr, Path, Query};
 use crate::service::osi;
@@ -239,21 +239,12 @@ impl FromRequest<AppState> for AssessBody {
                 sample_time: query.sample_time,
             },
         )?;
-        let e = mapped.request;
-        let request = AssessRequest {
-            session: e.session,
-            time: e.time,
-            sample_time: e.sample_time,
-            store: e.store,
-            road_edge_method: e.road_edge_method,
-            ego: e.ego,
-            obstacles: e.obstacles,
-            road_edges: e.road_edges,
+        // The GroundTruth carries no driver: the query's, as the JSON form's `driver`.
+        let snapshot = EvaluateRequest {
             driver: query.driver(),
-            driver_id: e.driver_id,
-            horizon: query.horizon,
-            plant: query.plant,
+            ..mapped.request
         };
+        let request = AssessRequest::from_snapshot(snapshot, query.horizon, query.plant);
         let stored_request =
             serde_json::to_vec(&request).context("failed to serialize a mapped request")?;
         Ok(Self {
