@@ -1,8 +1,14 @@
 //! The service's configuration, parsed once from the command line and the environment.
+//!
+//! It depends on the store for plain values only (the [`Retention`] type, the default
+//! PostgreSQL schema); neither the store nor the jobs engine depends on it for theirs:
+//! the jobs engine takes its [`JobsConfig`] from here, the store takes plain values.
 
 use std::net::SocketAddr;
 use std::str::FromStr;
 use std::time::Duration;
+
+pub use crate::service::store::Retention;
 
 /// Default request body limit, bytes: room for the largest valid snapshot (1000 obstacles
 /// and road edges of many points) with margin.
@@ -164,6 +170,12 @@ impl Config {
 /// Default bound on queued runs.
 pub const DEFAULT_MAX_QUEUED_RUNS: u64 = 100_000;
 
+/// Default lease of a run claimed from a PostgreSQL queue (the `--lease` default).
+pub const DEFAULT_LEASE: Duration = Duration::from_secs(30);
+/// Default heartbeat period (the `--heartbeat` default): a third of the lease, so two
+/// heartbeats may be lost.
+pub const DEFAULT_HEARTBEAT: Duration = Duration::from_secs(10);
+
 /// Configuration of the jobs engine (flattened into the service's configuration).
 #[derive(Debug, Clone, clap::Args)]
 pub struct JobsConfig {
@@ -191,8 +203,8 @@ impl Default for JobsConfig {
         Self {
             max_queued_runs: DEFAULT_MAX_QUEUED_RUNS,
             retain_jobs: None,
-            lease: crate::service::store::pg_jobs::DEFAULT_LEASE,
-            heartbeat: crate::service::store::pg_jobs::DEFAULT_HEARTBEAT,
+            lease: DEFAULT_LEASE,
+            heartbeat: DEFAULT_HEARTBEAT,
         }
     }
 }
@@ -214,15 +226,8 @@ pub fn default_workers() -> usize {
         .max(1)
 }
 
-/// How long stored evaluations are kept.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Retention {
-    /// Delete evaluations created longer ago than this.
-    MaxAge(Duration),
-    /// Keep only the newest this many evaluations.
-    MaxCount(u64),
-}
-
+/// Parsed here, from `30d` (an age) or `1000000` (a count); the type is the store's, which
+/// takes it as a plain value and knows nothing of the configuration.
 impl FromStr for Retention {
     type Err = String;
 

@@ -1,5 +1,5 @@
 //! `tdsteer worker`: a process without HTTP that runs the runs of a shared PostgreSQL job
-//! queue (see [`crate::service::store::pg_jobs`] for the claim, the lease and the heartbeat).
+//! queue (see [`crate::service::jobs::pg_queue`] for the claim, the lease and the heartbeat).
 //! Start as many as the machines have cores; kill any of them at any time: its runs are
 //! claimed again when their leases expire.
 
@@ -9,7 +9,7 @@ use tokio::sync::Notify;
 
 use super::config::JobsConfig;
 use super::jobs::worker::{set_simulation_threads, spawn_workers};
-use super::store::pg_jobs::PgJobQueue;
+use super::jobs::pg_queue::PgJobQueue;
 use super::store::postgres;
 
 /// Configuration of `tdsteer worker`.

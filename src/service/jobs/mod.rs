@@ -5,9 +5,12 @@
 //! blocking pool. On start, runs a crash left `running` are queued again, and a run's
 //! result is committed with its completion, so each run is stored exactly once.
 
+pub mod pg_queue;
 pub mod plan;
 pub mod queue;
+mod rows;
 pub mod runner;
+pub mod sqlite_queue;
 pub mod worker;
 
 use std::collections::HashMap;
@@ -21,7 +24,7 @@ use crate::model::types::DriverParameters;
 use crate::service::clock::now_ms;
 pub use crate::service::config::{DEFAULT_MAX_QUEUED_RUNS, JobsConfig};
 use crate::service::store::Store;
-use crate::service::store::jobs::SqliteJobQueue;
+use sqlite_queue::SqliteJobQueue;
 
 pub use plan::{Limits, Plan, RunWork, SubmitJobRequest};
 pub use queue::{JobQueue, JobRecord, QueueError, Status, Submitted};
@@ -108,7 +111,7 @@ impl Jobs {
             None => Arc::new(NoProfiles),
         };
         Self {
-            queue: Arc::new(crate::service::store::pg_jobs::PgJobQueue::new(
+            queue: Arc::new(pg_queue::PgJobQueue::new(
                 pool,
                 config.lease,
                 config.heartbeat,

@@ -1,6 +1,6 @@
 //! The queue behind the jobs API: one small trait, so the handlers and the workers do not
-//! know which database holds it: [`crate::service::store::jobs::SqliteJobQueue`] (one
-//! process) or [`crate::service::store::pg_jobs::PgJobQueue`] (shared by many processes,
+//! know which database holds it: [`super::sqlite_queue::SqliteJobQueue`] (one
+//! process) or [`super::pg_queue::PgJobQueue`] (shared by many processes,
 //! with leases).
 
 use futures::future::BoxFuture;

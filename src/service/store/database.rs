@@ -24,8 +24,7 @@ use sqlx::sqlite::SqlitePool;
 use uuid::Uuid;
 
 use super::pg_evaluations::PgStore;
-use super::{Cursor, EvaluationRow, NewEvaluation, Original, Store, StoreError};
-use crate::service::config::Retention;
+use super::{Cursor, EvaluationRow, NewEvaluation, Original, Retention, Store, StoreError};
 
 /// A connection pool of either backend; cheap to clone.
 #[derive(Debug, Clone)]

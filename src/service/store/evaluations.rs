@@ -17,9 +17,8 @@ pub use super::codec::{compress, decompress};
 use super::shared::{
     WriteJob, after_or_start, evaluation_columns, evaluation_of, original_of, v7_lower_bound,
 };
-use super::{Store, StoreError, TailCheckpoint};
+use super::{Retention, Store, StoreError, TailCheckpoint};
 pub use crate::service::clock::now_ms;
-use crate::service::config::Retention;
 
 /// Most times the writer yields to the handlers to let a batch grow before it commits
 /// (see [`writer`]).

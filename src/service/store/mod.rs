@@ -4,20 +4,19 @@
 //! `pg_*` modules; [`database`] chooses between the two.
 //!
 //! Each backend writes its own SQL (placeholders, locking and batching differ); reading a
-//! row into the store's types is written once, for a row of either backend, in [`shared`]
-//! (and [`job_rows`] for the job queue), with the column lists those reads expect.
+//! row into the store's types is written once, for a row of either backend, in [`shared`],
+//! with the column lists those reads expect. The job queue's two backends use the same
+//! pools but live with the jobs engine (`crate::service::jobs`), which depends on the
+//! store; the store depends on neither the jobs engine nor the configuration.
 
 pub mod assessments;
 pub mod codec;
 pub mod database;
 pub mod drivers;
 pub mod evaluations;
-pub mod job_rows;
-pub mod jobs;
 pub mod pg_assessments;
 pub mod pg_drivers;
 pub mod pg_evaluations;
-pub mod pg_jobs;
 pub mod postgres;
 pub mod shared;
 
@@ -38,7 +37,6 @@ use tokio::sync::mpsc;
 pub use database::{Database, Pool};
 pub use evaluations::{Cursor, EvaluationRow, NewEvaluation, Original};
 
-use super::config::Retention;
 
 /// How long a connection waits for a lock held by another before failing.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
@@ -46,6 +44,16 @@ const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
 const WRITE_QUEUE: usize = 8192;
 /// Connections for reads.
 const READ_CONNECTIONS: u32 = 4;
+
+/// How long stored evaluations are kept (`--retain-evaluations`, parsed by the
+/// configuration).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Retention {
+    /// Delete evaluations created longer ago than this.
+    MaxAge(Duration),
+    /// Keep only the newest this many evaluations.
+    MaxCount(u64),
+}
 
 /// Failure of the store.
 #[derive(Debug, thiserror::Error)]

@@ -22,9 +22,8 @@ use uuid::Uuid;
 use super::shared::{
     WriteJob, after_or_start, evaluation_columns, evaluation_of, original_of, v7_lower_bound,
 };
-use super::{Cursor, EvaluationRow, NewEvaluation, Original, StoreError};
+use super::{Cursor, EvaluationRow, NewEvaluation, Original, Retention, StoreError};
 use crate::service::clock::now_ms;
-use crate::service::config::Retention;
 
 /// Most rows in one statement.
 const MAX_BATCH: usize = 1024;

@@ -1,13 +1,13 @@
-//! Reading the job queue's rows, the same for the SQLite queue ([`super::jobs`]) and the
-//! PostgreSQL one ([`super::pg_jobs`]): both keep the same columns (migrations 0002 and
-//! postgres/0002) and read them through [`Columns`]. Their SQL stays apart (placeholders,
-//! locking, leases); see [`super::shared`].
+//! Reading the job queue's rows, the same for the SQLite queue ([`super::sqlite_queue`])
+//! and the PostgreSQL one ([`super::pg_queue`]): both keep the same columns (migrations
+//! 0002 and postgres/0002) and read them through the store's [`Columns`]. Their SQL stays
+//! apart (placeholders, locking, leases); see [`crate::service::store::shared`].
 
 use uuid::Uuid;
 
-use super::shared::Columns;
-use crate::service::jobs::plan::RunWork;
-use crate::service::jobs::queue::{ClaimedRun, JobRecord, QueueError, RunRecord, Status, StoredTrace};
+use super::plan::RunWork;
+use super::queue::{ClaimedRun, JobRecord, QueueError, RunRecord, Status, StoredTrace};
+use crate::service::store::shared::Columns;
 
 /// The job's columns, with the count of its cancelled runs (the primary key of `job_runs`
 /// starts with `job_seq`, so the count reads one job's rows); what [`job_of`] reads.

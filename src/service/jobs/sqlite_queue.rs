@@ -1,87 +1,54 @@
-//! The PostgreSQL backend of the job queue (migrations/postgres/0002_jobs.sql), shared by
-//! any number of `serve` and `worker` processes.
+//! The SQLite backend of the job queue (migrations/0002_jobs.sql).
 //!
-//! - A claim takes the oldest claimable run with `FOR UPDATE SKIP LOCKED`, so concurrent
-//!   claimers never wait on each other and never take the same run. A run is claimable when
-//!   it is queued, or running with an expired lease (its worker was killed or cut off).
-//! - The claim bumps `attempt` (the lease token) and sets `lease_until`; the worker's
-//!   heartbeat renews it. A completion matches the run only with the same `attempt`, while
-//!   it is running and before its lease expired, so a late writer stores nothing; the
-//!   primary key of `run_results` refuses a second result in any case.
-//! - A completion writes the result, marks the run and counts it on its job in one
-//!   transaction.
-//! - A cancel drops the queued runs; the heartbeat of each run in flight sees the job
-//!   cancelled, marks the run cancelled and tells its worker to drop it (within one
-//!   heartbeat).
+//! Every write is one `BEGIN IMMEDIATE` transaction: it takes SQLite's write lock first,
+//! so two writers wait on each other (busy timeout) instead of failing on a lock upgrade.
+//! SQLite has one writer at a time, so claims are serialized by the database itself and two
+//! workers never claim the same run; the claim's `attempt` is a lease token checked on
+//! completion, so a claim voided by a requeue cannot store a result.
 
-use std::time::Duration;
-
-use sqlx::postgres::PgPool;
-use sqlx::{Postgres, Row, Transaction};
+use sqlx::sqlite::SqlitePool;
+use sqlx::{Row, Sqlite, Transaction};
 use uuid::Uuid;
 
-use crate::service::clock::now_ms;
-use super::job_rows::{claim_of, corrupt, job_columns, job_of, run_of, status_of, trace_of};
-use crate::service::jobs::queue::{
+use super::queue::{
     ClaimedRun, JobQueue, JobRecord, NewJob, QueueError, QueueFuture, RunOutput, RunRecord, Status,
     StoredTrace, Submitted,
 };
+use super::rows::{claim_of, corrupt, job_columns, job_of, run_of, status_of, trace_of};
 
-/// Default lease of a claimed run.
-pub const DEFAULT_LEASE: Duration = Duration::from_secs(30);
-/// Default heartbeat period (a third of the lease: two heartbeats may be lost).
-pub const DEFAULT_HEARTBEAT: Duration = Duration::from_secs(10);
+use crate::service::clock::now_ms;
 
-/// Key of the advisory lock that serialises submissions (the queue bound is then exact
-/// across processes).
-const SUBMIT_LOCK: i64 = 7_242_032;
-
-/// The claimable queued run: the oldest job's lowest index.
-const CLAIM_QUEUED: &str = "status = 'queued' ORDER BY job_seq, run_index LIMIT 1";
-/// The claimable running run: the one whose lease expired first (`$1` is now).
-const CLAIM_EXPIRED: &str = "status = 'running' AND lease_until < $1 ORDER BY lease_until LIMIT 1";
-
-/// The job queue in a PostgreSQL database.
+/// The job queue in the service's SQLite database.
 #[derive(Debug, Clone)]
-pub struct PgJobQueue {
-    pool: PgPool,
-    lease: Duration,
-    heartbeat: Duration,
+pub struct SqliteJobQueue {
+    pool: SqlitePool,
 }
 
-impl PgJobQueue {
-    /// A queue over `pool` (migrations applied) with the given lease and heartbeat period.
-    pub fn new(pool: PgPool, lease: Duration, heartbeat: Duration) -> Self {
-        Self {
-            pool,
-            lease,
-            heartbeat,
-        }
+impl SqliteJobQueue {
+    /// A queue over `pool` (migrations already applied).
+    pub fn new(pool: SqlitePool) -> Self {
+        Self { pool }
     }
 
-    /// The pool (tests, diagnostics).
-    pub fn pool(&self) -> &PgPool {
-        &self.pool
-    }
-
-    fn lease_ms(&self) -> i64 {
-        i64::try_from(self.lease.as_millis()).unwrap_or(i64::MAX)
+    async fn write(&self) -> Result<Transaction<'static, Sqlite>, QueueError> {
+        Ok(self.pool.begin_with("BEGIN IMMEDIATE").await?)
     }
 }
 
 async fn job_by_seq(
-    tx: &mut Transaction<'static, Postgres>,
+    tx: &mut Transaction<'static, Sqlite>,
     seq: i64,
 ) -> Result<Option<JobRecord>, QueueError> {
-    let sql = concat!("SELECT ", job_columns!(), " FROM jobs WHERE seq = $1");
+    let sql = concat!("SELECT ", job_columns!(), " FROM jobs WHERE seq = ?");
     let row = sqlx::query(sql).bind(seq).fetch_optional(&mut **tx).await?;
     row.as_ref().map(job_of).transpose()
 }
 
-/// Count one finished run on its job and close the job when it was the last one (as the
-/// SQLite queue's `count_finished`).
+/// Count one finished run on its job and close the job when it was the last one.
+/// `succeeded` says which counter; a cancelled job stays cancelled, and its `finished_at`
+/// is set when the last of the runs that were in flight at the cancel ends.
 async fn count_finished(
-    tx: &mut Transaction<'static, Postgres>,
+    tx: &mut Transaction<'static, Sqlite>,
     job_seq: i64,
     succeeded: bool,
     error: Option<&str>,
@@ -89,18 +56,18 @@ async fn count_finished(
 ) -> Result<(), sqlx::Error> {
     // In an UPDATE every right-hand side reads the row as it was before the statement.
     let sql = "UPDATE jobs SET \
-        completed = completed + $2, \
-        failed = failed + $3, \
-        error = COALESCE(error, $4), \
+        completed = completed + ?2, \
+        failed = failed + ?3, \
+        error = COALESCE(error, ?4), \
         status = CASE WHEN status IN ('queued', 'running') \
                        AND completed + failed + 1 >= total \
-                  THEN CASE WHEN failed + $3 > 0 THEN 'failed' ELSE 'succeeded' END \
+                  THEN CASE WHEN failed + ?3 > 0 THEN 'failed' ELSE 'succeeded' END \
                   ELSE status END, \
         finished_at = CASE WHEN finished_at IS NULL AND completed + failed + 1 \
                          + (SELECT count(*) FROM job_runs r \
-                            WHERE r.job_seq = $1 AND r.status = 'cancelled') >= total \
-                       THEN $5 ELSE finished_at END \
-        WHERE seq = $1";
+                            WHERE r.job_seq = ?1 AND r.status = 'cancelled') >= total \
+                       THEN ?5 ELSE finished_at END \
+        WHERE seq = ?1";
     sqlx::query(sql)
         .bind(job_seq)
         .bind(i64::from(succeeded))
@@ -112,46 +79,15 @@ async fn count_finished(
     Ok(())
 }
 
-/// Mark the claimed run `status` (`succeeded` or `failed`) if the claim still holds: same
-/// attempt, running, lease not expired. Returns whether it did.
-async fn finish_claim(
-    tx: &mut Transaction<'static, Postgres>,
-    claim: &ClaimedRun,
-    status: &str,
-    error: Option<&str>,
-    now: i64,
-) -> Result<bool, sqlx::Error> {
-    let n = sqlx::query(
-        "UPDATE job_runs SET status = $4, finished_at = $5, error = $6, lease_until = NULL \
-         WHERE job_seq = $1 AND run_index = $2 AND attempt = $3 AND status = 'running' \
-           AND lease_until >= $5",
-    )
-    .bind(claim.job_key)
-    .bind(i64::from(claim.index))
-    .bind(claim.attempt)
-    .bind(status)
-    .bind(now)
-    .bind(error)
-    .execute(&mut **tx)
-    .await?
-    .rows_affected();
-    Ok(n == 1)
-}
-
-impl JobQueue for PgJobQueue {
+impl JobQueue for SqliteJobQueue {
     fn submit(&self, job: NewJob, bound: u64) -> QueueFuture<'_, Submitted> {
         Box::pin(async move {
-            let mut tx = self.pool.begin().await?;
-            sqlx::query("SELECT pg_advisory_xact_lock($1)")
-                .bind(SUBMIT_LOCK)
-                .execute(&mut *tx)
-                .await?;
-            // Under the lock, a key committed by any process is seen here.
+            let mut tx = self.write().await?;
             if let Some(key) = &job.idempotency_key {
                 let sql = concat!(
                     "SELECT ",
                     job_columns!(),
-                    ", request_hash FROM jobs WHERE idempotency_key = $1"
+                    ", request_hash FROM jobs WHERE idempotency_key = ?"
                 );
                 if let Some(row) = sqlx::query(sql).bind(key).fetch_optional(&mut *tx).await? {
                     let hash: Vec<u8> = row.try_get("request_hash")?;
@@ -176,7 +112,7 @@ impl JobQueue for PgJobQueue {
             }
             let seq: i64 = sqlx::query_scalar(
                 "INSERT INTO jobs (id, status, total, created_at, idempotency_key, request_hash) \
-                 VALUES ($1, 'queued', $2, $3, $4, $5) RETURNING seq",
+                 VALUES (?, 'queued', ?, ?, ?, ?) RETURNING seq",
             )
             .bind(job.id.to_string())
             .bind(adding as i64)
@@ -185,14 +121,14 @@ impl JobQueue for PgJobQueue {
             .bind(job.request_hash.as_slice())
             .fetch_one(&mut *tx)
             .await?;
-            // One statement for all the runs; `json` (not `jsonb`) keeps each run's text as
-            // serialised.
+            // One statement for all the runs: the array is expanded by SQLite's json_each,
+            // so a 1,000-run job is one round trip instead of a thousand.
             let works = serde_json::to_string(&job.runs)
                 .map_err(|e| corrupt(format!("cannot serialize runs: {e}")))?;
             sqlx::query(
                 "INSERT INTO job_runs (job_seq, run_index, kind, work, status) \
-                 SELECT $1, t.ord - 1, t.value ->> 'kind', t.value::text, 'queued' \
-                 FROM json_array_elements($2::json) WITH ORDINALITY AS t(value, ord)",
+                 SELECT ?1, key, json_extract(value, '$.kind'), value, 'queued' \
+                 FROM json_each(?2)",
             )
             .bind(seq)
             .bind(works)
@@ -208,29 +144,30 @@ impl JobQueue for PgJobQueue {
 
     fn claim_next(&self) -> QueueFuture<'_, Option<ClaimedRun>> {
         Box::pin(async move {
-            let now = now_ms();
-            let mut tx = self.pool.begin().await?;
-            // Runs whose lease expired first (a killed worker's run is redone at once rather
-            // than after the queue drains), then the oldest job's lowest queued index.
-            let mut row = None;
-            for claimable in [CLAIM_EXPIRED, CLAIM_QUEUED] {
-                let sql = sqlx::AssertSqlSafe(format!(
-                    "WITH next AS (SELECT job_seq, run_index FROM job_runs WHERE {claimable} \
-                     FOR UPDATE SKIP LOCKED) \
-                     UPDATE job_runs r SET status = 'running', attempt = r.attempt + 1, \
-                       claimed_at = $1, lease_until = $2 \
-                     FROM next WHERE r.job_seq = next.job_seq AND r.run_index = next.run_index \
-                     RETURNING r.job_seq, r.run_index, r.attempt, r.work"
-                ));
-                row = sqlx::query(sql)
-                    .bind(now)
-                    .bind(now.saturating_add(self.lease_ms()))
-                    .fetch_optional(&mut *tx)
+            // An idle worker asks every 250 ms. A read answers "nothing queued" without the
+            // write lock; `BEGIN IMMEDIATE` took it on every poll, and the evaluation writer,
+            // finding it held, slept in SQLite's busy handler (1, 2, 5 ms and longer): batches
+            // of 10–40 ms and the p99 at 5,000 evaluations/s (docs/performance.md, fifth
+            // stop). The claim below still decides, under the lock, which run is taken.
+            let queued: Option<i64> =
+                sqlx::query_scalar("SELECT 1 FROM job_runs WHERE status = 'queued' LIMIT 1")
+                    .fetch_optional(&self.pool)
                     .await?;
-                if row.is_some() {
-                    break;
-                }
+            if queued.is_none() {
+                return Ok(None);
             }
+            let now = now_ms();
+            let mut tx = self.write().await?;
+            let row = sqlx::query(
+                "UPDATE job_runs SET status = 'running', attempt = attempt + 1, claimed_at = ?1 \
+                 WHERE (job_seq, run_index) = \
+                   (SELECT job_seq, run_index FROM job_runs WHERE status = 'queued' \
+                    ORDER BY job_seq, run_index LIMIT 1) \
+                 RETURNING job_seq, run_index, attempt, work",
+            )
+            .bind(now)
+            .fetch_optional(&mut *tx)
+            .await?;
             let Some(row) = row else {
                 tx.rollback().await?;
                 return Ok(None);
@@ -239,21 +176,15 @@ impl JobQueue for PgJobQueue {
             let index: i64 = row.try_get("run_index")?;
             let attempt: i64 = row.try_get("attempt")?;
             let work: String = row.try_get("work")?;
-            // Only the first claim of a job writes its row: the other claims do not queue
-            // behind each other on it.
-            sqlx::query(
+            let id: String = sqlx::query_scalar(
                 "UPDATE jobs SET status = CASE WHEN status = 'queued' THEN 'running' \
-                   ELSE status END, started_at = COALESCE(started_at, $2) \
-                 WHERE seq = $1 AND (status = 'queued' OR started_at IS NULL)",
+                   ELSE status END, started_at = COALESCE(started_at, ?2) \
+                 WHERE seq = ?1 RETURNING id",
             )
             .bind(job_seq)
             .bind(now)
-            .execute(&mut *tx)
+            .fetch_one(&mut *tx)
             .await?;
-            let id: String = sqlx::query_scalar("SELECT id FROM jobs WHERE seq = $1")
-                .bind(job_seq)
-                .fetch_one(&mut *tx)
-                .await?;
             tx.commit().await?;
             claim_of(&id, job_seq, index, attempt, &work).map(Some)
         })
@@ -266,14 +197,25 @@ impl JobQueue for PgJobQueue {
     ) -> QueueFuture<'a, bool> {
         Box::pin(async move {
             let now = now_ms();
-            let mut tx = self.pool.begin().await?;
-            if !finish_claim(&mut tx, claim, "succeeded", None, now).await? {
+            let mut tx = self.write().await?;
+            let claimed = sqlx::query(
+                "UPDATE job_runs SET status = 'succeeded', finished_at = ?4 \
+                 WHERE job_seq = ?1 AND run_index = ?2 AND attempt = ?3 AND status = 'running'",
+            )
+            .bind(claim.job_key)
+            .bind(i64::from(claim.index))
+            .bind(claim.attempt)
+            .bind(now)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+            if claimed == 0 {
                 tx.rollback().await?;
                 return Ok(false);
             }
             sqlx::query(
                 "INSERT INTO run_results (job_seq, run_index, summary, trace, trace_rows) \
-                 VALUES ($1, $2, $3, $4, $5)",
+                 VALUES (?, ?, ?, ?, ?)",
             )
             .bind(claim.job_key)
             .bind(i64::from(claim.index))
@@ -291,8 +233,20 @@ impl JobQueue for PgJobQueue {
     fn fail_run<'a>(&'a self, claim: &'a ClaimedRun, error: &'a str) -> QueueFuture<'a, bool> {
         Box::pin(async move {
             let now = now_ms();
-            let mut tx = self.pool.begin().await?;
-            if !finish_claim(&mut tx, claim, "failed", Some(error), now).await? {
+            let mut tx = self.write().await?;
+            let claimed = sqlx::query(
+                "UPDATE job_runs SET status = 'failed', finished_at = ?4, error = ?5 \
+                 WHERE job_seq = ?1 AND run_index = ?2 AND attempt = ?3 AND status = 'running'",
+            )
+            .bind(claim.job_key)
+            .bind(i64::from(claim.index))
+            .bind(claim.attempt)
+            .bind(now)
+            .bind(error)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+            if claimed == 0 {
                 tx.rollback().await?;
                 return Ok(false);
             }
@@ -306,9 +260,9 @@ impl JobQueue for PgJobQueue {
     fn cancel(&self, id: Uuid) -> QueueFuture<'_, Option<JobRecord>> {
         Box::pin(async move {
             let now = now_ms();
-            let mut tx = self.pool.begin().await?;
+            let mut tx = self.write().await?;
             let row: Option<(i64, String)> =
-                sqlx::query_as("SELECT seq, status FROM jobs WHERE id = $1 FOR UPDATE")
+                sqlx::query_as("SELECT seq, status FROM jobs WHERE id = ?")
                     .bind(id.to_string())
                     .fetch_optional(&mut *tx)
                     .await?;
@@ -316,10 +270,13 @@ impl JobQueue for PgJobQueue {
                 tx.rollback().await?;
                 return Ok(None);
             };
+            // A final job is left as it is. Otherwise the runs not yet started are dropped;
+            // only when there was one is the job cancelled, so that its status never
+            // contradicts its runs (a job whose runs had all started ends as they do).
             if !status_of(&status)?.is_final() {
                 let dropped = sqlx::query(
-                    "UPDATE job_runs SET status = 'cancelled', finished_at = $2 \
-                     WHERE job_seq = $1 AND status = 'queued'",
+                    "UPDATE job_runs SET status = 'cancelled', finished_at = ?2 \
+                     WHERE job_seq = ?1 AND status = 'queued'",
                 )
                 .bind(seq)
                 .bind(now)
@@ -330,9 +287,9 @@ impl JobQueue for PgJobQueue {
                     sqlx::query(
                         "UPDATE jobs SET status = 'cancelled', finished_at = \
                            CASE WHEN EXISTS (SELECT 1 FROM job_runs \
-                                             WHERE job_seq = $1 AND status = 'running') \
-                           THEN NULL ELSE $2 END \
-                         WHERE seq = $1",
+                                             WHERE job_seq = ?1 AND status = 'running') \
+                           THEN NULL ELSE ?2 END \
+                         WHERE seq = ?1",
                     )
                     .bind(seq)
                     .bind(now)
@@ -348,19 +305,27 @@ impl JobQueue for PgJobQueue {
 
     fn delete(&self, id: Uuid) -> QueueFuture<'_, bool> {
         Box::pin(async move {
-            let n = sqlx::query("DELETE FROM jobs WHERE id = $1")
+            let mut tx = self.write().await?;
+            let n = sqlx::query("DELETE FROM jobs WHERE id = ?")
                 .bind(id.to_string())
-                .execute(&self.pool)
+                .execute(&mut *tx)
                 .await?
                 .rows_affected();
+            tx.commit().await?;
             Ok(n > 0)
         })
     }
 
     fn requeue_running(&self) -> QueueFuture<'_, u64> {
-        // Other processes' runs are theirs while their leases hold; an expired lease is
-        // claimable as it is. Nothing to do at start.
-        Box::pin(async { Ok(0) })
+        Box::pin(async move {
+            let mut tx = self.write().await?;
+            let n = sqlx::query("UPDATE job_runs SET status = 'queued' WHERE status = 'running'")
+                .execute(&mut *tx)
+                .await?
+                .rows_affected();
+            tx.commit().await?;
+            Ok(n)
+        })
     }
 
     fn queued_runs(&self) -> QueueFuture<'_, u64> {
@@ -375,7 +340,7 @@ impl JobQueue for PgJobQueue {
 
     fn get(&self, id: Uuid) -> QueueFuture<'_, Option<JobRecord>> {
         Box::pin(async move {
-            let sql = concat!("SELECT ", job_columns!(), " FROM jobs WHERE id = $1");
+            let sql = concat!("SELECT ", job_columns!(), " FROM jobs WHERE id = ?");
             let row = sqlx::query(sql)
                 .bind(id.to_string())
                 .fetch_optional(&self.pool)
@@ -394,8 +359,8 @@ impl JobQueue for PgJobQueue {
             let sql = concat!(
                 "SELECT ",
                 job_columns!(),
-                " FROM jobs WHERE seq < $1 \
-                 AND ($2::text IS NULL OR status = $2::text) ORDER BY seq DESC LIMIT $3"
+                " FROM jobs WHERE seq < ?1 AND (?2 IS NULL OR status = ?2) \
+                 ORDER BY seq DESC LIMIT ?3"
             );
             let rows = sqlx::query(sql)
                 .bind(after.unwrap_or(i64::MAX))
@@ -414,7 +379,7 @@ impl JobQueue for PgJobQueue {
         limit: u32,
     ) -> QueueFuture<'_, Option<Vec<RunRecord>>> {
         Box::pin(async move {
-            let seq: Option<i64> = sqlx::query_scalar("SELECT seq FROM jobs WHERE id = $1")
+            let seq: Option<i64> = sqlx::query_scalar("SELECT seq FROM jobs WHERE id = ?")
                 .bind(id.to_string())
                 .fetch_optional(&self.pool)
                 .await?;
@@ -425,7 +390,7 @@ impl JobQueue for PgJobQueue {
                 "SELECT r.run_index, r.status, r.work, r.error, s.summary \
                  FROM job_runs r LEFT JOIN run_results s \
                    ON s.job_seq = r.job_seq AND s.run_index = r.run_index \
-                 WHERE r.job_seq = $1 AND r.run_index > $2 ORDER BY r.run_index LIMIT $3",
+                 WHERE r.job_seq = ?1 AND r.run_index > ?2 ORDER BY r.run_index LIMIT ?3",
             )
             .bind(seq)
             .bind(after.map_or(-1, i64::from))
@@ -444,7 +409,7 @@ impl JobQueue for PgJobQueue {
         Box::pin(async move {
             let row = sqlx::query(
                 "SELECT s.summary, s.trace, s.trace_rows FROM run_results s \
-                 JOIN jobs j ON j.seq = s.job_seq WHERE j.id = $1 AND s.run_index = $2",
+                 JOIN jobs j ON j.seq = s.job_seq WHERE j.id = ? AND s.run_index = ?",
             )
             .bind(id.to_string())
             .bind(i64::from(index))
@@ -458,7 +423,7 @@ impl JobQueue for PgJobQueue {
         Box::pin(async move {
             let status: Option<String> = sqlx::query_scalar(
                 "SELECT r.status FROM job_runs r JOIN jobs j ON j.seq = r.job_seq \
-                 WHERE j.id = $1 AND r.run_index = $2",
+                 WHERE j.id = ? AND r.run_index = ?",
             )
             .bind(id.to_string())
             .bind(i64::from(index))
@@ -470,69 +435,66 @@ impl JobQueue for PgJobQueue {
 
     fn prune_finished(&self, before_ms: i64) -> QueueFuture<'_, u64> {
         Box::pin(async move {
+            // As in `claim_next`: look before taking the write lock.
+            let due: Option<i64> = sqlx::query_scalar(
+                "SELECT 1 FROM jobs WHERE finished_at IS NOT NULL AND finished_at < ? LIMIT 1",
+            )
+            .bind(before_ms)
+            .fetch_optional(&self.pool)
+            .await?;
+            if due.is_none() {
+                return Ok(0);
+            }
+            let mut tx = self.write().await?;
             let n = sqlx::query(
-                "DELETE FROM jobs WHERE finished_at IS NOT NULL AND finished_at < $1 \
+                "DELETE FROM jobs WHERE finished_at IS NOT NULL AND finished_at < ? \
                  AND status IN ('succeeded', 'failed', 'cancelled') \
                  AND NOT EXISTS (SELECT 1 FROM job_runs r \
                                  WHERE r.job_seq = jobs.seq AND r.status = 'running')",
             )
             .bind(before_ms)
-            .execute(&self.pool)
+            .execute(&mut *tx)
             .await?
             .rows_affected();
+            tx.commit().await?;
             Ok(n)
         })
     }
+}
 
-    fn heartbeat_interval(&self) -> Option<Duration> {
-        Some(self.heartbeat)
-    }
+#[cfg(test)]
+mod tests {
+    use sqlx::Connection;
 
-    fn heartbeat<'a>(&'a self, claim: &'a ClaimedRun) -> QueueFuture<'a, bool> {
-        Box::pin(async move {
-            let now = now_ms();
-            let mut tx = self.pool.begin().await?;
-            let job_status: Option<String> = sqlx::query_scalar(
-                "UPDATE job_runs r SET lease_until = $4 \
-                 WHERE r.job_seq = $1 AND r.run_index = $2 AND r.attempt = $3 \
-                   AND r.status = 'running' \
-                 RETURNING (SELECT j.status FROM jobs j WHERE j.seq = r.job_seq)",
-            )
-            .bind(claim.job_key)
-            .bind(i64::from(claim.index))
-            .bind(claim.attempt)
-            .bind(now.saturating_add(self.lease_ms()))
-            .fetch_optional(&mut *tx)
-            .await?;
-            let Some(job_status) = job_status else {
-                tx.rollback().await?;
-                return Ok(false);
-            };
-            if status_of(&job_status)? != Status::Cancelled {
-                tx.commit().await?;
-                return Ok(true);
-            }
-            // The job was cancelled: this run ends cancelled, and the job is finished when
-            // it was the last one in flight.
-            sqlx::query(
-                "UPDATE job_runs SET status = 'cancelled', finished_at = $3, lease_until = NULL \
-                 WHERE job_seq = $1 AND run_index = $2",
-            )
-            .bind(claim.job_key)
-            .bind(i64::from(claim.index))
-            .bind(now)
-            .execute(&mut *tx)
-            .await?;
-            sqlx::query(
-                "UPDATE jobs SET finished_at = $2 WHERE seq = $1 AND finished_at IS NULL \
-                 AND NOT EXISTS (SELECT 1 FROM job_runs WHERE job_seq = $1 AND status = 'running')",
-            )
-            .bind(claim.job_key)
-            .bind(now)
-            .execute(&mut *tx)
-            .await?;
-            tx.commit().await?;
-            Ok(false)
-        })
+    use super::*;
+    use crate::service::store::Store;
+
+    #[tokio::test]
+    async fn an_idle_poll_does_not_wait_for_the_write_lock() {
+        // Another connection holds SQLite's write lock, as the evaluation writer does for
+        // every batch. Taking the lock to find an empty queue would wait out the busy
+        // timeout and fail "database is locked"; the read answers at once.
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        let url = format!("sqlite://{}", dir.path().join("jobs.db").display());
+        let store = Store::open(&url).await.expect("the store opens");
+        let queue = SqliteJobQueue::new(store.pool().clone());
+        let mut holder = sqlx::SqliteConnection::connect(&url)
+            .await
+            .expect("a second connection");
+        sqlx::query("BEGIN IMMEDIATE")
+            .execute(&mut holder)
+            .await
+            .expect("the write lock");
+        let claim = queue.claim_next().await.expect("no lock is needed");
+        assert!(claim.is_none(), "nothing is queued");
+        let pruned = queue
+            .prune_finished(now_ms())
+            .await
+            .expect("no lock is needed");
+        assert_eq!(pruned, 0);
+        sqlx::query("ROLLBACK")
+            .execute(&mut holder)
+            .await
+            .expect("the lock released");
     }
 }
