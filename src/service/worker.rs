@@ -8,8 +8,8 @@ use std::sync::Arc;
 use tokio::sync::Notify;
 
 use super::config::JobsConfig;
-use super::jobs::worker::{set_simulation_threads, spawn_workers};
 use super::jobs::pg_queue::PgJobQueue;
+use super::jobs::worker::{set_simulation_threads, spawn_workers};
 use super::store::postgres;
 
 /// Configuration of `tdsteer worker`.

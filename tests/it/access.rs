@@ -60,22 +60,20 @@ async fn writes_need_a_write_key_and_reads_a_read_key() {
 
     // An unknown key: 401.
     let (stranger, _) = new_key(Scope::Write, "");
-    let response = app.send_as(Method::GET, path, &stranger, None)
-        .await;
+    let response = app.send_as(Method::GET, path, &stranger, None).await;
     problem(response, StatusCode::UNAUTHORIZED).await;
 
     // A read key reads, and gets 403 writing; nothing is written.
-    let response = app.send_as(Method::GET, path, &k.read, None)
-        .await;
+    let response = app.send_as(Method::GET, path, &k.read, None).await;
     assert_eq!(response.status(), StatusCode::OK);
-    let response = app.send_as(Method::POST, path, &k.read, Some(&body))
-        .await;
+    let response = app.send_as(Method::POST, path, &k.read, Some(&body)).await;
     let p = problem(response, StatusCode::FORBIDDEN).await;
     assert!(
         p["detail"].as_str().is_some_and(|d| d.contains("`write`")),
         "{p}"
     );
-    let listed: serde_json::Value = app.send_as(Method::GET, path, &k.read, None)
+    let listed: serde_json::Value = app
+        .send_as(Method::GET, path, &k.read, None)
         .await
         .json()
         .await
@@ -83,25 +81,38 @@ async fn writes_need_a_write_key_and_reads_a_read_key() {
     assert_eq!(listed["drivers"], json!([]), "{listed}");
 
     // A write key writes and reads.
-    let response = app.send_as(Method::POST, path, &k.write, Some(&body))
-        .await;
+    let response = app.send_as(Method::POST, path, &k.write, Some(&body)).await;
     assert_eq!(response.status(), StatusCode::CREATED);
     let id = response.json::<serde_json::Value>().await.expect("JSON")["id"]
         .as_str()
         .expect("an id")
         .to_owned();
-    let response = app.send_as(Method::DELETE, &format!("/v1/drivers/{id}"), &k.read, None)
+    let response = app
+        .send_as(Method::DELETE, &format!("/v1/drivers/{id}"), &k.read, None)
         .await;
     problem(response, StatusCode::FORBIDDEN).await;
-    let response = app.send_as(Method::GET, &format!("/v1/drivers/{id}"), &k.write, None)
+    let response = app
+        .send_as(Method::GET, &format!("/v1/drivers/{id}"), &k.write, None)
         .await;
     assert_eq!(response.status(), StatusCode::OK);
 
     // Evaluating a snapshot writes an evaluation: write scope.
-    let response = app.send_as(Method::POST, "/v1/snapshots/evaluate", &k.read, Some(&empty_snapshot()))
+    let response = app
+        .send_as(
+            Method::POST,
+            "/v1/snapshots/evaluate",
+            &k.read,
+            Some(&empty_snapshot()),
+        )
         .await;
     problem(response, StatusCode::FORBIDDEN).await;
-    let response = app.send_as(Method::POST, "/v1/snapshots/evaluate", &k.write, Some(&empty_snapshot()))
+    let response = app
+        .send_as(
+            Method::POST,
+            "/v1/snapshots/evaluate",
+            &k.write,
+            Some(&empty_snapshot()),
+        )
         .await;
     assert_eq!(response.status(), StatusCode::OK);
 }
@@ -143,7 +154,12 @@ async fn without_keys_nothing_needs_one() {
 async fn a_foreign_host_is_refused_keys_or_not() {
     let app = TestApp::spawn().await;
     // DNS rebinding: the browser sends the attacker's name.
-    let response = app.get_with("/v1/jobs", "host", &format!("rebind.example:{}", app.addr.port()))
+    let response = app
+        .get_with(
+            "/v1/jobs",
+            "host",
+            &format!("rebind.example:{}", app.addr.port()),
+        )
         .await;
     let p = problem(response, StatusCode::MISDIRECTED_REQUEST).await;
     assert!(
@@ -153,13 +169,11 @@ async fn a_foreign_host_is_refused_keys_or_not() {
         "{p}"
     );
     for host in ["localhost", "127.0.0.1:1", "[::1]:8080"] {
-        let response = app.get_with("/v1/jobs", "host", host)
-            .await;
+        let response = app.get_with("/v1/jobs", "host", host).await;
         assert_eq!(response.status(), StatusCode::OK, "{host}");
     }
     // The probes answer whatever the Host (orchestrators probe by address).
-    let response = app.get_with("/healthz", "host", "10.1.2.3:8080")
-        .await;
+    let response = app.get_with("/healthz", "host", "10.1.2.3:8080").await;
     assert_eq!(response.status(), StatusCode::OK);
 
     // A configured list replaces the default.
@@ -169,7 +183,8 @@ async fn a_foreign_host_is_refused_keys_or_not() {
         .await;
     let response = app.get("/v1/jobs").await;
     problem(response, StatusCode::MISDIRECTED_REQUEST).await;
-    let response = app.get_with("/v1/jobs", "host", "TDSTEER.internal:443")
+    let response = app
+        .get_with("/v1/jobs", "host", "TDSTEER.internal:443")
         .await;
     assert_eq!(response.status(), StatusCode::OK);
 }
@@ -218,7 +233,8 @@ async fn a_cross_site_form_post_is_refused() {
         .configure(|c| c.allowed_origins = vec!["https://app.example".to_owned()])
         .spawn()
         .await;
-    let response = app.get_with("/v1/jobs", "origin", "https://app.example")
+    let response = app
+        .get_with("/v1/jobs", "origin", "https://app.example")
         .await;
     assert_eq!(response.status(), StatusCode::OK);
 }

@@ -100,20 +100,19 @@ async fn metrics_need_a_read_key_when_keys_are_configured() {
         .spawn()
         .await;
     problem(app.get("/metrics").await, StatusCode::UNAUTHORIZED).await;
-    let response = app.send_as(Method::GET, "/metrics", &read, None)
-        .await;
+    let response = app.send_as(Method::GET, "/metrics", &read, None).await;
     assert_eq!(response.status(), StatusCode::OK);
 }
 
 #[tokio::test]
 async fn the_request_id_is_taken_or_made_and_echoed() {
     let app = TestApp::spawn().await;
-    let response = app.get_with("/healthz", "x-request-id", "trace-me-42")
+    let response = app
+        .get_with("/healthz", "x-request-id", "trace-me-42")
         .await;
     assert_eq!(response.headers()["x-request-id"], "trace-me-42");
     // Also on problems.
-    let response = app.get_with("/v1/jobs/x", "x-request-id", "bad-one")
-        .await;
+    let response = app.get_with("/v1/jobs/x", "x-request-id", "bad-one").await;
     assert_eq!(response.headers()["x-request-id"], "bad-one");
     let made = app.get("/healthz").await;
     let id = made.headers()["x-request-id"]
@@ -125,8 +124,7 @@ async fn the_request_id_is_taken_or_made_and_echoed() {
     assert_ne!(again.headers()["x-request-id"].to_str().expect("ASCII"), id);
     // A value too long to be an id is replaced.
     let long = "x".repeat(200);
-    let response = app.get_with("/healthz", "x-request-id", &long)
-        .await;
+    let response = app.get_with("/healthz", "x-request-id", &long).await;
     let echoed = response.headers()["x-request-id"].to_str().expect("ASCII");
     assert!(uuid::Uuid::parse_str(echoed).is_ok(), "{echoed}");
 }

@@ -14,9 +14,9 @@ use std::time::{Duration, Instant};
 use common::postgres::PgServer;
 use serde_json::{Value, json};
 use sqlx::postgres::PgPoolOptions;
+use tdsteer::service::jobs::pg_queue::PgJobQueue;
 use tdsteer::service::jobs::queue::{JobQueue, NewJob, RunOutput, Submitted};
 use tdsteer::service::jobs::{RunWork, Status};
-use tdsteer::service::jobs::pg_queue::PgJobQueue;
 use tdsteer::service::store::postgres;
 
 /// A child process of the real binary, SIGKILLed and reaped when dropped.

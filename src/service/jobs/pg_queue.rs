@@ -20,12 +20,12 @@ use sqlx::postgres::PgPool;
 use sqlx::{Postgres, Row, Transaction};
 use uuid::Uuid;
 
-use crate::service::clock::now_ms;
 use super::queue::{
     ClaimedRun, JobQueue, JobRecord, NewJob, QueueError, QueueFuture, RunOutput, RunRecord, Status,
     StoredTrace, Submitted,
 };
 use super::rows::{claim_of, corrupt, job_columns, job_of, run_of, status_of, trace_of};
+use crate::service::clock::now_ms;
 
 /// Key of the advisory lock that serialises submissions (the queue bound is then exact
 /// across processes).

@@ -37,7 +37,6 @@ use tokio::sync::mpsc;
 pub use database::{Database, Pool};
 pub use evaluations::{Cursor, EvaluationRow, NewEvaluation, Original};
 
-
 /// How long a connection waits for a lock held by another before failing.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
 /// Depth of the writer's queue; handlers wait (back-pressure) when it is full.

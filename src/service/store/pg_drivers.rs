@@ -45,10 +45,7 @@ pub(crate) async fn get_driver(pool: &PgPool, id: &str) -> Result<Option<DriverR
         shared::driver_columns!(),
         " FROM drivers WHERE id = $1"
     );
-    let row = sqlx::query(sql)
-        .bind(id)
-        .fetch_optional(pool)
-        .await?;
+    let row = sqlx::query(sql).bind(id).fetch_optional(pool).await?;
     row.as_ref().map(shared::driver_of).transpose()
 }
 
