@@ -11,7 +11,7 @@ use anyhow::Context;
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Request, State};
-use axum::http::{HeaderValue, StatusCode, header};
+use axum::http::{HeaderValue, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use uuid::Uuid;
@@ -22,9 +22,9 @@ use crate::report;
 use crate::service::assess_dto::{
     AssessRequest, AssessResponse, AssessmentPage, PlantDto, StoredAssessment, ValidAssessment,
 };
-use crate::service::dto::DriverDto;
+use crate::service::dto::{DriverDto, EvaluateRequest};
 use crate::service::error::{ApiError, FieldError, Problem};
-use crate::service::extract::{JsonBody, Path, Query, parse_query};
+use crate::service::extract::{JsonOr, Path, Query};
 use crate::service::osi;
 use crate::service::paging::Paging;
 use crate::service::state::AppState;
@@ -227,39 +227,23 @@ impl FromRequest<AppState> for AssessBody {
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
-        let encoding = req
-            .headers()
-            .get(header::CONTENT_TYPE)
-            .and_then(|v| v.to_str().ok())
-            .and_then(osi::Encoding::of_content_type);
-        let Some(encoding) = encoding else {
-            let body = JsonBody::<AssessRequest>::from_request(req, state)
-                .await
-                .map_err(|e| match e {
-                    ApiError::UnsupportedMediaType(found) => {
-                        ApiError::UnsupportedMediaType(format!(
-                            "{found} (or an OSI GroundTruth as {} or {})",
-                            osi::OSI_PROTOBUF,
-                            osi::OSI_JSON
-                        ))
-                    }
-                    other => other,
-                })?;
-            return Ok(Self {
-                request: body.value,
-                stored_request: body.raw,
-                origins: None,
-            });
-        };
-        let query: OsiAssessQuery = parse_query(req.uri().query().unwrap_or_default())?;
-        crate::service::extract::check_content_length(&req, state.config.max_body_bytes)?;
-        let body = Bytes::from_request(req, state).await.map_err(|rejection| {
-            if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                ApiError::PayloadTooLarge(state.config.max_body_bytes)
-            } else {
-                ApiError::MalformedProtobuf(rejection.body_text())
-            }
-        })?;
+        let (encoding, body, query) =
+            match JsonOr::<AssessRequest, osi::Encoding, OsiAssessQuery>::from_request(req, state)
+                .await?
+            {
+                JsonOr::Json(body) => {
+                    return Ok(Self {
+                        request: body.value,
+                        stored_request: body.raw,
+                        origins: None,
+                    });
+                }
+                JsonOr::Other {
+                    encoding,
+                    body,
+                    query,
+                } => (encoding, body, query),
+            };
         let mapped = osi::read(
             encoding,
             body,
@@ -270,21 +254,12 @@ impl FromRequest<AppState> for AssessBody {
                 sample_time: query.sample_time,
             },
         )?;
-        let e = mapped.request;
-        let request = AssessRequest {
-            session: e.session,
-            time: e.time,
-            sample_time: e.sample_time,
-            store: e.store,
-            road_edge_method: e.road_edge_method,
-            ego: e.ego,
-            obstacles: e.obstacles,
-            road_edges: e.road_edges,
+        // The GroundTruth carries no driver: the query's, as the JSON form's `driver`.
+        let snapshot = EvaluateRequest {
             driver: query.driver(),
-            driver_id: e.driver_id,
-            horizon: query.horizon,
-            plant: query.plant,
+            ..mapped.request
         };
+        let request = AssessRequest::from_snapshot(snapshot, query.horizon, query.plant);
         let stored_request =
             serde_json::to_vec(&request).context("failed to serialize a mapped request")?;
         Ok(Self {

@@ -2,18 +2,23 @@
 //! is needed to build). Writes go through one writer task that commits them in batches
 //! ([`evaluations`]); reads use a small pool. The same concerns on PostgreSQL are in the
 //! `pg_*` modules; [`database`] chooses between the two.
+//!
+//! Each backend writes its own SQL (placeholders, locking and batching differ); reading a
+//! row into the store's types is written once, for a row of either backend, in [`shared`],
+//! with the column lists those reads expect. The job queue's two backends use the same
+//! pools but live with the jobs engine (`crate::service::jobs`), which depends on the
+//! store; the store depends on neither the jobs engine nor the configuration.
 
 pub mod assessments;
 pub mod codec;
 pub mod database;
 pub mod drivers;
 pub mod evaluations;
-pub mod jobs;
 pub mod pg_assessments;
 pub mod pg_drivers;
 pub mod pg_evaluations;
-pub mod pg_jobs;
 pub mod postgres;
+pub mod shared;
 
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -32,14 +37,22 @@ use tokio::sync::mpsc;
 pub use database::{Database, Pool};
 pub use evaluations::{Cursor, EvaluationRow, NewEvaluation, Original};
 
-use super::config::Retention;
-
 /// How long a connection waits for a lock held by another before failing.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
 /// Depth of the writer's queue; handlers wait (back-pressure) when it is full.
 const WRITE_QUEUE: usize = 8192;
 /// Connections for reads.
 const READ_CONNECTIONS: u32 = 4;
+
+/// How long stored evaluations are kept (`--retain-evaluations`, parsed by the
+/// configuration).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Retention {
+    /// Delete evaluations created longer ago than this.
+    MaxAge(Duration),
+    /// Keep only the newest this many evaluations.
+    MaxCount(u64),
+}
 
 /// Failure of the store.
 #[derive(Debug, thiserror::Error)]
@@ -59,7 +72,7 @@ pub enum StoreError {
 #[derive(Debug, Clone)]
 pub struct Store {
     pool: SqlitePool,
-    writer: mpsc::Sender<evaluations::WriteJob>,
+    writer: mpsc::Sender<shared::WriteJob>,
 }
 
 /// Connection options for `url`: file created if missing, WAL, synchronous=NORMAL (a commit
