@@ -415,7 +415,7 @@ fn report_of(
         && e > MAX_CLOSED_LOOP_ERROR
     {
         explanations.push(format!(
-            "the closed-loop replay is poor: its mean |error| is {:.1}% of the largest logged              steering-wheel angle (more than {:.0}%), so the fitted driver does not reproduce              the log's steering; the log may hold steering the model does not explain, or its              environment, vehicle or steering timing may not be the ones driven",
+            "the closed-loop replay is poor: its mean |error| is {:.1}% of the largest logged steering-wheel angle (more than {:.0}%), so the fitted driver does not reproduce the log's steering; the log may hold steering the model does not explain, or its environment, vehicle or steering timing may not be the ones driven",
             100.0 * e,
             100.0 * MAX_CLOSED_LOOP_ERROR
         ));
@@ -448,7 +448,7 @@ fn report_of(
         && v.stated.is_empty()
     {
         warnings.push(format!(
-            "the environment states no vehicle: the fit used the default sedan's steering              model (steering ratio {}, wheelbase {:.2} m); K_sen then absorbs any difference              in steering gain between the logged car and the sedan (docs/fidelity.md gives              its size for one pair)",
+            "the environment states no vehicle: the fit used the default sedan's steering model (steering ratio {}, wheelbase {:.2} m); K_sen then absorbs any difference in steering gain between the logged car and the sedan (docs/fidelity.md gives its size for one pair)",
             v.steering_ratio, v.wheelbase
         ));
     }
@@ -463,7 +463,7 @@ fn report_of(
     }
     if !r.max_steering_wheel_rate.cap_observed {
         warnings.push(format!(
-            "no rate cap observed: the log is explained better without one, so the fitted              driver has none; the log's peak steering-wheel rate is {:.3} rad/s ({:.0}°/s)",
+            "no rate cap observed: the log is explained better without one, so the fitted driver has none; the log's peak steering-wheel rate is {:.3} rad/s ({:.0}°/s)",
             r.max_steering_wheel_rate.maximum,
             r.max_steering_wheel_rate.maximum.to_degrees()
         ));
