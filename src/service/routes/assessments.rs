@@ -32,13 +32,6 @@ use crate::service::store::assessments::{self as store, AssessmentRow, NewAssess
 use crate::service::store::evaluations::{compress, now_ms};
 use crate::service::store::{Cursor, StoreError};
 
-fn store_error(e: StoreError) -> ApiError {
-    match e {
-        StoreError::Corrupt(_) => ApiError::Internal(e.into()),
-        _ => ApiError::database("the database failed", &e),
-    }
-}
-
 fn model_errors(errors: Vec<crate::model::scenario::FieldError>) -> ApiError {
     ApiError::Validation(
         errors
@@ -418,8 +411,7 @@ pub async fn get_assessment(
 ) -> Result<Json<StoredAssessment>, ApiError> {
     let uuid = parse_id(&id)?;
     let row = store::get(state.store.pool(), uuid)
-        .await
-        .map_err(store_error)?
+        .await?
         .ok_or_else(|| ApiError::NotFound(format!("no assessment {id:?}")))?;
     Ok(Json(stored(row)?))
 }
@@ -447,8 +439,7 @@ pub async fn get_plot(
 ) -> Result<Response, ApiError> {
     let uuid = parse_id(&id)?;
     let input = store::get_input(state.store.pool(), uuid)
-        .await
-        .map_err(store_error)?
+        .await?
         .ok_or_else(|| ApiError::NotFound(format!("no assessment {id:?}")))?;
     let input: AssessmentInput =
         serde_json::from_slice(&input).context("a stored assessment input does not parse")?;
@@ -489,9 +480,8 @@ pub async fn list_session(
         &mut errors,
     );
     ApiError::check(errors)?;
-    let mut rows = store::session_page(state.store.pool(), &session, paging.after, paging.fetch())
-        .await
-        .map_err(store_error)?;
+    let mut rows =
+        store::session_page(state.store.pool(), &session, paging.after, paging.fetch()).await?;
     let next_page_token = paging.finish(&mut rows, |r| r.cursor);
     let assessments = rows.into_iter().map(stored).collect::<Result<_, _>>()?;
     Ok(Json(AssessmentPage {
