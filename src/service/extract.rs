@@ -38,14 +38,7 @@ impl<T: DeserializeOwned> FromRequest<AppState> for JsonBody<T> {
 
     async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
         check_content_type(&req)?;
-        check_content_length(&req, state.config.max_body_bytes)?;
-        let raw = Bytes::from_request(req, state).await.map_err(|rejection| {
-            if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                ApiError::PayloadTooLarge(state.config.max_body_bytes)
-            } else {
-                ApiError::MalformedJson(rejection.body_text())
-            }
-        })?;
+        let raw = read_body(req, state, ApiError::MalformedJson).await?;
         let value = parse(&raw)?;
         Ok(Self { value, raw })
     }
@@ -111,20 +104,31 @@ where
                 });
         };
         let query: Q = parse_query(req.uri().query().unwrap_or_default())?;
-        check_content_length(&req, state.config.max_body_bytes)?;
-        let body = Bytes::from_request(req, state).await.map_err(|rejection| {
-            if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                ApiError::PayloadTooLarge(state.config.max_body_bytes)
-            } else {
-                E::unreadable(rejection.body_text())
-            }
-        })?;
+        let body = read_body(req, state, E::unreadable).await?;
         Ok(Self::Other {
             encoding,
             body,
             query,
         })
     }
+}
+
+/// The whole body within the general limit: a declared `Content-Length` over it is a 413
+/// before any of it is read, a body that passes it while arriving a 413 too, and any other
+/// failure to read it `unreadable`'s error.
+async fn read_body(
+    req: Request,
+    state: &AppState,
+    unreadable: impl FnOnce(String) -> ApiError,
+) -> Result<Bytes, ApiError> {
+    check_content_length(&req, state.config.max_body_bytes)?;
+    Bytes::from_request(req, state).await.map_err(|rejection| {
+        if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            ApiError::PayloadTooLarge(state.config.max_body_bytes)
+        } else {
+            unreadable(rejection.body_text())
+        }
+    })
 }
 
 /// A declared `Content-Length` over `limit` is a 413 before any of the body is read.
