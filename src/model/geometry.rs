@@ -401,21 +401,23 @@ impl Node {
         dx * dx + dy * dy
     }
 
-    /// Distance from the box `[lo, hi]` to this one (0 when they overlap).
+    /// Squared distance from the box `[lo, hi]` to this one (0 when they overlap).
     #[inline]
-    fn box_distance(&self, lo: Vec2, hi: Vec2) -> f64 {
+    fn box_distance2(&self, lo: Vec2, hi: Vec2) -> f64 {
         let dx = (self.min.x - hi.x).max(lo.x - self.max.x).max(0.0);
         let dy = (self.min.y - hi.y).max(lo.y - self.max.y).max(0.0);
-        dx.hypot(dy)
+        dx * dx + dy * dy
     }
 }
 
 /// Most segments of a leaf of [`IndexedPolyline`]'s tree.
 const LEAF_SEGMENTS: usize = 8;
 
-/// Deepest a stack of the tree's descent can be: two entries a level, and a balanced tree
-/// over at most `usize::MAX` segments has fewer than 64 levels.
-const STACK: usize = 2 * 64 + 2;
+/// Deepest a stack of the tree's descent can be. A step pops one node and pushes at most its
+/// two children, one level down, so the stack holds at most one waiting sibling a level plus
+/// the node in hand; a balanced tree over at most `usize::MAX` segments has fewer than 64
+/// levels.
+const STACK: usize = 64 + 2;
 
 /// A polyline with a tree of axis-aligned boxes over runs of consecutive segments (each node
 /// the two halves of its run, leaves of at most [`LEAF_SEGMENTS`] segments), for
@@ -579,11 +581,6 @@ impl<'a> IndexedPolyline<'a> {
     /// same value as [`Rectangle::distance_to_polyline`], with the boxes (runs, and single
     /// segments) that lie farther from the rectangle's bounding box than the best distance so
     /// far skipped.
-    ///
-    /// // The minimum of the per-segment distances does not depend on the order; a box is
-    /// // skipped only when it lies more than 1e-6·(1 + best) m beyond the best distance from
-    /// // the rectangle's bounding box, far more than parry's error on a cuboid–segment
-    /// // distance, so no skipped segment could have lowered the minimum.
     pub fn distance_to_rectangle(&self, rect: &Rectangle) -> f64 {
         let v = rect.vertices();
         let lo = Vec2::new(
@@ -594,40 +591,66 @@ impl<'a> IndexedPolyline<'a> {
             v.iter().map(|q| q.x).fold(f64::NEG_INFINITY, f64::max),
             v.iter().map(|q| q.y).fold(f64::NEG_INFINITY, f64::max),
         );
+        self.min_segment_distance(lo, hi, |a, b| rect.distance_to_segment(a, b))
+            .unwrap_or_else(|| rect.distance_to_polyline(self.points))
+    }
+
+    /// The least `segment_distance(a, b)` over the polyline's segments a → b, for a shape
+    /// that lies inside the axis-aligned box `[lo, hi]` and whose `segment_distance` is its
+    /// Euclidean distance to a segment (infinity for fewer than two points). `None` when the
+    /// tree cannot prune (a non-finite or huge coordinate): scan the segments instead.
+    ///
+    /// // The minimum of the per-segment distances does not depend on the order; a box is
+    /// // skipped only when it lies more than 1e-6·(1 + best) m beyond the best distance from
+    /// // the shape's bounding box. The distance from a shape to a segment is at least the
+    /// // distance between their bounding boxes, so a skipped segment could have lowered the
+    /// // minimum only by an error of `segment_distance` above 1e-6 m (parry's cuboid–segment
+    /// // distance and the closed forms of the collision checks agree to 1e-9).
+    pub fn min_segment_distance(
+        &self,
+        lo: Vec2,
+        hi: Vec2,
+        segment_distance: impl Fn(Vec2, Vec2) -> f64,
+    ) -> Option<f64> {
         if !(self.prunable && prunable(lo) && prunable(hi)) {
-            return rect.distance_to_polyline(self.points);
+            return None;
         }
         let Some(root) = self.nodes.first() else {
-            return f64::INFINITY;
+            return Some(f64::INFINITY);
         };
-        let margin = |best: f64| best + 1e-6 * (1.0 + best);
+        // The squared margin: boxes are compared by their squared distances (no square
+        // root, and the same order as the distances).
+        let margin2 = |best: f64| {
+            let m = best + 1e-6 * (1.0 + best);
+            m * m
+        };
         // One segment folded into `best`, skipped when its own box is beyond the margin.
         let fold = |best: f64, i: usize| {
             let (a, b) = (self.points[i], self.points[i + 1]);
             let dx = (a.x.min(b.x) - hi.x).max(lo.x - a.x.max(b.x)).max(0.0);
             let dy = (a.y.min(b.y) - hi.y).max(lo.y - a.y.max(b.y)).max(0.0);
-            if dx.hypot(dy) > margin(best) {
+            if dx * dx + dy * dy > margin2(best) {
                 best
             } else {
-                best.min(rect.distance_to_segment(a, b))
+                best.min(segment_distance(a, b))
             }
         };
         let mut best = f64::INFINITY;
         let mut stack = [(0usize, 0.0f64); STACK];
-        stack[0] = (0, root.box_distance(lo, hi));
+        stack[0] = (0, root.box_distance2(lo, hi));
         let mut len = 1;
         while len > 0 {
             len -= 1;
-            let (k, d) = stack[len];
-            if d > margin(best) {
+            let (k, d2) = stack[len];
+            if d2 > margin2(best) {
                 continue;
             }
             let node = &self.nodes[k];
             match node.children {
                 None => best = (node.first..node.end).fold(best, fold),
                 Some([a, b]) => {
-                    let da = self.nodes[a].box_distance(lo, hi);
-                    let db = self.nodes[b].box_distance(lo, hi);
+                    let da = self.nodes[a].box_distance2(lo, hi);
+                    let db = self.nodes[b].box_distance2(lo, hi);
                     let (near, far) = if db < da {
                         ((b, db), (a, da))
                     } else {
@@ -639,7 +662,7 @@ impl<'a> IndexedPolyline<'a> {
                 }
             }
         }
-        best
+        Some(best)
     }
 }
 

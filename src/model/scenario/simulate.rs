@@ -3,15 +3,12 @@
 
 use std::collections::BTreeMap;
 
-use parry2d_f64::math::{Pose, Vector};
-use parry2d_f64::query;
-use parry2d_f64::shape::{Cuboid, Polyline};
-
 use super::results::{Collision, RunResult, Summary, Trace};
 use super::spec::{
     PlantKind, ResolvedScenario, ScenarioError, fourteen_dof_parameters, single_track_parameters,
 };
 use crate::model::MODEL_VERSION;
+use crate::model::geometry::IndexedPolyline;
 use crate::model::plant::{Controls, Kinematics, Plant, TIRE_NAMES, TireState};
 use crate::model::single_track::SingleTrack;
 use crate::model::snapshot::{
@@ -57,28 +54,23 @@ pub fn simulate(spec: &ResolvedScenario) -> Result<RunResult, ScenarioError> {
     Ok(run(spec, plant.as_mut(), None))
 }
 
-/// Polylines with at most this many segments are measured in closed form, longer ones
-/// through parry's bounding-volume tree.
+/// Polylines with at most this many segments are measured segment by segment, longer ones
+/// through a tree of boxes over their segments ([`IndexedPolyline`]); both in closed form.
 const CLOSED_FORM_SEGMENTS: usize = 16;
 
 /// A road edge for the collision checks.
-enum EdgeShape {
-    /// Few segments: the points, measured segment by segment in closed form.
-    Short(Vec<Vec2>),
-    /// Many segments: parry's polyline (with its BVH).
-    Long(Polyline),
+enum EdgeShape<'a> {
+    /// Few segments: the points, measured segment by segment.
+    Short(&'a [Vec2]),
+    /// Many segments: the segments near the ego found by the tree, measured one by one.
+    Long(IndexedPolyline<'a>),
 }
 
 /// Collision geometry: the ego box and each object's shape.
-struct CollisionWorld {
+struct CollisionWorld<'a> {
     ego: (f64, f64),
     obstacles: Vec<(f64, f64)>,
-    edges: Vec<EdgeShape>,
-    ego_cuboid: Cuboid,
-}
-
-fn vector(v: crate::model::types::Vec2) -> Vector {
-    Vector::new(v.x, v.y)
+    edges: Vec<EdgeShape<'a>>,
 }
 
 /// A rectangle as centre, unit axes and half sizes, for closed-form distances.
@@ -112,12 +104,28 @@ impl Box2 {
         [c + a - b, c + a + b, c - a + b, c - a - b]
     }
 
-    /// Distance from a point to the rectangle (0 inside).
-    fn point_distance(&self, p: Vec2) -> f64 {
+    /// Squared distance from a point to the rectangle (0 inside).
+    fn point_distance2(&self, p: Vec2) -> f64 {
         let (x, y) = self.local(p);
         let dx = (x.abs() - self.half.0).max(0.0);
         let dy = (y.abs() - self.half.1).max(0.0);
-        dx.hypot(dy)
+        dx * dx + dy * dy
+    }
+
+    /// The axis-aligned box around the rectangle: its lower and upper corners.
+    fn bounds(&self) -> (Vec2, Vec2) {
+        let rx = self.half.0 * self.ux.x.abs() + self.half.1 * self.uy.x.abs();
+        let ry = self.half.0 * self.ux.y.abs() + self.half.1 * self.uy.y.abs();
+        let r = Vec2::new(rx, ry);
+        (self.centre - r, self.centre + r)
+    }
+
+    /// Distance to a polyline: the least [`Box2::segment_distance`] over its segments.
+    fn polyline_distance(&self, points: &[Vec2]) -> f64 {
+        points
+            .windows(2)
+            .map(|w| self.segment_distance(w[0], w[1]))
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// Projection radius on the unit direction `n`.
@@ -164,8 +172,12 @@ impl Box2 {
         }
         self.vertices()
             .iter()
-            .map(|v| point_segment_distance(*v, a, b))
-            .fold(self.point_distance(a).min(self.point_distance(b)), f64::min)
+            .map(|v| point_segment_distance2(*v, a, b))
+            .fold(
+                self.point_distance2(a).min(self.point_distance2(b)),
+                f64::min,
+            )
+            .sqrt()
     }
 
     /// Distance to another rectangle: 0 when no separating axis exists (separating-axis
@@ -178,14 +190,18 @@ impl Box2 {
         if !separated {
             return 0.0;
         }
-        let a = self.vertices().map(|v| other.point_distance(v));
-        let b = other.vertices().map(|v| self.point_distance(v));
-        a.iter().chain(&b).copied().fold(f64::INFINITY, f64::min)
+        let a = self.vertices().map(|v| other.point_distance2(v));
+        let b = other.vertices().map(|v| self.point_distance2(v));
+        a.iter()
+            .chain(&b)
+            .copied()
+            .fold(f64::INFINITY, f64::min)
+            .sqrt()
     }
 }
 
-/// Distance from p to the segment a–b.
-fn point_segment_distance(p: Vec2, a: Vec2, b: Vec2) -> f64 {
+/// Squared distance from p to the segment a–b.
+fn point_segment_distance2(p: Vec2, a: Vec2, b: Vec2) -> f64 {
     let ab = b - a;
     let len2 = ab.norm_squared();
     let t = if len2 > 0.0 {
@@ -193,11 +209,11 @@ fn point_segment_distance(p: Vec2, a: Vec2, b: Vec2) -> f64 {
     } else {
         0.0
     };
-    (a + ab * t - p).norm()
+    (a + ab * t - p).norm_squared()
 }
 
-impl CollisionWorld {
-    fn new(spec: &ResolvedScenario, footprint: (f64, f64)) -> Self {
+impl<'a> CollisionWorld<'a> {
+    fn new(spec: &'a ResolvedScenario, footprint: (f64, f64)) -> Self {
         let half = |l: f64, w: f64| (0.5 * l, 0.5 * w);
         let ego = half(footprint.0, footprint.1);
         Self {
@@ -212,16 +228,12 @@ impl CollisionWorld {
                 .iter()
                 .map(|e| {
                     if e.points.len() <= CLOSED_FORM_SEGMENTS + 1 {
-                        EdgeShape::Short(e.points.clone())
+                        EdgeShape::Short(&e.points)
                     } else {
-                        EdgeShape::Long(Polyline::new(
-                            e.points.iter().map(|p| vector(*p)).collect(),
-                            None,
-                        ))
+                        EdgeShape::Long(IndexedPolyline::new(&e.points))
                     }
                 })
                 .collect(),
-            ego_cuboid: Cuboid::new(Vector::new(ego.0, ego.1)),
         }
     }
 
@@ -234,14 +246,12 @@ impl CollisionWorld {
         }
         for e in &self.edges {
             out.push(match e {
-                EdgeShape::Short(points) => points
-                    .windows(2)
-                    .map(|w| ego.segment_distance(w[0], w[1]))
-                    .fold(f64::INFINITY, f64::min),
-                EdgeShape::Long(polyline) => {
-                    let pose = Pose::new(vector(kin.position), kin.yaw);
-                    query::distance(&pose, &self.ego_cuboid, &Pose::IDENTITY, polyline)
-                        .map_or(f64::INFINITY, |d| d.distance)
+                EdgeShape::Short(points) => ego.polyline_distance(points),
+                EdgeShape::Long(indexed) => {
+                    let (lo, hi) = ego.bounds();
+                    indexed
+                        .min_segment_distance(lo, hi, |a, b| ego.segment_distance(a, b))
+                        .unwrap_or_else(|| ego.polyline_distance(indexed.points()))
                 }
             });
         }
@@ -927,8 +937,14 @@ fn update_obstacles(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use parry2d_f64::shape::Segment;
+    use parry2d_f64::math::{Pose, Vector};
+    use parry2d_f64::query;
+    use parry2d_f64::shape::{Cuboid, Polyline, Segment};
     use proptest::prelude::*;
+
+    fn vector(v: Vec2) -> Vector {
+        Vector::new(v.x, v.y)
+    }
 
     fn parry_box(b: &Box2, yaw: f64) -> (Pose, Cuboid) {
         (
@@ -961,6 +977,51 @@ mod tests {
                 .distance;
             prop_assert!((ego.segment_distance(a, b) - reference).abs() < 1e-9);
         }
+
+        /// A long winding edge (the tree's path): the same distance as parry's polyline with
+        /// its own bounding-volume tree, and as the segment-by-segment scan.
+        #[test]
+        fn long_edge_distance_through_the_tree_agrees_with_parry(
+            turns in proptest::collection::vec(-0.6..0.6f64, 20..300),
+            step in 0.5..6.0f64,
+            (x, y, yaw) in (-20.0..200.0f64, -30.0..30.0f64, -3.2..3.2f64),
+        ) {
+            let mut heading = 0.0f64;
+            let mut p = Vec2::new(-10.0, 2.0);
+            let mut points = vec![p];
+            for t in turns {
+                heading += t;
+                p += Vec2::new(heading.cos(), heading.sin()) * step;
+                points.push(p);
+            }
+            let ego = Box2::new(Vec2::new(x, y), yaw, (2.2, 0.85));
+            let indexed = IndexedPolyline::new(&points);
+            let (lo, hi) = ego.bounds();
+            let tree = indexed
+                .min_segment_distance(lo, hi, |a, b| ego.segment_distance(a, b))
+                .expect("finite points");
+            let (pose, cuboid) = parry_box(&ego, yaw);
+            let polyline = Polyline::new(points.iter().map(|q| vector(*q)).collect(), None);
+            let reference = query::distance(&pose, &cuboid, &Pose::IDENTITY, &polyline)
+                .expect("polyline")
+                .distance;
+            prop_assert!((tree - reference).abs() < 1e-9, "tree {tree} parry {reference}");
+            prop_assert_eq!(tree, ego.polyline_distance(&points));
+        }
+    }
+
+    #[test]
+    fn the_box_bounds_hold_the_vertices_and_touch_them() {
+        let b = Box2::new(Vec2::new(3.0, -1.0), 0.7, (2.2, 0.85));
+        let (lo, hi) = b.bounds();
+        let v = b.vertices();
+        for q in &v {
+            assert!(q.x >= lo.x - 1e-12 && q.x <= hi.x + 1e-12);
+            assert!(q.y >= lo.y - 1e-12 && q.y <= hi.y + 1e-12);
+        }
+        let min_x = v.iter().map(|q| q.x).fold(f64::INFINITY, f64::min);
+        let max_y = v.iter().map(|q| q.y).fold(f64::NEG_INFINITY, f64::max);
+        assert!((min_x - lo.x).abs() < 1e-12 && (max_y - hi.y).abs() < 1e-12);
     }
 
     #[test]
