@@ -53,7 +53,7 @@ pub struct SingleTrackParameters {
     pub steering_ratio: f64,
     /// Largest road-wheel angle magnitude, rad (default 0.6).
     pub max_road_wheel_angle: f64,
-    /// Largest internal integration step, s (default 0.002).
+    /// Largest internal integration step, s (default 0.005).
     pub max_step: f64,
 }
 
@@ -79,7 +79,7 @@ impl SingleTrackParameters {
             width: SEDAN_WIDTH,
             steering_ratio: b.steering_ratio,
             max_road_wheel_angle: b.max_road_wheel_angle,
-            max_step: 0.002,
+            max_step: 0.005,
         }
     }
 
@@ -420,5 +420,71 @@ mod tests {
         let decel = 0.5 * p.drag_coefficient * 625.0 / p.mass + p.rolling_resistance * GRAVITY;
         let expected = 25.0 - decel * 1.0;
         assert!((k.longitudinal_speed() - expected).abs() < 0.01);
+    }
+
+    /// Drive `car` through `seconds` of a manoeuvre sampled at the driver's 24 Hz (the
+    /// control held between samples, as in the closed loop) with collision-check chunks of
+    /// ≤ 5 ms: the plant is stepped as [`crate::model::scenario`] steps it.
+    fn drive(mut car: SingleTrack, seconds: f64, controls: impl Fn(f64) -> Controls) -> State {
+        let ts: f64 = 1.0 / 24.0;
+        let chunks = (ts / 0.005_f64).ceil() as usize;
+        let h = ts / chunks as f64;
+        let steps = (seconds / ts).round() as usize;
+        for i in 0..steps {
+            let c = controls(i as f64 * ts);
+            for _ in 0..chunks {
+                car.step(&c, h);
+            }
+        }
+        car.state
+    }
+
+    /// The default internal step against a 20× finer one, in the manoeuvres an assessment
+    /// and the scenarios drive: a steering sine near the friction limit at 90 km/h, and a
+    /// full brake with steering from 30 km/h to a stop (the slip-angle floor of 1 m/s and
+    /// the brake's fade below 0.1 m/s are the stiffest parts of the model). RK4's error
+    /// falls as h⁴, so the default's error is the whole difference.
+    #[test]
+    fn the_default_step_converges_on_hard_manoeuvres() {
+        let fine = SingleTrackParameters {
+            max_step: SingleTrackParameters::sedan().max_step / 20.0,
+            ..SingleTrackParameters::sedan()
+        };
+        let sine = |t: f64| Controls {
+            road_wheel_angle: 0.08 * (std::f64::consts::TAU * 0.5 * t).sin(),
+            ..Controls::default()
+        };
+        let brake = |t: f64| Controls {
+            road_wheel_angle: 0.15 * (t / 2.0).min(1.0),
+            brake_torque: 4500.0,
+            ..Controls::default()
+        };
+        for (name, speed, seconds, controls) in [
+            (
+                "sine at 25 m/s",
+                25.0,
+                4.0,
+                &sine as &dyn Fn(f64) -> Controls,
+            ),
+            ("brake from 8.3 m/s", 8.3, 4.0, &brake),
+        ] {
+            let run = |p: SingleTrackParameters| {
+                drive(
+                    SingleTrack::new(p, Vec2::zeros(), 0.0, speed),
+                    seconds,
+                    controls,
+                )
+            };
+            let (a, b) = (run(SingleTrackParameters::sedan()), run(fine));
+            let position = (a[X] - b[X]).hypot(a[Y] - b[Y]);
+            let yaw = (a[PSI] - b[PSI]).abs();
+            let speed = (a[U] - b[U]).abs() + (a[V] - b[V]).abs();
+            eprintln!(
+                "{name}: position {position:.3e} m, yaw {yaw:.3e} rad, speed {speed:.3e} m/s, final u {:.3}",
+                b[U]
+            );
+            assert!(position < 1e-4, "{name}: position off by {position} m");
+            assert!(yaw < 1e-5, "{name}: yaw off by {yaw} rad");
+        }
     }
 }
