@@ -34,7 +34,7 @@ use serde_json::{Map, Value};
 
 use super::plant::Plant;
 use super::scenario::results::{Collision, RunResult};
-use super::scenario::simulate::{Resume, RunOptions, Takeover, run_with};
+use super::scenario::simulate::{ObstacleTimeline, Resume, RunOptions, Takeover, run_with};
 use super::scenario::spec::{
     EgoSpec, FieldError, PlantKind, ResolvedEdge, ResolvedObstacle, ResolvedScenario, SpeedControl,
     fourteen_dof_parameters, single_track_parameters,
@@ -273,10 +273,12 @@ struct Predictor<'a, P> {
     spec: ResolvedScenario,
     plant: P,
     takeover: DriverParameters,
+    /// The obstacles' states on the runs' time grid, shared by every run.
+    timeline: ObstacleTimeline,
 }
 
 impl<P: Plant + Clone + 'static> Predictor<'_, P> {
-    fn options<'b>(&self, step: Option<usize>, keep: &'b [&'b str]) -> RunOptions<'b, P> {
+    fn options<'b>(&'b self, step: Option<usize>, keep: &'b [&'b str]) -> RunOptions<'b, P> {
         RunOptions {
             keep: Some(keep),
             initial_steering: Some(self.input.snapshot.ego.steering_angle),
@@ -289,6 +291,7 @@ impl<P: Plant + Clone + 'static> Predictor<'_, P> {
                 step,
                 driver: self.takeover,
             }),
+            obstacle_timeline: Some(&self.timeline),
             ..RunOptions::default()
         }
     }
@@ -414,6 +417,7 @@ fn with_predictor<T>(
                 .with_controls(controls);
             f.call(&Predictor {
                 input,
+                timeline: ObstacleTimeline::new(&spec),
                 spec,
                 plant,
                 takeover,
@@ -429,6 +433,7 @@ fn with_predictor<T>(
                 .with_quasi_steady(&controls);
             f.call(&Predictor {
                 input,
+                timeline: ObstacleTimeline::new(&spec),
                 spec,
                 plant,
                 takeover,
@@ -821,6 +826,7 @@ mod tests {
             own.ego.speed_kmh = spec.ego.speed_kmh;
             let predictor = Predictor {
                 input: &input,
+                timeline: ObstacleTimeline::new(&own),
                 spec: own,
                 plant: states[k].clone(),
                 takeover: takeover_driver(&input.snapshot.driver),

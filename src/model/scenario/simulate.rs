@@ -1,12 +1,14 @@
 //! The closed loop: the driver model (§2.4) acting every T_s on a [`Plant`], with the
 //! obstacles moving along their trajectories and collision checks on a fine fixed step.
 
+use std::cell::OnceCell;
 use std::collections::BTreeMap;
 
 use super::results::{Collision, RunResult, Summary, Trace};
 use super::spec::{
     PlantKind, ResolvedScenario, ScenarioError, fourteen_dof_parameters, single_track_parameters,
 };
+use super::trajectory::MotionState;
 use crate::model::MODEL_VERSION;
 use crate::model::geometry::IndexedPolyline;
 use crate::model::plant::{Controls, Kinematics, Plant, TIRE_NAMES, TireState};
@@ -544,6 +546,9 @@ pub struct RunOptions<'a, P: ?Sized = dyn Plant> {
     /// then the original run from that step on, with the original's minima and maxima so
     /// far. The trace starts at that step.
     pub resume: Option<&'a Resume>,
+    /// The obstacles' states computed once for several runs of the same spec; ignored when
+    /// it was made for another time grid or another number of obstacles.
+    pub obstacle_timeline: Option<&'a ObstacleTimeline>,
 }
 
 impl<P: ?Sized> Default for RunOptions<'_, P> {
@@ -557,7 +562,94 @@ impl<P: ?Sized> Default for RunOptions<'_, P> {
             takeover: None,
             checkpoint: None,
             resume: None,
+            obstacle_timeline: None,
         }
+    }
+}
+
+/// The time grid of a run: `n_driver` driver steps of `ts`, each cut into `chunks` plant
+/// steps of `h` (collision checks at most [`COLLISION_STEP`] apart, whole trace rows).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Grid {
+    ts: f64,
+    n_driver: usize,
+    chunks_per_row: usize,
+    chunks: usize,
+    h: f64,
+}
+
+impl Grid {
+    fn of(spec: &ResolvedScenario) -> Self {
+        let ts = spec.sample_time;
+        let n_driver = ((spec.duration / ts) - 1e-9).ceil().max(1.0) as usize;
+        let rows_per_step = spec
+            .trace_step
+            .map_or(1, |s| (ts / s).round().max(1.0) as usize);
+        let checks_per_step = (ts / COLLISION_STEP).ceil().max(1.0) as usize;
+        let chunks_per_row = checks_per_step.div_ceil(rows_per_step);
+        let chunks = chunks_per_row * rows_per_step;
+        Self {
+            ts,
+            n_driver,
+            chunks_per_row,
+            chunks,
+            h: ts / chunks as f64,
+        }
+    }
+
+    /// The time at the top of driver step `k` (`j` = 0) or after its chunk `j` − 1.
+    fn time(&self, k: usize, j: usize) -> f64 {
+        let t = k as f64 * self.ts;
+        if j == 0 { t } else { t + j as f64 * self.h }
+    }
+}
+
+/// The obstacles' own trajectory states (before an obstacle that follows the ego is moved
+/// with it) at the times a run reads them: the top of each driver step and the end of each
+/// of its chunks. An assessment runs one spec several times (the driver, the ideal driver,
+/// the takeover search); each state is computed the first time a run reads it and then
+/// served to every later run, the number [`super::trajectory::Trajectory::state`] gives at
+/// that time, bit for bit (the times come from the same [`Grid`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObstacleTimeline {
+    grid: Grid,
+    obstacles: usize,
+    /// `(n_driver + 1) × (chunks + 1) × obstacles` states, by step, then time in the step,
+    /// then obstacle; empty until read.
+    states: Vec<OnceCell<MotionState>>,
+}
+
+impl ObstacleTimeline {
+    /// An empty timeline for the runs of `spec`.
+    pub fn new(spec: &ResolvedScenario) -> Self {
+        let grid = Grid::of(spec);
+        let obstacles = spec.obstacles.len();
+        let n = (grid.n_driver + 1) * (grid.chunks + 1) * obstacles;
+        Self {
+            grid,
+            obstacles,
+            states: vec![OnceCell::new(); n],
+        }
+    }
+
+    /// Whether it was made for the runs of `spec`.
+    fn serves(&self, spec: &ResolvedScenario) -> bool {
+        self.grid == Grid::of(spec) && self.obstacles == spec.obstacles.len()
+    }
+
+    /// The state of obstacle `i` at driver step `k`, time `j` of the step ([`Grid::time`]),
+    /// computed by `compute` the first time; `None` outside the grid.
+    fn state(
+        &self,
+        k: usize,
+        j: usize,
+        i: usize,
+        compute: impl FnOnce() -> MotionState,
+    ) -> Option<MotionState> {
+        let index = (k * (self.grid.chunks + 1) + j) * self.obstacles + i;
+        self.states
+            .get(index)
+            .map(|cell| *cell.get_or_init(compute))
     }
 }
 
@@ -597,15 +689,16 @@ pub fn run_with<P: Plant + ?Sized>(
 ) -> RunOutput {
     let progress = options.progress;
     let keep = options.keep;
-    let ts = spec.sample_time;
-    let n_driver = ((spec.duration / ts) - 1e-9).ceil().max(1.0) as usize;
-    let rows_per_step = spec
-        .trace_step
-        .map_or(1, |s| (ts / s).round().max(1.0) as usize);
-    let checks_per_step = (ts / COLLISION_STEP).ceil().max(1.0) as usize;
-    let chunks_per_row = checks_per_step.div_ceil(rows_per_step);
-    let chunks = chunks_per_row * rows_per_step;
-    let h = ts / chunks as f64;
+    let grid = Grid::of(spec);
+    let Grid {
+        ts,
+        n_driver,
+        chunks_per_row,
+        chunks,
+        h,
+    } = grid;
+    let timeline = options.obstacle_timeline.filter(|tl| tl.serves(spec));
+    let cached = |k: usize, j: usize| timeline.map(|tl| (tl, k, j));
 
     let footprint = plant.footprint();
     let bicycle = plant.bicycle_parameters();
@@ -713,7 +806,7 @@ pub fn run_with<P: Plant + ?Sized>(
             snap.driver = takeover.driver;
         }
         let kin = plant.kinematics();
-        update_obstacles(spec, &mut snap.obstacles, t, &kin);
+        update_obstacles(spec, &mut snap.obstacles, t, &kin, cached(k, 0));
         // The driver acts (closed loop) or the profile is read (open loop).
         let previous = delta;
         match &spec.open_loop_steering {
@@ -783,7 +876,7 @@ pub fn run_with<P: Plant + ?Sized>(
             }
             controls = hold.controls(spec, &bicycle, &kin, h, applied);
             plant.step(&controls, h);
-            let t_after = t + (j + 1) as f64 * h;
+            let t_after = grid.time(k, j + 1);
             let kin = plant.kinematics();
             kin_before = kin;
             let tires = plant.tires();
@@ -793,7 +886,7 @@ pub fn run_with<P: Plant + ?Sized>(
             for tire in &tires {
                 maxima.slip_angle = maxima.slip_angle.max(tire.slip_angle.abs());
             }
-            update_obstacles(spec, &mut snap.obstacles, t_after, &kin);
+            update_obstacles(spec, &mut snap.obstacles, t_after, &kin, cached(k, j + 1));
             world.distances(&kin, &snap.obstacles, &mut distances);
             for ((m, when), d) in min_clearance
                 .iter_mut()
@@ -907,15 +1000,20 @@ fn obstacle_state(
 }
 
 /// Move the snapshot's obstacles to time `t` in place (no allocation); `ego` is the
-/// simulated ego at `t`, for the obstacles that follow it.
+/// simulated ego at `t`, for the obstacles that follow it; `cached`, a timeline for the run
+/// with the grid point (driver step, time in the step) that `t` is.
 fn update_obstacles(
     spec: &ResolvedScenario,
     obstacles: &mut [ObstacleState],
     t: f64,
     ego: &Kinematics,
+    cached: Option<(&ObstacleTimeline, usize, usize)>,
 ) {
-    for (o, s) in obstacles.iter_mut().zip(&spec.obstacles) {
-        let mut m = s.trajectory.state(t);
+    for (i, (o, s)) in obstacles.iter_mut().zip(&spec.obstacles).enumerate() {
+        let compute = || s.trajectory.state(t);
+        let mut m = cached
+            .and_then(|(tl, k, j)| tl.state(k, j, i, compute))
+            .unwrap_or_else(compute);
         if s.follows_ego {
             // x(t) = x_traj(t) + (x_ego(t) − (x_ego(0) + v₀·t)): the trajectory is written
             // against the nominal x_V = x_ego(0) + v₀·t; differentiating, the velocity gains
@@ -1007,6 +1105,61 @@ mod tests {
                 .distance;
             prop_assert!((tree - reference).abs() < 1e-9, "tree {tree} parry {reference}");
             prop_assert_eq!(tree, ego.polyline_distance(&points));
+        }
+    }
+
+    /// A timeline made once gives every run the states it would compute itself, including
+    /// obstacles that follow the ego (moved after the cached state) and a resumed run; one
+    /// made for another grid is ignored.
+    #[test]
+    fn runs_with_an_obstacle_timeline_are_the_runs_without() {
+        for (builtin, plant) in [
+            ("multi_obstacle", "single_track"),
+            ("tight_gap", "single_track"),
+        ] {
+            let spec = super::super::spec::ScenarioSpec::from_json(
+                &serde_json::json!({"builtin": builtin, "plant": plant, "duration": 3.0})
+                    .to_string(),
+            )
+            .and_then(|s| s.resolve())
+            .expect("a valid spec");
+            assert!(!spec.obstacles.is_empty());
+            let plant = || -> Box<dyn Plant> {
+                Box::new(SingleTrack::new(
+                    single_track_parameters(&spec.vehicle).expect("sedan"),
+                    spec.ego.position,
+                    spec.ego.yaw,
+                    spec.speed(),
+                ))
+            };
+            let timeline = ObstacleTimeline::new(&spec);
+            let plain = run_with(&spec, plant().as_mut(), &RunOptions::default());
+            let cached = run_with(
+                &spec,
+                plant().as_mut(),
+                &RunOptions {
+                    obstacle_timeline: Some(&timeline),
+                    ..RunOptions::default()
+                },
+            );
+            assert_eq!(plain.result, cached.result, "{builtin}");
+            assert_eq!(plain.min_clearance_time, cached.min_clearance_time);
+
+            let mut other = spec.clone();
+            other.duration = 1.0;
+            let foreign = ObstacleTimeline::new(&other);
+            let ignored = run_with(
+                &spec,
+                plant().as_mut(),
+                &RunOptions {
+                    obstacle_timeline: Some(&foreign),
+                    ..RunOptions::default()
+                },
+            );
+            assert_eq!(
+                plain.result, ignored.result,
+                "{builtin}: a foreign timeline"
+            );
         }
     }
 
