@@ -1,7 +1,8 @@
 //! The shared PostgreSQL job queue with real processes: the queue's claim, lease and
-//! heartbeat against a real server; three `tdsteer worker` processes on a 300-run job, one
-//! SIGKILLed mid-run; two `serve` processes on one database sharing idempotency keys; bad
-//! credentials and an unreachable server; the database lost and back while running.
+//! heartbeat against a real server, and a claim lost in a crash of the server; three
+//! `tdsteer worker` processes on a 300-run job, one SIGKILLed mid-run; two `serve` processes
+//! on one database sharing idempotency keys; bad credentials and an unreachable server; the
+//! database lost and back while running.
 //!
 //! Every test starts its own server (tests/it/common/postgres.rs) and is skipped, with one
 //! line, where none can be started (unless `TDSTEER_REQUIRE_POSTGRES=1`).
@@ -211,7 +212,17 @@ async fn claims_never_overlap_leases_expire_and_a_late_writer_is_refused() {
         .await
         .expect("claims")
         .expect("the expired run");
-    assert_eq!((again.index, again.attempt), (0, first.attempt + 1));
+    assert_eq!(again.index, 0);
+    assert!(again.attempt > first.attempt, "a new lease token");
+    let claims: i64 = sqlx::query_scalar(
+        "SELECT claims FROM tdsteer.job_runs r JOIN tdsteer.jobs j ON j.seq = r.job_seq \
+         WHERE j.id = $1 AND r.run_index = 0",
+    )
+    .bind(job.id.to_string())
+    .fetch_one(q.pool())
+    .await
+    .expect("reads");
+    assert_eq!(claims, 2);
     // The first holder is late: refused, nothing stored; its heartbeat says stop.
     assert!(
         !q.complete_run(&first, output("late"))
@@ -263,6 +274,84 @@ async fn a_cancel_reaches_a_run_in_flight_at_its_next_heartbeat() {
     assert_eq!(
         q.run_status(job.id, 0).await.expect("reads"),
         Some(Status::Cancelled)
+    );
+}
+
+/// A claim commits without waiting for the disk, so a crash of the server can lose it after
+/// its worker started the run. The next claim of that run after the restart must hand out a
+/// new lease token (with `attempt + 1` it handed out the lost claim's again): the lost
+/// claim's holder is then refused at its heartbeat and its completion, as a late writer.
+#[tokio::test]
+async fn a_claim_lost_in_a_server_crash_never_hands_its_token_out_again() {
+    let Some(pg) = PgServer::start() else { return };
+    {
+        let q = queue(&pg, Duration::from_secs(30)).await;
+        // The WAL writer flushes asynchronous commits every `wal_writer_delay`: at 10 s, a
+        // claim's commit is still in the server's WAL buffers when it is killed below.
+        sqlx::raw_sql("ALTER SYSTEM SET wal_writer_delay = '10s'")
+            .execute(q.pool())
+            .await
+            .expect("sets");
+        sqlx::raw_sql("SELECT pg_reload_conf()")
+            .execute(q.pool())
+            .await
+            .expect("reloads");
+    }
+    // Should a tick of the WAL writer fall between the claim and the kill, the claim
+    // survives: the round is tried again with a new job.
+    for _round in 0..5 {
+        let (job, lost) = {
+            let q = queue(&pg, Duration::from_secs(30)).await;
+            let Submitted::Created(job) = q.submit(new_job(1, None), 1000).await.expect("submits")
+            else {
+                panic!("not created");
+            };
+            let lost = q.claim_next().await.expect("claims").expect("run 0");
+            assert_eq!(
+                q.run_status(job.id, 0).await.expect("reads"),
+                Some(Status::Running),
+                "the claim is committed and seen"
+            );
+            (job, lost)
+        };
+        // Killed: no process of the server writes anything on its way out.
+        pg.stop();
+        pg.start_again().expect("restarts");
+        let q = queue(&pg, Duration::from_secs(30)).await;
+        match q.run_status(job.id, 0).await.expect("reads") {
+            Some(Status::Queued) => {}
+            Some(Status::Running) => continue,
+            other => panic!("run 0 after the restart: {other:?}"),
+        }
+        // The lost claim's worker still runs it; another worker claims it again.
+        let again = q
+            .claim_next()
+            .await
+            .expect("claims")
+            .expect("the run again");
+        assert_eq!((again.job_id, again.index), (job.id, 0));
+        assert!(
+            again.attempt > lost.attempt,
+            "token {} handed out after the token {} lost in the crash",
+            again.attempt,
+            lost.attempt
+        );
+        assert!(
+            !q.heartbeat(&lost).await.expect("answers"),
+            "the lost claim's holder is told to drop the run"
+        );
+        assert!(!q.complete_run(&lost, output("lost")).await.expect("answers"));
+        assert!(q.heartbeat(&again).await.expect("renews"));
+        assert!(q.complete_run(&again, output("again")).await.expect("stores"));
+        let trace = q.trace(job.id, 0).await.expect("reads").expect("a trace");
+        assert_eq!(trace.summary, "{\"by\":\"again\"}");
+        let done = q.get(job.id).await.expect("reads").expect("the job");
+        assert_eq!((done.status, done.completed), (Status::Succeeded, 1));
+        return;
+    }
+    panic!(
+        "in 5 rounds the claim reached the disk before the kill; server log:\n{}",
+        pg.log()
     );
 }
 
@@ -331,7 +420,7 @@ async fn three_workers_one_killed_mid_run_the_job_completes_with_every_run_store
         .await
         .expect("connects");
     let retaken = || async {
-        sqlx::query_scalar::<_, i64>("SELECT count(*) FROM tdsteer.job_runs WHERE attempt > 1")
+        sqlx::query_scalar::<_, i64>("SELECT count(*) FROM tdsteer.job_runs WHERE claims > 1")
             .fetch_one(&pool)
             .await
             .expect("counts")

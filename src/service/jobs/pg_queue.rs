@@ -1,18 +1,51 @@
-//! The PostgreSQL backend of the job queue (migrations/postgres/0002_jobs.sql), shared by
-//! any number of `serve` and `worker` processes.
+//! The PostgreSQL backend of the job queue (migrations/postgres/0002_jobs.sql and
+//! 0006_claim_tokens.sql), shared by any number of `serve` and `worker` processes.
 //!
 //! - A claim takes the oldest claimable run with `FOR UPDATE SKIP LOCKED`, so concurrent
 //!   claimers never wait on each other and never take the same run. A run is claimable when
 //!   it is queued, or running with an expired lease (its worker was killed or cut off).
-//! - The claim bumps `attempt` (the lease token) and sets `lease_until`; the worker's
-//!   heartbeat renews it. A completion matches the run only with the same `attempt`, while
-//!   it is running and before its lease expired, so a late writer stores nothing; the
-//!   primary key of `run_results` refuses a second result in any case.
+//! - The claim sets `attempt` (the lease token) to a new value and `lease_until`; the
+//!   worker's heartbeat renews it. A completion matches the run only with the same
+//!   `attempt`, while it is running and before its lease expired, so a late writer stores
+//!   nothing; the primary key of `run_results` refuses a second result in any case.
 //! - A completion writes the result, marks the run and counts it on its job in one
-//!   transaction.
+//!   statement (one round trip, one transaction).
 //! - A cancel drops the queued runs; the heartbeat of each run in flight sees the job
 //!   cancelled, marks the run cancelled and tells its worker to drop it (within one
 //!   heartbeat).
+//!
+//! # Which commits wait for the disk
+//!
+//! Every connection has `synchronous_commit = on` (src/service/store/postgres.rs): a commit
+//! returns once its WAL is on disk. A claim and a renewing heartbeat are the exceptions:
+//! their statement sets `synchronous_commit` off for its own transaction
+//! (`set_config(…, true)`), so they return once visible to every other session, and reach
+//! the disk within a few `wal_writer_delay`s, or earlier with the next durable commit, which
+//! flushes all WAL before its own. Why nothing is lost when a PostgreSQL crash drops them:
+//!
+//! - Nothing a client was told rests on them: a claim writes only a lease (and the job's
+//!   `running`/`started_at`, which the next claim writes again); a renewal only moves a
+//!   lease. Results, completions, failures, submissions and cancels stay durable, and the
+//!   heartbeat's own cancel path (the run and job marked cancelled) is a durable statement.
+//! - A completion's durable commit flushes the claim it depends on first (WAL is flushed in
+//!   order), so a stored result never refers to a claim the crash undid.
+//! - A lost renewal leaves the older, shorter lease: another worker may claim the run once
+//!   that expires, with a new token, and the first worker's completion is then refused. The
+//!   cost is a run done twice.
+//! - A lost claim puts the run back as it was (queued, or running under an expired lease)
+//!   while a worker already simulates it. The next claim of that run must not hand out the
+//!   lost claim's token again, or two workers would hold one lease: with `attempt + 1` it
+//!   would. So the token is the server's clock in microseconds at the claim
+//!   (`GREATEST(attempt + 1, clock)`): a claim after the restart reads a later clock than any
+//!   claim before the crash, and the lost claim's holder is refused at its next heartbeat or
+//!   its completion, as a late writer is. This holds while the server's clock is not set
+//!   back by more than the crash-and-restart took; even then, the completion's checks
+//!   (`status = 'running'`, one `run_results` row per run) store one result and count it
+//!   once, and a run's result does not depend on which worker computed it (the simulation is
+//!   deterministic). `claims` counts the claims of a run (what `attempt` counted before).
+//!
+//! tests/it/postgres_jobs.rs crashes a real server (`pg_ctl -m immediate`) after a claim
+//! whose WAL was not yet flushed and checks the claim was lost and the next token is larger.
 
 use std::time::Duration;
 
@@ -31,10 +64,114 @@ use crate::service::clock::now_ms;
 /// across processes).
 const SUBMIT_LOCK: i64 = 7_242_032;
 
-/// The claimable queued run: the oldest job's lowest index.
-const CLAIM_QUEUED: &str = "status = 'queued' ORDER BY job_seq, run_index LIMIT 1";
-/// The claimable running run: the one whose lease expired first (`$1` is now).
-const CLAIM_EXPIRED: &str = "status = 'running' AND lease_until < $1 ORDER BY lease_until LIMIT 1";
+/// Claim one run (`$1` now, `$2` the lease's end), in one statement and without waiting
+/// for the disk (see the module doc): the run whose lease expired first (a killed worker's
+/// run is redone at once rather than after the queue drains), else the oldest job's lowest
+/// queued index. The job becomes `running` on its first claim; only that claim writes the
+/// job's row, so the other claims do not queue behind each other on it. Returns the claim
+/// and the job's public id, or no row.
+const CLAIM: &str = "WITH expired AS ( \
+      SELECT job_seq, run_index FROM job_runs \
+      WHERE status = 'running' AND lease_until < $1 \
+      ORDER BY lease_until LIMIT 1 FOR UPDATE SKIP LOCKED), \
+    queued AS ( \
+      SELECT job_seq, run_index FROM job_runs \
+      WHERE status = 'queued' AND NOT EXISTS (SELECT 1 FROM expired) \
+      ORDER BY job_seq, run_index LIMIT 1 FOR UPDATE SKIP LOCKED), \
+    claimed AS ( \
+      UPDATE job_runs r SET status = 'running', \
+        attempt = GREATEST(r.attempt + 1, \
+                           (extract(epoch FROM clock_timestamp()) * 1000000)::bigint), \
+        claims = r.claims + 1, claimed_at = $1, lease_until = $2 \
+      FROM (SELECT * FROM expired UNION ALL SELECT * FROM queued) AS next \
+      WHERE r.job_seq = next.job_seq AND r.run_index = next.run_index \
+      RETURNING r.job_seq, r.run_index, r.attempt, r.work), \
+    started AS ( \
+      UPDATE jobs j SET status = CASE WHEN j.status = 'queued' THEN 'running' \
+          ELSE j.status END, \
+        started_at = COALESCE(j.started_at, $1) \
+      FROM claimed c \
+      WHERE j.seq = c.job_seq AND (j.status = 'queued' OR j.started_at IS NULL)) \
+  SELECT c.job_seq, c.run_index, c.attempt, c.work, j.id, \
+    set_config('synchronous_commit', 'off', true) AS commit_mode \
+  FROM claimed c JOIN jobs j ON j.seq = c.job_seq";
+
+/// The first part of a completion or a failure: mark the claimed run `$4` (`succeeded` or
+/// `failed`, `$6` its error) at `$5` if the claim still holds: same attempt, running, lease
+/// not expired.
+macro_rules! finish_claim {
+    () => {
+        "finished AS ( \
+           UPDATE job_runs SET status = $4, finished_at = $5, error = $6, lease_until = NULL \
+           WHERE job_seq = $1 AND run_index = $2 AND attempt = $3 AND status = 'running' \
+             AND lease_until >= $5 \
+           RETURNING job_seq, run_index)"
+    };
+}
+
+/// The last part: count the finished run on its job (`$7` succeeded, `$8` failed, 0 or 1;
+/// `$9` the job's error if it is the first) and close the job when it was the last one, as
+/// the SQLite queue's `count_finished`. Every right-hand side reads the row as it was
+/// before the statement; a concurrent completion of the same job waits for the row and
+/// then reads it as that one left it.
+macro_rules! count_finished {
+    () => {
+        "counted AS ( \
+           UPDATE jobs SET \
+             completed = completed + $7, \
+             failed = failed + $8, \
+             error = COALESCE(error, $9), \
+             status = CASE WHEN status IN ('queued', 'running') \
+                            AND completed + failed + 1 >= total \
+                       THEN CASE WHEN failed + $8 > 0 THEN 'failed' ELSE 'succeeded' END \
+                       ELSE status END, \
+             finished_at = CASE WHEN finished_at IS NULL AND completed + failed + 1 \
+                              + (SELECT count(*) FROM job_runs r \
+                                 WHERE r.job_seq = $1 AND r.status = 'cancelled') >= total \
+                            THEN $5 ELSE finished_at END \
+           WHERE seq = $1 AND EXISTS (SELECT 1 FROM finished))"
+    };
+}
+
+/// A completion in one durable statement: the run marked, its result stored (`$10`
+/// summary, `$11` trace, `$12` rows) and counted; returns 1 when the claim held, else 0
+/// and nothing changed.
+const COMPLETE: &str = concat!(
+    "WITH ",
+    finish_claim!(),
+    ", stored AS ( \
+       INSERT INTO run_results (job_seq, run_index, summary, trace, trace_rows) \
+       SELECT job_seq, run_index, $10, $11, $12 FROM finished), ",
+    count_finished!(),
+    " SELECT count(*) FROM finished"
+);
+
+/// A failure in one durable statement, as [`COMPLETE`] without a result.
+const FAIL: &str = concat!(
+    "WITH ",
+    finish_claim!(),
+    ", ",
+    count_finished!(),
+    " SELECT count(*) FROM finished"
+);
+
+/// A heartbeat's renewal, without waiting for the disk (see the module doc): the claim's
+/// lease moved to `$4` if the claim holds; returns its job's status, or no row.
+const RENEW: &str = "UPDATE job_runs r SET lease_until = $4 \
+    WHERE r.job_seq = $1 AND r.run_index = $2 AND r.attempt = $3 AND r.status = 'running' \
+    RETURNING (SELECT j.status FROM jobs j WHERE j.seq = r.job_seq) AS job_status, \
+      set_config('synchronous_commit', 'off', true) AS commit_mode";
+
+/// A heartbeat that found its job cancelled, durably: the run ends cancelled at `$4` if the
+/// claim still holds, and the job is finished when no other run of it is in flight.
+const DROP_CANCELLED: &str = "WITH dropped AS ( \
+      UPDATE job_runs SET status = 'cancelled', finished_at = $4, lease_until = NULL \
+      WHERE job_seq = $1 AND run_index = $2 AND attempt = $3 AND status = 'running' \
+      RETURNING job_seq) \
+  UPDATE jobs SET finished_at = $4 \
+  WHERE seq = $1 AND finished_at IS NULL AND EXISTS (SELECT 1 FROM dropped) \
+    AND NOT EXISTS (SELECT 1 FROM job_runs \
+                    WHERE job_seq = $1 AND status = 'running' AND run_index <> $2)";
 
 /// The job queue in a PostgreSQL database.
 #[derive(Debug, Clone)]
@@ -71,66 +208,6 @@ async fn job_by_seq(
     let sql = concat!("SELECT ", job_columns!(), " FROM jobs WHERE seq = $1");
     let row = sqlx::query(sql).bind(seq).fetch_optional(&mut **tx).await?;
     row.as_ref().map(job_of).transpose()
-}
-
-/// Count one finished run on its job and close the job when it was the last one (as the
-/// SQLite queue's `count_finished`).
-async fn count_finished(
-    tx: &mut Transaction<'static, Postgres>,
-    job_seq: i64,
-    succeeded: bool,
-    error: Option<&str>,
-    now: i64,
-) -> Result<(), sqlx::Error> {
-    // In an UPDATE every right-hand side reads the row as it was before the statement.
-    let sql = "UPDATE jobs SET \
-        completed = completed + $2, \
-        failed = failed + $3, \
-        error = COALESCE(error, $4), \
-        status = CASE WHEN status IN ('queued', 'running') \
-                       AND completed + failed + 1 >= total \
-                  THEN CASE WHEN failed + $3 > 0 THEN 'failed' ELSE 'succeeded' END \
-                  ELSE status END, \
-        finished_at = CASE WHEN finished_at IS NULL AND completed + failed + 1 \
-                         + (SELECT count(*) FROM job_runs r \
-                            WHERE r.job_seq = $1 AND r.status = 'cancelled') >= total \
-                       THEN $5 ELSE finished_at END \
-        WHERE seq = $1";
-    sqlx::query(sql)
-        .bind(job_seq)
-        .bind(i64::from(succeeded))
-        .bind(i64::from(!succeeded))
-        .bind(error)
-        .bind(now)
-        .execute(&mut **tx)
-        .await?;
-    Ok(())
-}
-
-/// Mark the claimed run `status` (`succeeded` or `failed`) if the claim still holds: same
-/// attempt, running, lease not expired. Returns whether it did.
-async fn finish_claim(
-    tx: &mut Transaction<'static, Postgres>,
-    claim: &ClaimedRun,
-    status: &str,
-    error: Option<&str>,
-    now: i64,
-) -> Result<bool, sqlx::Error> {
-    let n = sqlx::query(
-        "UPDATE job_runs SET status = $4, finished_at = $5, error = $6, lease_until = NULL \
-         WHERE job_seq = $1 AND run_index = $2 AND attempt = $3 AND status = 'running' \
-           AND lease_until >= $5",
-    )
-    .bind(claim.job_key)
-    .bind(i64::from(claim.index))
-    .bind(claim.attempt)
-    .bind(status)
-    .bind(now)
-    .bind(error)
-    .execute(&mut **tx)
-    .await?
-    .rows_affected();
-    Ok(n == 1)
 }
 
 impl JobQueue for PgJobQueue {
@@ -204,52 +281,19 @@ impl JobQueue for PgJobQueue {
     fn claim_next(&self) -> QueueFuture<'_, Option<ClaimedRun>> {
         Box::pin(async move {
             let now = now_ms();
-            let mut tx = self.pool.begin().await?;
-            // Runs whose lease expired first (a killed worker's run is redone at once rather
-            // than after the queue drains), then the oldest job's lowest queued index.
-            let mut row = None;
-            for claimable in [CLAIM_EXPIRED, CLAIM_QUEUED] {
-                let sql = sqlx::AssertSqlSafe(format!(
-                    "WITH next AS (SELECT job_seq, run_index FROM job_runs WHERE {claimable} \
-                     FOR UPDATE SKIP LOCKED) \
-                     UPDATE job_runs r SET status = 'running', attempt = r.attempt + 1, \
-                       claimed_at = $1, lease_until = $2 \
-                     FROM next WHERE r.job_seq = next.job_seq AND r.run_index = next.run_index \
-                     RETURNING r.job_seq, r.run_index, r.attempt, r.work"
-                ));
-                row = sqlx::query(sql)
-                    .bind(now)
-                    .bind(now.saturating_add(self.lease_ms()))
-                    .fetch_optional(&mut *tx)
-                    .await?;
-                if row.is_some() {
-                    break;
-                }
-            }
+            let row = sqlx::query(CLAIM)
+                .bind(now)
+                .bind(now.saturating_add(self.lease_ms()))
+                .fetch_optional(&self.pool)
+                .await?;
             let Some(row) = row else {
-                tx.rollback().await?;
                 return Ok(None);
             };
             let job_seq: i64 = row.try_get("job_seq")?;
             let index: i64 = row.try_get("run_index")?;
             let attempt: i64 = row.try_get("attempt")?;
             let work: String = row.try_get("work")?;
-            // Only the first claim of a job writes its row: the other claims do not queue
-            // behind each other on it.
-            sqlx::query(
-                "UPDATE jobs SET status = CASE WHEN status = 'queued' THEN 'running' \
-                   ELSE status END, started_at = COALESCE(started_at, $2) \
-                 WHERE seq = $1 AND (status = 'queued' OR started_at IS NULL)",
-            )
-            .bind(job_seq)
-            .bind(now)
-            .execute(&mut *tx)
-            .await?;
-            let id: String = sqlx::query_scalar("SELECT id FROM jobs WHERE seq = $1")
-                .bind(job_seq)
-                .fetch_one(&mut *tx)
-                .await?;
-            tx.commit().await?;
+            let id: String = row.try_get("id")?;
             claim_of(&id, job_seq, index, attempt, &work).map(Some)
         })
     }
@@ -260,41 +304,41 @@ impl JobQueue for PgJobQueue {
         output: RunOutput,
     ) -> QueueFuture<'a, bool> {
         Box::pin(async move {
-            let now = now_ms();
-            let mut tx = self.pool.begin().await?;
-            if !finish_claim(&mut tx, claim, "succeeded", None, now).await? {
-                tx.rollback().await?;
-                return Ok(false);
-            }
-            sqlx::query(
-                "INSERT INTO run_results (job_seq, run_index, summary, trace, trace_rows) \
-                 VALUES ($1, $2, $3, $4, $5)",
-            )
-            .bind(claim.job_key)
-            .bind(i64::from(claim.index))
-            .bind(output.summary)
-            .bind(output.trace_gz)
-            .bind(i64::try_from(output.trace_rows).unwrap_or(i64::MAX))
-            .execute(&mut *tx)
-            .await?;
-            count_finished(&mut tx, claim.job_key, true, None, now).await?;
-            tx.commit().await?;
-            Ok(true)
+            let finished: i64 = sqlx::query_scalar(COMPLETE)
+                .bind(claim.job_key)
+                .bind(i64::from(claim.index))
+                .bind(claim.attempt)
+                .bind("succeeded")
+                .bind(now_ms())
+                .bind(None::<String>)
+                .bind(1_i64)
+                .bind(0_i64)
+                .bind(None::<String>)
+                .bind(output.summary)
+                .bind(output.trace_gz)
+                .bind(i64::try_from(output.trace_rows).unwrap_or(i64::MAX))
+                .fetch_one(&self.pool)
+                .await?;
+            Ok(finished == 1)
         })
     }
 
     fn fail_run<'a>(&'a self, claim: &'a ClaimedRun, error: &'a str) -> QueueFuture<'a, bool> {
         Box::pin(async move {
-            let now = now_ms();
-            let mut tx = self.pool.begin().await?;
-            if !finish_claim(&mut tx, claim, "failed", Some(error), now).await? {
-                tx.rollback().await?;
-                return Ok(false);
-            }
             let message = format!("run {}: {error}", claim.index);
-            count_finished(&mut tx, claim.job_key, false, Some(&message), now).await?;
-            tx.commit().await?;
-            Ok(true)
+            let finished: i64 = sqlx::query_scalar(FAIL)
+                .bind(claim.job_key)
+                .bind(i64::from(claim.index))
+                .bind(claim.attempt)
+                .bind("failed")
+                .bind(now_ms())
+                .bind(error)
+                .bind(0_i64)
+                .bind(1_i64)
+                .bind(message)
+                .fetch_one(&self.pool)
+                .await?;
+            Ok(finished == 1)
         })
     }
 
@@ -486,47 +530,29 @@ impl JobQueue for PgJobQueue {
     fn heartbeat<'a>(&'a self, claim: &'a ClaimedRun) -> QueueFuture<'a, bool> {
         Box::pin(async move {
             let now = now_ms();
-            let mut tx = self.pool.begin().await?;
-            let job_status: Option<String> = sqlx::query_scalar(
-                "UPDATE job_runs r SET lease_until = $4 \
-                 WHERE r.job_seq = $1 AND r.run_index = $2 AND r.attempt = $3 \
-                   AND r.status = 'running' \
-                 RETURNING (SELECT j.status FROM jobs j WHERE j.seq = r.job_seq)",
-            )
-            .bind(claim.job_key)
-            .bind(i64::from(claim.index))
-            .bind(claim.attempt)
-            .bind(now.saturating_add(self.lease_ms()))
-            .fetch_optional(&mut *tx)
-            .await?;
-            let Some(job_status) = job_status else {
-                tx.rollback().await?;
+            let row = sqlx::query(RENEW)
+                .bind(claim.job_key)
+                .bind(i64::from(claim.index))
+                .bind(claim.attempt)
+                .bind(now.saturating_add(self.lease_ms()))
+                .fetch_optional(&self.pool)
+                .await?;
+            let Some(row) = row else {
                 return Ok(false);
             };
+            let job_status: String = row.try_get("job_status")?;
             if status_of(&job_status)? != Status::Cancelled {
-                tx.commit().await?;
                 return Ok(true);
             }
             // The job was cancelled: this run ends cancelled, and the job is finished when
             // it was the last one in flight.
-            sqlx::query(
-                "UPDATE job_runs SET status = 'cancelled', finished_at = $3, lease_until = NULL \
-                 WHERE job_seq = $1 AND run_index = $2",
-            )
-            .bind(claim.job_key)
-            .bind(i64::from(claim.index))
-            .bind(now)
-            .execute(&mut *tx)
-            .await?;
-            sqlx::query(
-                "UPDATE jobs SET finished_at = $2 WHERE seq = $1 AND finished_at IS NULL \
-                 AND NOT EXISTS (SELECT 1 FROM job_runs WHERE job_seq = $1 AND status = 'running')",
-            )
-            .bind(claim.job_key)
-            .bind(now)
-            .execute(&mut *tx)
-            .await?;
-            tx.commit().await?;
+            sqlx::query(DROP_CANCELLED)
+                .bind(claim.job_key)
+                .bind(i64::from(claim.index))
+                .bind(claim.attempt)
+                .bind(now)
+                .execute(&self.pool)
+                .await?;
             Ok(false)
         })
     }
