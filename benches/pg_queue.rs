@@ -2,8 +2,11 @@
 //! tests start theirs (tests/it/common/postgres.rs; as `nobody` when run as root).
 //!
 //! `cargo bench --bench pg_queue -- overhead`: the queue's cost per run as a worker sees
-//! it: one claim, one heartbeat and one completion (a 2 kB gzip'd trace), each one database
-//! round trip, measured over 2,000 runs by one claimer. Target: ≤ 1 ms per run.
+//! it, measured over 2,000 runs by one claimer: one claim, one heartbeat and one completion
+//! (a 2 kB gzip'd trace), each one database round trip, with the server's WAL syncs per run
+//! (`pg_stat_wal`). Printed twice: with one heartbeat per run as measured, and with the
+//! heartbeats a worker really sends (one per heartbeat period of 10 s while the run lasts,
+//! so the run's time here / 10 s of them per run). Target: ≤ 1 ms per run.
 //!
 //! `cargo bench --bench pg_queue -- sweep`: a 2,000-run tight-gap sweep through HTTP, with
 //! the same two simulation threads on both sides, interleaved A/B/A/B: (A) PostgreSQL jobs,
@@ -23,6 +26,7 @@ use std::time::{Duration, Instant};
 use postgres_server::PgServer;
 use serde_json::{Value, json};
 use tdsteer::service::jobs::RunWork;
+use tdsteer::service::jobs::runner;
 use tdsteer::service::jobs::pg_queue::PgJobQueue;
 use tdsteer::service::jobs::queue::{JobQueue, NewJob, RunOutput};
 use tdsteer::service::store::postgres;
@@ -38,17 +42,38 @@ fn uptime() -> String {
     std::fs::read_to_string("/proc/loadavg").unwrap_or_default()
 }
 
+/// Mean seconds of one run of `work` on this thread (the simulation alone, as a worker's
+/// simulation thread runs it).
+fn run_seconds(work: &RunWork) -> f64 {
+    let n = 20;
+    let started = Instant::now();
+    for _ in 0..n {
+        runner::execute(work).expect("the run succeeds");
+    }
+    started.elapsed().as_secs_f64() / f64::from(n)
+}
+
+/// WAL syncs of the server so far (`pg_stat_wal`, PostgreSQL 14+), or `None`.
+async fn wal_syncs(pool: &sqlx::PgPool) -> Option<i64> {
+    sqlx::query_scalar("SELECT wal_sync FROM pg_stat_wal")
+        .fetch_one(pool)
+        .await
+        .ok()
+}
+
 async fn overhead(pg: &PgServer) {
     let runs = 2000;
+    let heartbeat_period = Duration::from_secs(10);
     let pool = postgres::connect(&pg.url(), postgres::DEFAULT_SCHEMA, 4)
         .await
         .expect("connects");
-    let q = PgJobQueue::new(pool, Duration::from_secs(30), Duration::from_secs(10));
+    let q = PgJobQueue::new(pool.clone(), Duration::from_secs(30), heartbeat_period);
     let work: RunWork = serde_json::from_value(json!({
         "kind": "scenario",
         "spec": {"builtin": "tight_gap", "gap": 0.6, "dx": 30.0, "speed_kmh": 60.0},
     }))
     .expect("a run");
+    let run_s = run_seconds(&work);
     let job = NewJob {
         id: uuid::Uuid::now_v7(),
         idempotency_key: None,
@@ -63,6 +88,7 @@ async fn overhead(pg: &PgServer) {
         trace_rows: 400,
     };
     let (mut claim_t, mut beat_t, mut done_t) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
+    let syncs_before = wal_syncs(&pool).await;
     let started = Instant::now();
     for _ in 0..runs {
         let t = Instant::now();
@@ -76,14 +102,33 @@ async fn overhead(pg: &PgServer) {
         done_t += t.elapsed();
     }
     let total = started.elapsed();
+    let syncs = match (syncs_before, wal_syncs(&pool).await) {
+        (Some(a), Some(b)) => format!("{:.2}", (b - a) as f64 / runs as f64),
+        _ => "unknown".to_owned(),
+    };
     let per = |d: Duration| d.as_secs_f64() * 1e3 / runs as f64;
     println!(
-        "overhead: {runs} runs, per run {:.3} ms (claim {:.3}, heartbeat {:.3}, complete {:.3}); load {}",
+        "overhead, one heartbeat per run: {runs} runs, per run {:.3} ms (claim {:.3}, \
+         heartbeat {:.3}, complete {:.3}); WAL syncs per run {syncs}; load {}",
         per(total),
         per(claim_t),
         per(beat_t),
         per(done_t),
         uptime().trim()
+    );
+    // A worker renews a lease once per heartbeat period while the run lasts, and not at all
+    // for a run shorter than the period (its claim set the lease).
+    let beats_per_run = run_s / heartbeat_period.as_secs_f64();
+    println!(
+        "overhead, heartbeats as a worker sends them: a run of this work takes {:.2} ms here, \
+         so {beats_per_run:.5} heartbeats per run at a {} s period; per run {:.3} ms \
+         (claim {:.3} + complete {:.3} + {beats_per_run:.5} x heartbeat {:.3})",
+        run_s * 1e3,
+        heartbeat_period.as_secs(),
+        per(claim_t) + per(done_t) + beats_per_run * per(beat_t),
+        per(claim_t),
+        per(done_t),
+        per(beat_t),
     );
 }
 
