@@ -26,9 +26,9 @@ use std::time::{Duration, Instant};
 use postgres_server::PgServer;
 use serde_json::{Value, json};
 use tdsteer::service::jobs::RunWork;
-use tdsteer::service::jobs::runner;
 use tdsteer::service::jobs::pg_queue::PgJobQueue;
 use tdsteer::service::jobs::queue::{JobQueue, NewJob, RunOutput};
+use tdsteer::service::jobs::runner;
 use tdsteer::service::store::postgres;
 
 fn env_usize(name: &str, default: usize) -> usize {

@@ -340,9 +340,17 @@ async fn a_claim_lost_in_a_server_crash_never_hands_its_token_out_again() {
             !q.heartbeat(&lost).await.expect("answers"),
             "the lost claim's holder is told to drop the run"
         );
-        assert!(!q.complete_run(&lost, output("lost")).await.expect("answers"));
+        assert!(
+            !q.complete_run(&lost, output("lost"))
+                .await
+                .expect("answers")
+        );
         assert!(q.heartbeat(&again).await.expect("renews"));
-        assert!(q.complete_run(&again, output("again")).await.expect("stores"));
+        assert!(
+            q.complete_run(&again, output("again"))
+                .await
+                .expect("stores")
+        );
         let trace = q.trace(job.id, 0).await.expect("reads").expect("a trace");
         assert_eq!(trace.summary, "{\"by\":\"again\"}");
         let done = q.get(job.id).await.expect("reads").expect("the job");
