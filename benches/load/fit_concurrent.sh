@@ -8,6 +8,10 @@
 #
 # The body: the first rows of the long drive's log (benches/long_drive.rs; generated as in
 # fit_1m.sh) as a JSON log `{"environment": ..., "samples": [...]}` of about 120 MB.
+#
+# Environment: TDSTEER_BENCH_CLIENTS (8), TDSTEER_BENCH_BODY_MB (120), TDSTEER_BENCH_ADDR,
+# TDSTEER_BENCH_SERVE_ARGS (more `serve` flags, e.g. `--fit-memory-budget 0`),
+# TDSTEER_BENCH_RSS_OUT (a file to keep the server's VmRSS, sampled every 0.2 s, in).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$here/../.."
@@ -51,15 +55,23 @@ fi
 echo "== machine: $(nproc) cores, $(lscpu | sed -n 's/^Model name: *//p'); $(uptime)"
 echo "== body: $(du -m "$dir/body.json" | cut -f1) MB, $(grep -c '"t"' "$dir/body.json") rows; $clients clients"
 
+# shellcheck disable=SC2086 # the extra flags are split on purpose
 RUST_LOG="${RUST_LOG:-info}" "$bin" serve --addr "$addr" --database "sqlite://$dir/bench.db" \
-  >"$dir/server.log" 2>&1 &
+  ${TDSTEER_BENCH_SERVE_ARGS:-} >"$dir/server.log" 2>&1 &
 server=$!
 for _ in $(seq 100); do
   curl -fsS "http://$addr/readyz" >/dev/null 2>&1 && break
   sleep 0.1
 done
 hwm() { sed -n 's/^VmHWM: *//p' "/proc/$server/status"; }
+rss() { sed -n 's/^VmRSS:[[:space:]]*\([0-9]*\).*/\1/p' "/proc/$server/status"; }
 echo "== server VmHWM before: $(hwm)"
+# The server's resident set over the run, kB every 0.2 s.
+(while kill -0 "$server" 2>/dev/null; do
+  echo "$(date +%s.%N) $(rss)"
+  sleep 0.2
+done) >"$dir/rss.txt" 2>/dev/null &
+sampler=$!
 driver="$(curl -fsS -H 'content-type: application/json' -d '{"name": "load test"}' \
   "http://$addr/v1/drivers" | sed -n 's/.*"id" *: *"\([^"]*\)".*/\1/p')"
 start=$(date +%s.%N)
@@ -88,8 +100,14 @@ wait "${pids[@]}" || true
 end=$(date +%s.%N)
 cat "$dir"/client-*.txt
 echo "== all $clients in $(echo "$end - $start" | bc) s; 201s: $(cat "$dir"/client-*.txt | grep -c 'HTTP 201')"
-echo "== 503s answered (server log): $(grep -ac '503 Service Unavailable' "$dir/server.log" || true)"
+# The per-request log line: `... route="/v1/drivers/{id}/fits" status=503 ...`.
+echo "== 503s answered (server log): $(grep -a 'route="/v1/drivers/{id}/fits"' "$dir/server.log" | grep -ac ' status=503 ' || true)"
 echo "== fit phases (server log):"
 grep -a "fit phase timings" "$dir/server.log" | sed 's/^/   /' || true
-echo "== server VmHWM after: $(hwm)"
+echo "== server VmHWM after: $(hwm); VmRSS now: $(rss) kB"
+sleep 1
+kill "$sampler" 2>/dev/null || true
+wait "$sampler" 2>/dev/null || true
+echo "== server VmRSS over the run: max $(awk '$2 > m { m = $2 } END { print m }' "$dir/rss.txt") kB, after the fits $(tail -1 "$dir/rss.txt" | cut -d' ' -f2) kB ($(wc -l <"$dir/rss.txt") samples)"
+if [ -n "${TDSTEER_BENCH_RSS_OUT:-}" ]; then cp "$dir/rss.txt" "$TDSTEER_BENCH_RSS_OUT"; fi
 echo "== $(uptime)"
