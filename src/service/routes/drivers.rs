@@ -574,6 +574,11 @@ pub async fn create_fit(
     if declared.is_some_and(|n| n > max_bytes as u64) {
         return Err(ApiError::PayloadTooLarge(max_bytes));
     }
+    let multipart = request
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.to_ascii_lowercase().starts_with("multipart/form-data"));
     let _permit = state
         .fits
         .clone()
@@ -584,14 +589,8 @@ pub async fn create_fit(
     let limit = BodyLimit::new(max_bytes);
     let (parts, body) = request.into_parts();
     let request = Request::from_parts(parts, limit.wrap(body));
-    let content_type = request
-        .headers()
-        .get(header::CONTENT_TYPE)
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or_default()
-        .to_ascii_lowercase();
     let started = std::time::Instant::now();
-    let (logs, options) = if content_type.starts_with("multipart/form-data") {
+    let (logs, options) = if multipart {
         let multipart = Multipart::from_request(request, &state)
             .await
             .map_err(|e| ApiError::MalformedJson(e.body_text()))?;
@@ -601,6 +600,7 @@ pub async fn create_fit(
     };
     let parsed_at = started.elapsed().as_secs_f64();
     let peak_after_parse = peak_rss_mb();
+    let rss_after_parse = rss_mb();
     let rows: usize = logs.iter().map(|l| l.log.len()).sum();
     let FittedLogs {
         mut report,
@@ -613,14 +613,32 @@ pub async fn create_fit(
         .map_err(ApiError::Internal)??;
     let fitted_at = started.elapsed().as_secs_f64();
     let peak_after_fit = peak_rss_mb();
+    let rss_after_fit = rss_mb();
 
     let fit_id = Uuid::new_v4().to_string();
     let created_at_ms = now_ms();
     report.id = Some(fit_id.clone());
     report.driver_id = Some(id.clone());
     report.created_at = Some(rfc3339(created_at_ms));
-    let result = serde_json::to_vec(&report).context("serializing a fit")?;
-    let series_json = serde_json::to_vec(&series).context("serializing the series")?;
+    // Serialized and encoded on the blocking pool (a million rows take about a second to
+    // deflate), each log dropped as soon as it is encoded: the row is written from the
+    // encoded bytes alone.
+    let (report, result, series_json, logs) = tokio::task::spawn_blocking(move || {
+        let result = serde_json::to_vec(&report).context("serializing a fit")?;
+        let series_json = serde_json::to_vec(&series).context("serializing the series")?;
+        drop(series);
+        let mut series_json = store::compress(&series_json);
+        series_json.shrink_to_fit();
+        let logs: Vec<NewLog> = logs
+            .into_iter()
+            .map(|(environment, samples)| NewLog::encode(environment, &samples))
+            .collect();
+        anyhow::Ok((report, result, series_json, logs))
+    })
+    .await
+    .context("encoding the fit failed")
+    .map_err(ApiError::Internal)?
+    .map_err(ApiError::Internal)?;
     let plausible = report.status == FitStatusDto::Plausible;
     let parameters = DriverParameters::from(report.parameters.clone());
     let new = NewFit {
@@ -631,20 +649,15 @@ pub async fn create_fit(
         preview_time: report.parameters.preview_time,
         preview_time_reason: report.parameters.preview_time_reason.clone(),
         plausible,
-        result: result.clone(),
+        result,
         series: series_json,
-        logs: logs
-            .into_iter()
-            .map(|(environment, samples)| NewLog {
-                environment,
-                samples,
-            })
-            .collect(),
+        logs,
     };
-    if !store::insert_fit(&pool, &new)
+    let stored = store::insert_fit(&pool, &new)
         .await
-        .map_err(ApiError::from)?
-    {
+        .map_err(ApiError::from)?;
+    let NewFit { result, .. } = new;
+    if !stored {
         return Err(ApiError::NotFound(format!(
             "no driver profile {id} (deleted during the fit)"
         )));
@@ -660,6 +673,9 @@ pub async fn create_fit(
         peak_rss_after_parse_mb = peak_after_parse,
         peak_rss_after_fit_mb = peak_after_fit,
         peak_rss_after_store_mb = peak_rss_mb(),
+        rss_after_parse_mb = rss_after_parse,
+        rss_after_fit_mb = rss_after_fit,
+        rss_after_store_mb = rss_mb(),
         "fit phase timings"
     );
     Ok(json_response(
@@ -669,14 +685,24 @@ pub async fn create_fit(
     ))
 }
 
-/// The process's peak resident set size so far (`VmHWM` of /proc/self/status), MB; `None`
-/// where there is no such file (not Linux). For the fit's phase log: the peak is the whole
-/// process's (other requests' included), and it only grows.
-fn peak_rss_mb() -> Option<f64> {
+/// A field of /proc/self/status in kB (`VmHWM:`, `VmRSS:`) as MB, to 0.1; `None` where
+/// there is no such file (not Linux).
+fn proc_status_mb(field: &str) -> Option<f64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some((kb / 1024.0 * 10.0).round() / 10.0)
+}
+
+/// The process's peak resident set size so far (`VmHWM`), MB. For the fit's phase log: the
+/// peak is the whole process's (other requests' included), and it only grows.
+fn peak_rss_mb() -> Option<f64> {
+    proc_status_mb("VmHWM:")
+}
+
+/// The process's resident set size now (`VmRSS`), MB.
+fn rss_mb() -> Option<f64> {
+    proc_status_mb("VmRSS:")
 }
 
 /// List a profile's fits, newest first.

@@ -15,7 +15,8 @@ use sqlx::Row;
 use sqlx::sqlite::SqliteRow;
 
 use super::database::Pool;
-use super::evaluations::{compress, decompress};
+pub use super::evaluations::compress;
+use super::evaluations::decompress;
 use super::{StoreError, pg_drivers as pg, shared};
 use crate::model::fitting::{Column, Log};
 use crate::model::types::DriverParameters;
@@ -59,13 +60,31 @@ pub struct FitRow {
     pub result: Vec<u8>,
 }
 
-/// A log to store with its fit.
+/// A log to store with its fit, already encoded ([`NewLog::encode`]), so that the samples
+/// need not be held while the row is written.
 #[derive(Debug, Clone)]
 pub struct NewLog {
     /// The environment spec as posted (JSON text).
     pub environment: String,
-    /// The validated samples.
-    pub samples: Log,
+    /// The log's rows.
+    pub rows: i64,
+    /// f64 per row in `samples` (8, or 11 with the accelerations).
+    pub columns: i64,
+    /// The samples as stored: deflated little-endian f64, row-major (migration 0004).
+    pub samples: Vec<u8>,
+}
+
+impl NewLog {
+    /// Encode a validated log for storage (CPU-bound: about a second for a million rows).
+    pub fn encode(environment: String, log: &Log) -> Self {
+        let (columns, samples) = encode_log(log);
+        Self {
+            environment,
+            rows: i64::try_from(log.len()).unwrap_or(i64::MAX),
+            columns,
+            samples,
+        }
+    }
 }
 
 /// A fit to store.
@@ -88,7 +107,8 @@ pub struct NewFit {
     pub plausible: bool,
     /// The fit's response JSON.
     pub result: Vec<u8>,
-    /// The plot's series JSON.
+    /// The plot's series JSON, already deflated by [`compress`] (done beside the logs'
+    /// encoding, so the JSON text need not be held while the row is written).
     pub series: Vec<u8>,
     /// The logs, in the order posted.
     pub logs: Vec<NewLog>,
@@ -206,7 +226,9 @@ fn encode_log(log: &Log) -> (i64, Vec<u8>) {
             .write_all(&row)
             .expect("deflating into memory cannot fail");
     }
-    let blob = encoder.finish().expect("deflating into memory cannot fail");
+    let mut blob = encoder.finish().expect("deflating into memory cannot fail");
+    // The output grew by doubling: the spare capacity is up to the blob's size again.
+    blob.shrink_to_fit();
     (i64::try_from(per_row).unwrap_or(i64::MAX), blob)
 }
 
@@ -215,14 +237,7 @@ fn encode_log(log: &Log) -> (i64, Vec<u8>) {
 pub async fn insert_fit(pool: &Pool, fit: &NewFit) -> Result<bool, StoreError> {
     let pool = match pool {
         Pool::Sqlite(pool) => pool,
-        Pool::Postgres(pool) => {
-            let logs = fit
-                .logs
-                .iter()
-                .map(|log| encode_log(&log.samples))
-                .collect();
-            return pg::insert_fit(pool, fit, logs).await;
-        }
+        Pool::Postgres(pool) => return pg::insert_fit(pool, fit).await,
     };
     let mut tx = pool.begin().await?;
     let exists = sqlx::query("SELECT 1 FROM drivers WHERE id = ?")
@@ -242,21 +257,20 @@ pub async fn insert_fit(pool: &Pool, fit: &NewFit) -> Result<bool, StoreError> {
     .bind(fit.created_at_ms)
     .bind(i64::from(fit.plausible))
     .bind(compress(&fit.result))
-    .bind(compress(&fit.series))
+    .bind(fit.series.as_slice())
     .execute(&mut *tx)
     .await?;
     for (position, log) in fit.logs.iter().enumerate() {
-        let (columns, samples) = encode_log(&log.samples);
         sqlx::query(
             "INSERT INTO driver_logs (fit_id, position, rows, environment, columns, samples) \
              VALUES (?, ?, ?, ?, ?, ?)",
         )
         .bind(&fit.id)
         .bind(i64::try_from(position).unwrap_or(i64::MAX))
-        .bind(i64::try_from(log.samples.len()).unwrap_or(i64::MAX))
+        .bind(log.rows)
         .bind(&log.environment)
-        .bind(columns)
-        .bind(samples)
+        .bind(log.columns)
+        .bind(log.samples.as_slice())
         .execute(&mut *tx)
         .await?;
     }

@@ -82,12 +82,8 @@ pub(crate) async fn delete_driver(pool: &PgPool, id: &str) -> Result<bool, Store
     Ok(done.rows_affected() > 0)
 }
 
-/// `logs` are the encoded samples of `fit.logs`, in order: (f64 per row, blob).
-pub(crate) async fn insert_fit(
-    pool: &PgPool,
-    fit: &NewFit,
-    logs: Vec<(i64, Vec<u8>)>,
-) -> Result<bool, StoreError> {
+/// The PostgreSQL side of [`super::drivers::insert_fit`].
+pub(crate) async fn insert_fit(pool: &PgPool, fit: &NewFit) -> Result<bool, StoreError> {
     let mut tx = pool.begin().await?;
     let exists = sqlx::query("SELECT 1 FROM drivers WHERE id = $1 FOR SHARE")
         .bind(&fit.driver_id)
@@ -106,20 +102,20 @@ pub(crate) async fn insert_fit(
     .bind(fit.created_at_ms)
     .bind(fit.plausible)
     .bind(compress(&fit.result))
-    .bind(compress(&fit.series))
+    .bind(fit.series.as_slice())
     .execute(&mut *tx)
     .await?;
-    for (position, (log, (columns, samples))) in fit.logs.iter().zip(logs).enumerate() {
+    for (position, log) in fit.logs.iter().enumerate() {
         sqlx::query(
             "INSERT INTO driver_logs (fit_id, position, rows, environment, columns, samples) \
              VALUES ($1, $2, $3, $4, $5, $6)",
         )
         .bind(&fit.id)
         .bind(i64::try_from(position).unwrap_or(i64::MAX))
-        .bind(i64::try_from(log.samples.len()).unwrap_or(i64::MAX))
+        .bind(log.rows)
         .bind(&log.environment)
-        .bind(columns)
-        .bind(samples)
+        .bind(log.columns)
+        .bind(log.samples.as_slice())
         .execute(&mut *tx)
         .await?;
     }
