@@ -22,6 +22,11 @@ pub const DEFAULT_MAX_FIT_BODY_BYTES: usize = 128 * 1024 * 1024;
 /// row, and its resampled copies).
 pub const DEFAULT_MAX_CONCURRENT_FITS: usize = 2;
 
+/// Default memory budget of the fits running at once, bytes (`--fit-memory-budget`): room
+/// for one fit of a 128 MiB JSON body (about 1.9 bytes of the server's memory per body byte,
+/// docs/performance.md "Tenth stop") beside small ones, but not for two large ones.
+pub const DEFAULT_FIT_MEMORY_BUDGET: usize = 256 * 1024 * 1024;
+
 /// Default number of assessments (`POST /v1/snapshots/assess`) admitted at once, running or
 /// waiting for a thread: four per core, at least four. An assessment costs 5–20 ms of one
 /// core (docs/performance.md), so a full queue waits at most tens of milliseconds; beyond it
@@ -75,6 +80,15 @@ pub struct Config {
     #[arg(long, env = "TDSTEER_MAX_CONCURRENT_FITS", default_value_t = DEFAULT_MAX_CONCURRENT_FITS,
           value_parser = parse_positive)]
     pub max_concurrent_fits: usize,
+
+    /// Memory budget of the fits running at once, bytes; 0: none (only
+    /// `--max-concurrent-fits`). Each fit is estimated from its declared `Content-Length`
+    /// (`--max-fit-body-bytes` when none is declared) times the measured memory per body byte
+    /// of its kind (JSON or multipart CSV), at most the whole budget; a fit that would take the
+    /// running fits' estimates over the budget is answered 503 with `Retry-After` before its
+    /// body is read, so two large fits never run together while small ones still do.
+    #[arg(long, env = "TDSTEER_FIT_MEMORY_BUDGET", default_value_t = DEFAULT_FIT_MEMORY_BUDGET)]
+    pub fit_memory_budget: usize,
 
     /// Assessments admitted at once, running or waiting for a thread (default four per
     /// core); one over it is answered 503 `assessments-busy` with `Retry-After` at once.
@@ -166,6 +180,7 @@ impl Config {
             max_body_bytes: DEFAULT_MAX_BODY_BYTES,
             max_fit_body_bytes: DEFAULT_MAX_FIT_BODY_BYTES,
             max_concurrent_fits: DEFAULT_MAX_CONCURRENT_FITS,
+            fit_memory_budget: DEFAULT_FIT_MEMORY_BUDGET,
             max_pending_assessments: default_max_pending_assessments(),
             stream_idle_timeout: Duration::from_secs(60),
             workers: default_workers(),

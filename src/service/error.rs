@@ -123,6 +123,19 @@ pub enum ApiError {
     /// the body is read.
     #[error("{0} fits are running, the most allowed at once (--max-concurrent-fits): retry later")]
     FitsBusy(usize),
+    /// The fits running would, with this one, be estimated over `--fit-memory-budget`: 503
+    /// with the fits' `Retry-After`, answered before the body is read.
+    #[error(
+        "the fits running are estimated at {running_mib} MiB and this one at {estimate_mib} MiB, over the budget of {budget_mib} MiB (--fit-memory-budget): retry later"
+    )]
+    FitMemoryBusy {
+        /// The running fits' estimate, MiB.
+        running_mib: u64,
+        /// This fit's estimate, MiB.
+        estimate_mib: u64,
+        /// The budget, MiB.
+        budget_mib: u64,
+    },
     /// As many assessments as admitted at once are running or waiting: retry later.
     #[error(
         "{0} assessments are running or waiting, the most admitted at once (--max-pending-assessments): retry later"
@@ -164,7 +177,10 @@ impl ApiError {
             Self::IdempotencyKeyReused(_) => StatusCode::UNPROCESSABLE_ENTITY,
             Self::QueueFull { .. } => StatusCode::TOO_MANY_REQUESTS,
             Self::UpgradeRequired(_) => StatusCode::UPGRADE_REQUIRED,
-            Self::Unavailable(_) | Self::FitsBusy(_) | Self::AssessmentsBusy(_) => {
+            Self::Unavailable(_)
+            | Self::FitsBusy(_)
+            | Self::FitMemoryBusy { .. }
+            | Self::AssessmentsBusy(_) => {
                 StatusCode::SERVICE_UNAVAILABLE
             }
             Self::RequestTimeout(_) => StatusCode::REQUEST_TIMEOUT,
@@ -193,7 +209,9 @@ impl ApiError {
             Self::Unauthorized(_) => ("unauthorized", "API key required"),
             Self::Forbidden(_) => ("forbidden", "Forbidden"),
             Self::MisdirectedRequest(_) => ("misdirected-request", "Host not allowed"),
-            Self::FitsBusy(_) => ("fits-busy", "Too many fits running"),
+            Self::FitsBusy(_) | Self::FitMemoryBusy { .. } => {
+                ("fits-busy", "Too many fits running")
+            }
             Self::AssessmentsBusy(_) => ("assessments-busy", "Too many assessments at once"),
             Self::Internal(_) => ("internal", "Internal server error"),
         }
@@ -305,7 +323,7 @@ impl IntoResponse for ApiError {
                 HeaderValue::from_static("Bearer realm=\"tdsteer\""),
             );
         }
-        if let Self::FitsBusy(_) = self {
+        if let Self::FitsBusy(_) | Self::FitMemoryBusy { .. } = self {
             response.headers_mut().insert(
                 header::RETRY_AFTER,
                 HeaderValue::from(FIT_RETRY_AFTER_SECONDS),

@@ -35,6 +35,9 @@ pub struct AppState {
     pub metrics: Arc<super::metrics::Metrics>,
     /// Permits of the fits running at once (`--max-concurrent-fits`).
     pub fits: Arc<tokio::sync::Semaphore>,
+    /// The fits' memory budget (`--fit-memory-budget`) in KiB permits, each running fit
+    /// holding its estimate; `None` without a budget.
+    pub fit_memory: Option<Arc<tokio::sync::Semaphore>>,
     /// Permits of the assessments admitted at once on the request path
     /// (`--max-pending-assessments`).
     pub assessments: Arc<tokio::sync::Semaphore>,
@@ -67,6 +70,12 @@ impl Shutdown {
     pub async fn drained(&self, limit: Duration) -> bool {
         tokio::time::timeout(limit, self.0.closed()).await.is_ok()
     }
+}
+
+/// The permits of a fit memory budget of `bytes`: KiB, at least one, at most what one
+/// `acquire_many` can take.
+pub fn fit_memory_permits(bytes: usize) -> usize {
+    (bytes / 1024).clamp(1, u32::MAX as usize)
 }
 
 impl AppState {
@@ -118,11 +127,17 @@ impl AppState {
         let fits = Arc::new(tokio::sync::Semaphore::new(
             config.max_concurrent_fits.max(1),
         ));
+        let fit_memory = (config.fit_memory_budget > 0).then(|| {
+            Arc::new(tokio::sync::Semaphore::new(fit_memory_permits(
+                config.fit_memory_budget,
+            )))
+        });
         let assessments = Arc::new(tokio::sync::Semaphore::new(
             config.max_pending_assessments.max(1),
         ));
         Ok(Self {
             fits,
+            fit_memory,
             assessments,
             config: Arc::new(config),
             store,

@@ -554,7 +554,8 @@ async fn parse_multipart(
         (status = 422, description = "A bad log: the row and column, or the environment's \
             fields; or an invalid path parameter", body = Problem,
             content_type = "application/problem+json"),
-        (status = 503, description = "As many fits as `--max-concurrent-fits` are running: \
+        (status = 503, description = "As many fits as `--max-concurrent-fits` are running, or \
+            this one's memory estimate would take the running fits' over `--fit-memory-budget`: \
             answered before the body is read, with `Retry-After`", body = Problem,
             content_type = "application/problem+json",
             headers(("retry-after" = u64, description = "Seconds to wait"))),
@@ -564,7 +565,8 @@ pub async fn create_fit(
     Path(id): Path<String>,
     request: Request,
 ) -> Result<Response, ApiError> {
-    // Before a byte of the body is read: its declared length, then the cap on fits at once.
+    // Before a byte of the body is read: its declared length, then the cap on fits at once
+    // and the fits' memory budget.
     let max_bytes = state.config.max_fit_body_bytes;
     let declared = request
         .headers()
@@ -579,11 +581,7 @@ pub async fn create_fit(
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
         .is_some_and(|v| v.to_ascii_lowercase().starts_with("multipart/form-data"));
-    let _permit = state
-        .fits
-        .clone()
-        .try_acquire_owned()
-        .map_err(|_| ApiError::FitsBusy(state.config.max_concurrent_fits))?;
+    let admission = FitAdmission::admit(&state, declared.unwrap_or(max_bytes as u64), multipart)?;
     let pool = state.store.pool().clone();
     existing_driver(&pool, &id).await?;
     let limit = BodyLimit::new(max_bytes);
@@ -678,6 +676,7 @@ pub async fn create_fit(
         rss_after_store_mb = rss_mb(),
         "fit phase timings"
     );
+    drop(admission);
     Ok(json_response(
         StatusCode::CREATED,
         result,
@@ -703,6 +702,102 @@ fn peak_rss_mb() -> Option<f64> {
 /// The process's resident set size now (`VmRSS`), MB.
 fn rss_mb() -> Option<f64> {
     proc_status_mb("VmRSS:")
+}
+
+/// The server's memory per byte of a JSON fit body, at its peak: the peak RSS of one 120 MB
+/// JSON fit less the idle server's, over the body's size (docs/performance.md "Tenth stop").
+const JSON_FIT_MEMORY_PER_BODY_BYTE: f64 = 2.0;
+/// The same for a multipart CSV body, whose rows are about half as long as JSON ones for the
+/// same parsed columns: the 1,000,001-row (74 MB) fit (docs/performance.md "Tenth stop").
+const CSV_FIT_MEMORY_PER_BODY_BYTE: f64 = 3.0;
+
+/// A fit's admission: its place under `--max-concurrent-fits` and its estimate's share of
+/// `--fit-memory-budget`. Dropped when the request ends, whatever its outcome: the memory the
+/// fit freed is first given back to the system ([`release_free_memory`]), then the permits,
+/// so the next fit starts from a trimmed heap rather than beside the last one's free blocks.
+struct FitAdmission {
+    permits: Option<(
+        tokio::sync::OwnedSemaphorePermit,
+        Option<tokio::sync::OwnedSemaphorePermit>,
+    )>,
+}
+
+impl FitAdmission {
+    /// Admit a fit of a body of `body_bytes` (declared, or the limit when none was), or say
+    /// why not: the count cap, then the memory budget, both before the body is read.
+    fn admit(state: &AppState, body_bytes: u64, multipart: bool) -> Result<Self, ApiError> {
+        let count = state
+            .fits
+            .clone()
+            .try_acquire_owned()
+            .map_err(|_| ApiError::FitsBusy(state.config.max_concurrent_fits))?;
+        let memory = match &state.fit_memory {
+            None => None,
+            Some(budget) => {
+                let total = crate::service::state::fit_memory_permits(state.config.fit_memory_budget);
+                let per_byte = if multipart {
+                    CSV_FIT_MEMORY_PER_BODY_BYTE
+                } else {
+                    JSON_FIT_MEMORY_PER_BODY_BYTE
+                };
+                let estimate_kib = (body_bytes as f64 * per_byte / 1024.0).ceil();
+                // At most the whole budget: a fit estimated over it runs alone.
+                let wanted = (estimate_kib as usize).clamp(1, total);
+                let permits = u32::try_from(wanted).unwrap_or(u32::MAX);
+                match budget.clone().try_acquire_many_owned(permits) {
+                    Ok(p) => Some(p),
+                    Err(_) => {
+                        let running = total.saturating_sub(budget.available_permits());
+                        return Err(ApiError::FitMemoryBusy {
+                            running_mib: (running as u64).div_ceil(1024),
+                            estimate_mib: (estimate_kib as u64).div_ceil(1024),
+                            budget_mib: (total as u64) / 1024,
+                        });
+                    }
+                }
+            }
+        };
+        Ok(Self {
+            permits: Some((count, memory)),
+        })
+    }
+}
+
+impl Drop for FitAdmission {
+    fn drop(&mut self) {
+        let Some(permits) = self.permits.take() else {
+            return;
+        };
+        // The trim walks the whole heap (milliseconds): on the blocking pool, the permits
+        // released after it. Outside a runtime (shutting down) they are simply released.
+        if let Ok(runtime) = tokio::runtime::Handle::try_current() {
+            runtime.spawn_blocking(move || {
+                let before = rss_mb();
+                let started = std::time::Instant::now();
+                release_free_memory();
+                tracing::info!(
+                    trim_ms = started.elapsed().as_secs_f64() * 1e3,
+                    rss_before_mb = before,
+                    rss_after_mb = rss_mb(),
+                    "fit memory given back"
+                );
+                drop(permits);
+            });
+        }
+    }
+}
+
+/// Give the heap's free memory back to the system: glibc's `malloc_trim(0)`, which trims
+/// every arena and returns the free pages inside them. A fit frees hundreds of MB in blocks
+/// below glibc's mmap threshold, which each thread's arena otherwise keeps for later, so
+/// the peaks of successive fits on other threads would add up. A no-op on other platforms.
+fn release_free_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: `malloc_trim` takes no pointer and only returns the allocator's own free
+    // memory; it is thread-safe (each arena is locked while it is trimmed).
+    unsafe {
+        libc::malloc_trim(0);
+    }
 }
 
 /// List a profile's fits, newest first.
