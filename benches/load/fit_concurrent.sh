@@ -11,7 +11,8 @@
 #
 # Environment: TDSTEER_BENCH_CLIENTS (8), TDSTEER_BENCH_BODY_MB (120), TDSTEER_BENCH_ADDR,
 # TDSTEER_BENCH_SERVE_ARGS (more `serve` flags, e.g. `--fit-memory-budget 0`),
-# TDSTEER_BENCH_RSS_OUT (a file to keep the server's VmRSS, sampled every 0.2 s, in).
+# TDSTEER_BENCH_RSS_OUT (a file to keep the server's VmRSS, sampled every 0.2 s, in; the
+# server's log beside it, `.server.log` appended).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$here/../.."
@@ -104,10 +105,15 @@ echo "== all $clients in $(echo "$end - $start" | bc) s; 201s: $(cat "$dir"/clie
 echo "== 503s answered (server log): $(grep -a 'route="/v1/drivers/{id}/fits"' "$dir/server.log" | grep -ac ' status=503 ' || true)"
 echo "== fit phases (server log):"
 grep -a "fit phase timings" "$dir/server.log" | sed 's/^/   /' || true
+echo "== memory given back after each fit (server log):"
+grep -a "fit memory given back" "$dir/server.log" | sed 's/^.*drivers: /   /' || true
 echo "== server VmHWM after: $(hwm); VmRSS now: $(rss) kB"
 sleep 1
 kill "$sampler" 2>/dev/null || true
 wait "$sampler" 2>/dev/null || true
 echo "== server VmRSS over the run: max $(awk '$2 > m { m = $2 } END { print m }' "$dir/rss.txt") kB, after the fits $(tail -1 "$dir/rss.txt" | cut -d' ' -f2) kB ($(wc -l <"$dir/rss.txt") samples)"
-if [ -n "${TDSTEER_BENCH_RSS_OUT:-}" ]; then cp "$dir/rss.txt" "$TDSTEER_BENCH_RSS_OUT"; fi
+if [ -n "${TDSTEER_BENCH_RSS_OUT:-}" ]; then
+  cp "$dir/rss.txt" "$TDSTEER_BENCH_RSS_OUT"
+  cp "$dir/server.log" "$TDSTEER_BENCH_RSS_OUT.server.log"
+fi
 echo "== $(uptime)"
