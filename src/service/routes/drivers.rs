@@ -651,10 +651,10 @@ pub async fn create_fit(
         series: series_json,
         logs,
     };
-    let stored = store::insert_fit(&pool, &new)
+    let result = new.result.clone();
+    let stored = store::insert_fit(&pool, new)
         .await
         .map_err(ApiError::from)?;
-    let NewFit { result, .. } = new;
     if !stored {
         return Err(ApiError::NotFound(format!(
             "no driver profile {id} (deleted during the fit)"

@@ -233,8 +233,10 @@ fn encode_log(log: &Log) -> (i64, Vec<u8>) {
 }
 
 /// Store a fit with its logs; when plausible, its parameters become the profile's. `false`
-/// when the profile no longer exists (deleted meanwhile): nothing is stored then.
-pub async fn insert_fit(pool: &Pool, fit: &NewFit) -> Result<bool, StoreError> {
+/// when the profile no longer exists (deleted meanwhile): nothing is stored then. The fit is
+/// taken whole so that its blobs move into the statements' arguments rather than being
+/// copied there (SQLite still copies each once more as it binds and writes it).
+pub async fn insert_fit(pool: &Pool, fit: NewFit) -> Result<bool, StoreError> {
     let pool = match pool {
         Pool::Sqlite(pool) => pool,
         Pool::Postgres(pool) => return pg::insert_fit(pool, fit).await,
@@ -248,29 +250,34 @@ pub async fn insert_fit(pool: &Pool, fit: &NewFit) -> Result<bool, StoreError> {
     if !exists {
         return Ok(false);
     }
+    // Not cached (`persistent(false)`): a cached statement keeps its last bound values until
+    // it is next used on its connection, so each of the pool's connections would hold the
+    // last blob it wrote (a 765,000-row log is 37 MB deflated, and SQLite copies it).
     sqlx::query(
         "INSERT INTO driver_fits (id, driver_id, created_at, plausible, result, series) \
          VALUES (?, ?, ?, ?, ?, ?)",
     )
+    .persistent(false)
     .bind(&fit.id)
     .bind(&fit.driver_id)
     .bind(fit.created_at_ms)
     .bind(i64::from(fit.plausible))
     .bind(compress(&fit.result))
-    .bind(fit.series.as_slice())
+    .bind(fit.series)
     .execute(&mut *tx)
     .await?;
-    for (position, log) in fit.logs.iter().enumerate() {
+    for (position, log) in fit.logs.into_iter().enumerate() {
         sqlx::query(
             "INSERT INTO driver_logs (fit_id, position, rows, environment, columns, samples) \
              VALUES (?, ?, ?, ?, ?, ?)",
         )
+        .persistent(false)
         .bind(&fit.id)
         .bind(i64::try_from(position).unwrap_or(i64::MAX))
         .bind(log.rows)
-        .bind(&log.environment)
+        .bind(log.environment)
         .bind(log.columns)
-        .bind(log.samples.as_slice())
+        .bind(log.samples)
         .execute(&mut *tx)
         .await?;
     }

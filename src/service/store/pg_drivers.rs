@@ -83,7 +83,7 @@ pub(crate) async fn delete_driver(pool: &PgPool, id: &str) -> Result<bool, Store
 }
 
 /// The PostgreSQL side of [`super::drivers::insert_fit`].
-pub(crate) async fn insert_fit(pool: &PgPool, fit: &NewFit) -> Result<bool, StoreError> {
+pub(crate) async fn insert_fit(pool: &PgPool, fit: NewFit) -> Result<bool, StoreError> {
     let mut tx = pool.begin().await?;
     let exists = sqlx::query("SELECT 1 FROM drivers WHERE id = $1 FOR SHARE")
         .bind(&fit.driver_id)
@@ -102,10 +102,10 @@ pub(crate) async fn insert_fit(pool: &PgPool, fit: &NewFit) -> Result<bool, Stor
     .bind(fit.created_at_ms)
     .bind(fit.plausible)
     .bind(compress(&fit.result))
-    .bind(fit.series.as_slice())
+    .bind(fit.series)
     .execute(&mut *tx)
     .await?;
-    for (position, log) in fit.logs.iter().enumerate() {
+    for (position, log) in fit.logs.into_iter().enumerate() {
         sqlx::query(
             "INSERT INTO driver_logs (fit_id, position, rows, environment, columns, samples) \
              VALUES ($1, $2, $3, $4, $5, $6)",
@@ -113,9 +113,9 @@ pub(crate) async fn insert_fit(pool: &PgPool, fit: &NewFit) -> Result<bool, Stor
         .bind(&fit.id)
         .bind(i64::try_from(position).unwrap_or(i64::MAX))
         .bind(log.rows)
-        .bind(&log.environment)
+        .bind(log.environment)
         .bind(log.columns)
-        .bind(log.samples.as_slice())
+        .bind(log.samples)
         .execute(&mut *tx)
         .await?;
     }
