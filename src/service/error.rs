@@ -180,9 +180,7 @@ impl ApiError {
             Self::Unavailable(_)
             | Self::FitsBusy(_)
             | Self::FitMemoryBusy { .. }
-            | Self::AssessmentsBusy(_) => {
-                StatusCode::SERVICE_UNAVAILABLE
-            }
+            | Self::AssessmentsBusy(_) => StatusCode::SERVICE_UNAVAILABLE,
             Self::RequestTimeout(_) => StatusCode::REQUEST_TIMEOUT,
             Self::Unauthorized(_) => StatusCode::UNAUTHORIZED,
             Self::Forbidden(_) => StatusCode::FORBIDDEN,

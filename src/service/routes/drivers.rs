@@ -704,11 +704,14 @@ fn rss_mb() -> Option<f64> {
     proc_status_mb("VmRSS:")
 }
 
-/// The server's memory per byte of a JSON fit body, at its peak: the peak RSS of one 120 MB
-/// JSON fit less the idle server's, over the body's size (docs/performance.md "Tenth stop").
+/// The server's memory per byte of a JSON fit body, at its peak: the highest peak RSS of
+/// eight 120 MB JSON fits run one after another, less the idle server's, over the body's size
+/// (1.9; the first fit alone 1.45: the heap keeps some of each fit's memory after it;
+/// docs/performance.md "Tenth stop").
 const JSON_FIT_MEMORY_PER_BODY_BYTE: f64 = 2.0;
 /// The same for a multipart CSV body, whose rows are about half as long as JSON ones for the
-/// same parsed columns: the 1,000,001-row (74 MB) fit (docs/performance.md "Tenth stop").
+/// same parsed columns: 3.1 for the 1,000,001-row (77 MB) fit (docs/performance.md "Tenth
+/// stop").
 const CSV_FIT_MEMORY_PER_BODY_BYTE: f64 = 3.0;
 
 /// A fit's admission: its place under `--max-concurrent-fits` and its estimate's share of
@@ -734,7 +737,8 @@ impl FitAdmission {
         let memory = match &state.fit_memory {
             None => None,
             Some(budget) => {
-                let total = crate::service::state::fit_memory_permits(state.config.fit_memory_budget);
+                let total =
+                    crate::service::state::fit_memory_permits(state.config.fit_memory_budget);
                 let per_byte = if multipart {
                     CSV_FIT_MEMORY_PER_BODY_BYTE
                 } else {
