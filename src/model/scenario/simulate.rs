@@ -1075,6 +1075,10 @@ mod tests {
                 .distance;
             prop_assert!((ego.segment_distance(a, b) - reference).abs() < 1e-9);
         }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
 
         /// A long winding edge (the tree's path): the same distance as parry's polyline with
         /// its own bounding-volume tree, and as the segment-by-segment scan.
