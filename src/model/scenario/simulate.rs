@@ -619,17 +619,40 @@ pub struct ObstacleTimeline {
     states: Vec<OnceCell<MotionState>>,
 }
 
+/// Most states an [`ObstacleTimeline`] holds (80 bytes each, about 21 MB): a 10 s horizon
+/// at 24 Hz has 2,410 grid times, so up to 108 obstacles are cached; a larger scene (a
+/// snapshot may carry 1,000 obstacles) gets an empty timeline and its runs compute the
+/// states themselves, as without one.
+pub const MAX_TIMELINE_STATES: usize = 1 << 18;
+
 impl ObstacleTimeline {
-    /// An empty timeline for the runs of `spec`.
+    /// An empty timeline for the runs of `spec` (one that holds nothing when it would need
+    /// more than [`MAX_TIMELINE_STATES`] states).
     pub fn new(spec: &ResolvedScenario) -> Self {
+        Self::with_limit(spec, MAX_TIMELINE_STATES)
+    }
+
+    /// [`ObstacleTimeline::new`] with another limit.
+    pub fn with_limit(spec: &ResolvedScenario, max_states: usize) -> Self {
         let grid = Grid::of(spec);
         let obstacles = spec.obstacles.len();
-        let n = (grid.n_driver + 1) * (grid.chunks + 1) * obstacles;
+        let n = (grid.n_driver + 1)
+            .saturating_mul(grid.chunks + 1)
+            .saturating_mul(obstacles);
         Self {
             grid,
             obstacles,
-            states: vec![OnceCell::new(); n],
+            states: if n <= max_states {
+                vec![OnceCell::new(); n]
+            } else {
+                Vec::new()
+            },
         }
+    }
+
+    /// How many states it can hold (0 when the scene was too large).
+    pub fn capacity(&self) -> usize {
+        self.states.len()
     }
 
     /// Whether it was made for the runs of `spec`.
@@ -1163,6 +1186,26 @@ mod tests {
             assert_eq!(
                 plain.result, ignored.result,
                 "{builtin}: a foreign timeline"
+            );
+
+            let small = ObstacleTimeline::with_limit(&spec, 10);
+            assert_eq!(
+                small.capacity(),
+                0,
+                "over its limit a timeline holds nothing"
+            );
+            assert!(timeline.capacity() > 10);
+            let uncached = run_with(
+                &spec,
+                plant().as_mut(),
+                &RunOptions {
+                    obstacle_timeline: Some(&small),
+                    ..RunOptions::default()
+                },
+            );
+            assert_eq!(
+                plain.result, uncached.result,
+                "{builtin}: an empty timeline"
             );
         }
     }
