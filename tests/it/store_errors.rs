@@ -109,15 +109,23 @@ fn serve(url: &str, port: u16) -> Child {
         .expect("the binary starts")
 }
 
-/// Wait at most 30 s for `child` to exit; its status and stderr.
+/// Wait at most 30 s for `child` to exit; its status and stderr. The stderr is read while
+/// the child runs: a server that logs more than the pipe holds (64 kB, a warning per
+/// failed request on a full disk) would otherwise block on its next write and never exit.
 fn exited(mut child: Child) -> (std::process::ExitStatus, String) {
+    let reader = child.stderr.take().map(|mut pipe| {
+        std::thread::spawn(move || {
+            let mut stderr = String::new();
+            std::io::Read::read_to_string(&mut pipe, &mut stderr).expect("stderr");
+            stderr
+        })
+    });
     let deadline = Instant::now() + Duration::from_secs(30);
     loop {
         if let Some(status) = child.try_wait().expect("a status") {
-            let mut stderr = String::new();
-            if let Some(mut pipe) = child.stderr.take() {
-                std::io::Read::read_to_string(&mut pipe, &mut stderr).expect("stderr");
-            }
+            let stderr = reader
+                .map(|r| r.join().expect("the stderr reader"))
+                .unwrap_or_default();
             return (status, stderr);
         }
         if Instant::now() > deadline {
