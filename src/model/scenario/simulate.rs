@@ -1161,28 +1161,24 @@ mod tests {
             };
             let timeline = ObstacleTimeline::new(&spec);
             let plain = run_with(&spec, plant().as_mut(), &RunOptions::default());
-            let cached = run_with(
-                &spec,
-                plant().as_mut(),
-                &RunOptions {
-                    obstacle_timeline: Some(&timeline),
-                    ..RunOptions::default()
-                },
-            );
+            let with = |tl: &ObstacleTimeline| {
+                run_with(
+                    &spec,
+                    plant().as_mut(),
+                    &RunOptions {
+                        obstacle_timeline: Some(tl),
+                        ..RunOptions::default()
+                    },
+                )
+            };
+            let cached = with(&timeline);
             assert_eq!(plain.result, cached.result, "{builtin}");
             assert_eq!(plain.min_clearance_time, cached.min_clearance_time);
 
             let mut other = spec.clone();
             other.duration = 1.0;
             let foreign = ObstacleTimeline::new(&other);
-            let ignored = run_with(
-                &spec,
-                plant().as_mut(),
-                &RunOptions {
-                    obstacle_timeline: Some(&foreign),
-                    ..RunOptions::default()
-                },
-            );
+            let ignored = with(&foreign);
             assert_eq!(
                 plain.result, ignored.result,
                 "{builtin}: a foreign timeline"
@@ -1195,14 +1191,7 @@ mod tests {
                 "over its limit a timeline holds nothing"
             );
             assert!(timeline.capacity() > 10);
-            let uncached = run_with(
-                &spec,
-                plant().as_mut(),
-                &RunOptions {
-                    obstacle_timeline: Some(&small),
-                    ..RunOptions::default()
-                },
-            );
+            let uncached = with(&small);
             assert_eq!(
                 plain.result, uncached.result,
                 "{builtin}: an empty timeline"
