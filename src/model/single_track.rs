@@ -191,22 +191,56 @@ struct AxleForces {
     fx_r: f64,
 }
 
+/// What one set of controls fixes for every evaluation of a step: the road-wheel angle,
+/// clamped to the vehicle's limit, with its sine and cosine (computed once a step rather
+/// than at each of RK4's four evaluations).
+#[derive(Debug, Clone, Copy)]
+struct Steer {
+    delta: f64,
+    sin: f64,
+    cos: f64,
+}
+
+/// One evaluation of the equations of motion at a state under some controls.
+#[derive(Debug, Clone, Copy)]
+struct Evaluation {
+    /// The state's derivative.
+    derivative: State,
+    /// Body-frame accelerations (u̇ − v·r, v̇ + u·r) and ṙ.
+    accelerations: [f64; 3],
+    /// The axles' slip angles and forces.
+    forces: AxleForces,
+}
+
 /// The nonlinear single-track plant.
 #[derive(Debug, Clone)]
 pub struct SingleTrack {
     params: SingleTrackParameters,
     state: State,
     last_controls: Controls,
+    /// The equations at `state` under `last_controls`: what [`Plant::kinematics`] and
+    /// [`Plant::tires`] report, evaluated once when either changes (as the 14-DOF keeps its
+    /// `current`), where each query used to evaluate them again.
+    current: Evaluation,
 }
 
 impl SingleTrack {
     /// A plant at `position` (centre of mass), heading `yaw`, driving straight at `speed` m/s.
     pub fn new(params: SingleTrackParameters, position: Vec2, yaw: f64, speed: f64) -> Self {
-        Self {
+        let state = [position.x, position.y, yaw, speed, 0.0, 0.0];
+        let last_controls = Controls::default();
+        let mut car = Self {
             params,
-            state: [position.x, position.y, yaw, speed, 0.0, 0.0],
-            last_controls: Controls::default(),
-        }
+            state,
+            last_controls,
+            current: Evaluation {
+                derivative: [0.0; 6],
+                accelerations: [0.0; 3],
+                forces: AxleForces::default(),
+            },
+        };
+        car.reevaluate();
+        car
     }
 
     /// The same plant moving at body-frame velocity (`u`, `v`) with yaw rate `r` (rad/s):
@@ -215,6 +249,7 @@ impl SingleTrack {
         self.state[U] = u;
         self.state[V] = v;
         self.state[R] = r;
+        self.reevaluate();
         self
     }
 
@@ -222,7 +257,24 @@ impl SingleTrack {
     /// [`Plant::kinematics`] reports are those under the last controls).
     pub fn with_controls(mut self, controls: Controls) -> Self {
         self.last_controls = controls;
+        self.reevaluate();
         self
+    }
+
+    /// Evaluate the equations at the state under the last controls into `current`.
+    fn reevaluate(&mut self) {
+        let steer = self.steer(&self.last_controls);
+        self.current = self.evaluate(&self.state, &self.last_controls, &steer);
+    }
+
+    /// The road-wheel angle `controls` command, within the vehicle's limit.
+    fn steer(&self, controls: &Controls) -> Steer {
+        let p = &self.params;
+        let delta = controls
+            .road_wheel_angle
+            .clamp(-p.max_road_wheel_angle, p.max_road_wheel_angle);
+        let (sin, cos) = delta.sin_cos();
+        Steer { delta, sin, cos }
     }
 
     /// The parameters.
@@ -246,11 +298,8 @@ impl SingleTrack {
         d * (shape * (b * alpha).atan()).sin()
     }
 
-    fn forces(&self, s: &State, controls: &Controls) -> AxleForces {
+    fn forces(&self, s: &State, controls: &Controls, delta: f64) -> AxleForces {
         let p = &self.params;
-        let delta = controls
-            .road_wheel_angle
-            .clamp(-p.max_road_wheel_angle, p.max_road_wheel_angle);
         let u = s[U];
         // Below walking pace the slip angles are ill-defined; a floor keeps them finite.
         let u_eff = u.abs().max(1.0);
@@ -281,14 +330,12 @@ impl SingleTrack {
         }
     }
 
-    /// Body-frame accelerations (u̇ − v·r, v̇ + u·r) and ṙ, and the state derivative.
-    fn derivatives(&self, s: &State, controls: &Controls) -> (State, [f64; 3]) {
+    /// The state derivative, the body-frame accelerations (u̇ − v·r, v̇ + u·r) and ṙ, and
+    /// the axles' forces at `s` under `controls` (`steer` their road-wheel angle).
+    fn evaluate(&self, s: &State, controls: &Controls, steer: &Steer) -> Evaluation {
         let p = &self.params;
-        let f = self.forces(s, controls);
-        let delta = controls
-            .road_wheel_angle
-            .clamp(-p.max_road_wheel_angle, p.max_road_wheel_angle);
-        let (sd, cd) = delta.sin_cos();
+        let f = self.forces(s, controls, steer.delta);
+        let (sd, cd) = (steer.sin, steer.cos);
         let u = s[U];
         let resist_sign = (u / 0.1).clamp(-1.0, 1.0);
         let resistance = (0.5 * p.drag_coefficient * u * u
@@ -309,10 +356,14 @@ impl SingleTrack {
         d[U] = ax_body + s[V] * s[R];
         d[V] = ay_body - u * s[R];
         d[R] = r_dot;
-        (d, [ax_body, ay_body, r_dot])
+        Evaluation {
+            derivative: d,
+            accelerations: [ax_body, ay_body, r_dot],
+            forces: f,
+        }
     }
 
-    fn rk4(&self, s: &State, controls: &Controls, h: f64) -> State {
+    fn rk4(&self, s: &State, controls: &Controls, steer: &Steer, h: f64) -> State {
         let add = |a: &State, k: &State, w: f64| {
             let mut o = *a;
             for i in 0..6 {
@@ -320,10 +371,11 @@ impl SingleTrack {
             }
             o
         };
-        let k1 = self.derivatives(s, controls).0;
-        let k2 = self.derivatives(&add(s, &k1, 0.5 * h), controls).0;
-        let k3 = self.derivatives(&add(s, &k2, 0.5 * h), controls).0;
-        let k4 = self.derivatives(&add(s, &k3, h), controls).0;
+        let d = |s: &State| self.evaluate(s, controls, steer).derivative;
+        let k1 = d(s);
+        let k2 = d(&add(s, &k1, 0.5 * h));
+        let k3 = d(&add(s, &k2, 0.5 * h));
+        let k4 = d(&add(s, &k3, h));
         let mut o = *s;
         for i in 0..6 {
             o[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
@@ -339,15 +391,17 @@ impl Plant for SingleTrack {
         }
         let n = (dt / self.params.max_step).ceil().max(1.0) as usize;
         let h = dt / n as f64;
+        let steer = self.steer(controls);
         for _ in 0..n {
-            self.state = self.rk4(&self.state, controls, h);
+            self.state = self.rk4(&self.state, controls, &steer, h);
         }
         self.last_controls = *controls;
+        self.current = self.evaluate(&self.state, controls, &steer);
     }
 
     fn kinematics(&self) -> Kinematics {
         let s = &self.state;
-        let (_, [ax_b, ay_b, r_dot]) = self.derivatives(s, &self.last_controls);
+        let [ax_b, ay_b, r_dot] = self.current.accelerations;
         let (sp, cp) = s[PSI].sin_cos();
         Kinematics {
             position: Vec2::new(s[X], s[Y]),
@@ -362,7 +416,7 @@ impl Plant for SingleTrack {
     /// The axle's slip angle on both tires of the axle, and half the axle's forces and load
     /// on each, so that the four tires sum to the axle totals.
     fn tires(&self) -> [TireState; 4] {
-        let f = self.forces(&self.state, &self.last_controls);
+        let f = self.current.forces;
         let (fz_f, fz_r) = self.params.axle_loads();
         let front = TireState {
             slip_angle: f.alpha_f,
