@@ -366,15 +366,7 @@ fn turning(p0: Vec2, v0: Vec2, a0: Vec2, w: f64, t: f64) -> [Vec2; 4] {
     let z = Complex::new(0.0, w * t).exp();
     let x = w * t;
     let (e1, e2) = if x.abs() < 1.0 {
-        // E₁ = t·Σ (ix)ⁿ/(n+1)!, E₂ = t²·Σ (ix)ⁿ/(n!·(n+2)); 20 terms: 1/20! < 1e-18.
-        let (mut e1, mut e2) = (Complex::new(0.0, 0.0), Complex::new(0.0, 0.0));
-        let mut power_over_factorial = Complex::new(1.0, 0.0); // (ix)ⁿ/n!
-        for n in 0..20 {
-            let nf = n as f64;
-            e1 += power_over_factorial / (nf + 1.0);
-            e2 += power_over_factorial / (nf + 2.0);
-            power_over_factorial *= i * x / (nf + 1.0);
-        }
+        let (e1, e2) = integral_series(x);
         (e1 * t, e2 * t * t)
     } else {
         let e1 = (z - 1.0) / (i * w);
@@ -387,6 +379,38 @@ fn turning(p0: Vec2, v0: Vec2, a0: Vec2, w: f64, t: f64) -> [Vec2; 4] {
         back(z * (i * w * u + b)),
         back(z * (-(w * w) * u + i * 2.0 * w * b)),
     ]
+}
+
+/// Σₙ (ix)ⁿ/(n+1)! and Σₙ (ix)ⁿ/(n!·(n+2)) for |x| < 1, the series of [`turning`]'s E₁/t and
+/// E₂/t²; 20 terms: 1/20! < 1e-18.
+///
+/// Term n is real for even n and imaginary for odd n, and each is smaller than the one two
+/// before it (the ratios are x²/((n+2)(n+3)) and x²/((n+1)(n+4)), at most x²/4). Once two terms in a row leave both sums bit for
+/// bit unchanged, so would every later one (rounding to nearest is monotone: a smaller
+/// addend of an unchanged part rounds away too), so the loop stops there with the 20-term
+/// sums exactly: after a few terms for small x.
+fn integral_series(x: f64) -> (nalgebra::Complex<f64>, nalgebra::Complex<f64>) {
+    use nalgebra::Complex;
+    let i = Complex::new(0.0, 1.0);
+    let (mut e1, mut e2) = (Complex::new(0.0, 0.0), Complex::new(0.0, 0.0));
+    let mut power_over_factorial = Complex::new(1.0, 0.0); // (ix)ⁿ/n!
+    let mut unchanged = 0;
+    for n in 0..20 {
+        let nf = n as f64;
+        let next1 = e1 + power_over_factorial / (nf + 1.0);
+        let next2 = e2 + power_over_factorial / (nf + 2.0);
+        unchanged = if next1 == e1 && next2 == e2 {
+            unchanged + 1
+        } else {
+            0
+        };
+        (e1, e2) = (next1, next2);
+        if unchanged == 2 {
+            break;
+        }
+        power_over_factorial *= i * x / (nf + 1.0);
+    }
+    (e1, e2)
 }
 
 /// Catmull-Rom tangents (one-sided at the ends) and the cubic Hermite basis.
@@ -530,6 +554,40 @@ mod tests {
             acceleration: a0,
             yaw_rate: w,
             yaw: None,
+        }
+    }
+
+    /// The series stops early only where the remaining terms cannot change a bit: the
+    /// same sums as all 20 terms, compared bit for bit over |x| < 1.
+    #[test]
+    fn the_integral_series_stops_early_with_the_twenty_term_sums() {
+        use nalgebra::Complex;
+        let full = |x: f64| {
+            let i = Complex::new(0.0, 1.0);
+            let (mut e1, mut e2) = (Complex::new(0.0, 0.0), Complex::new(0.0, 0.0));
+            let mut p = Complex::new(1.0, 0.0);
+            for n in 0..20 {
+                let nf = n as f64;
+                e1 += p / (nf + 1.0);
+                e2 += p / (nf + 2.0);
+                p *= i * x / (nf + 1.0);
+            }
+            (e1, e2)
+        };
+        let mut xs = vec![0.0, -0.0, 1e-300, 1e-12, 1e-7, 0.999_999, -0.999_999];
+        xs.extend((-20_000..20_000).map(|k| f64::from(k) * 4.99e-5));
+        xs.extend((1..300).map(|k| 0.9f64.powi(k)));
+        for x in xs {
+            let (a1, a2) = integral_series(x);
+            let (b1, b2) = full(x);
+            for (a, b) in [
+                (a1.re, b1.re),
+                (a1.im, b1.im),
+                (a2.re, b2.re),
+                (a2.im, b2.im),
+            ] {
+                assert_eq!(a.to_bits(), b.to_bits(), "x {x}: {a} against {b}");
+            }
         }
     }
 
