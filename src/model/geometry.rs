@@ -339,22 +339,50 @@ pub struct PolylineFoot {
 /// points. Degenerate (zero-length) segments are skipped. Linear in the points: a brute-force
 /// scan, the reference for [`IndexedPolyline::nearest`].
 pub fn nearest_on_polyline(points: &[Vec2], p: Vec2) -> Option<PolylineFoot> {
-    let mut best: Option<(f64, PolylineFoot)> = None;
+    let mut best: Option<(f64, SegmentHit)> = None;
     for i in 0..points.len().saturating_sub(1) {
-        if let Some((d2, foot)) = segment_foot(points, i, p)
+        if let Some((d2, hit)) = segment_hit(points, i, p)
             && best.is_none_or(|(bd, _)| d2 < bd)
         {
-            best = Some((d2, foot));
+            best = Some((d2, hit));
         }
     }
-    best.map(|(_, f)| f)
+    best.map(|(_, h)| h.foot(points))
+}
+
+/// The nearest point of one segment to a query point, without the tangent and end flags
+/// that only the winning segment's [`PolylineFoot`] needs (a square root and two divisions
+/// a segment saved).
+#[derive(Debug, Clone, Copy)]
+struct SegmentHit {
+    segment: usize,
+    point: Vec2,
+    /// The clamped position along the segment.
+    param: f64,
+    /// The unclamped one (below 0 or above 1 beyond the segment's ends).
+    raw: f64,
+}
+
+impl SegmentHit {
+    /// The foot on `points` (the polyline the hit was found on).
+    fn foot(self, points: &[Vec2]) -> PolylineFoot {
+        let i = self.segment;
+        let n = points.len();
+        let e = points[i + 1] - points[i];
+        PolylineFoot {
+            point: self.point,
+            segment: i,
+            param: self.param,
+            tangent: e / e.norm_squared().sqrt(),
+            beyond_end: (i == 0 && self.raw < 0.0) || (i + 2 == n && self.raw > 1.0),
+        }
+    }
 }
 
 /// The nearest point to `p` of segment `i` of `points` with its squared distance; `None` for
 /// a degenerate (zero-length) segment.
 #[inline]
-fn segment_foot(points: &[Vec2], i: usize, p: Vec2) -> Option<(f64, PolylineFoot)> {
-    let n = points.len();
+fn segment_hit(points: &[Vec2], i: usize, p: Vec2) -> Option<(f64, SegmentHit)> {
     let (a, b) = (points[i], points[i + 1]);
     let e = b - a;
     let len2 = e.norm_squared();
@@ -365,15 +393,13 @@ fn segment_foot(points: &[Vec2], i: usize, p: Vec2) -> Option<(f64, PolylineFoot
     let s = raw.clamp(0.0, 1.0);
     let q = a + e * s;
     let d2 = (p - q).norm_squared();
-    let beyond_end = (i == 0 && raw < 0.0) || (i + 2 == n && raw > 1.0);
     Some((
         d2,
-        PolylineFoot {
-            point: q,
+        SegmentHit {
             segment: i,
+            point: q,
             param: s,
-            tangent: e / len2.sqrt(),
-            beyond_end,
+            raw,
         },
     ))
 }
@@ -461,13 +487,24 @@ fn prunable(p: Vec2) -> bool {
 fn build_node(points: &[Vec2], first: usize, end: usize, nodes: &mut Vec<Node>) -> usize {
     let index = nodes.len();
     if end - first <= LEAF_SEGMENTS {
-        let (mut min, mut max) = (points[first], points[first]);
+        // Plain comparisons rather than f64::min/max, whose NaN handling costs a few
+        // instructions each: a box of a polyline with a NaN is never pruned with
+        // (`prunable`), and for numbers both give the same bounds up to the sign of a zero,
+        // which no distance to a box sees.
+        let (mut lo_x, mut lo_y) = (points[first].x, points[first].y);
+        let (mut hi_x, mut hi_y) = (lo_x, lo_y);
         let mut scale = 0.0f64;
         for q in &points[first..=end] {
-            min = Vec2::new(min.x.min(q.x), min.y.min(q.y));
-            max = Vec2::new(max.x.max(q.x), max.y.max(q.y));
-            scale = scale.max(q.x.abs()).max(q.y.abs());
+            lo_x = if q.x < lo_x { q.x } else { lo_x };
+            lo_y = if q.y < lo_y { q.y } else { lo_y };
+            hi_x = if q.x > hi_x { q.x } else { hi_x };
+            hi_y = if q.y > hi_y { q.y } else { hi_y };
+            let a = q.x.abs();
+            let b = q.y.abs();
+            scale = if a > scale { a } else { scale };
+            scale = if b > scale { b } else { scale };
         }
+        let (min, max) = (Vec2::new(lo_x, lo_y), Vec2::new(hi_x, hi_y));
         let pad = 1e-9 * (1.0 + scale);
         nodes.push(Node {
             min: min - Vec2::new(pad, pad),
@@ -509,11 +546,13 @@ impl<'a> IndexedPolyline<'a> {
         if segments > 0 {
             build_node(points, 0, segments, &mut nodes);
         }
+        let all_prunable = points.iter().all(|q| prunable(*q));
         Self {
             points,
             nodes,
-            prunable: points.iter().all(|q| prunable(*q)),
-            finite: points.iter().all(|q| is_finite(*q)),
+            prunable: all_prunable,
+            // A prunable coordinate is finite: only a polyline that is not needs the scan.
+            finite: all_prunable || points.iter().all(|q| is_finite(*q)),
         }
     }
 
@@ -536,7 +575,7 @@ impl<'a> IndexedPolyline<'a> {
             return nearest_on_polyline(self.points, p);
         }
         let root = self.nodes.first()?;
-        let mut best: Option<(f64, PolylineFoot)> = None;
+        let mut best: Option<(f64, SegmentHit)> = None;
         let mut stack = [(0usize, 0.0f64); STACK];
         stack[0] = (0, root.distance2(p));
         let mut len = 1;
@@ -563,16 +602,16 @@ impl<'a> IndexedPolyline<'a> {
                 }
             }
         }
-        best.map(|(_, f)| f)
+        best.map(|(_, h)| h.foot(self.points))
     }
 
     /// Fold the segments `first..end` into `best`, the least (d², segment index).
-    fn scan(&self, first: usize, end: usize, p: Vec2, best: &mut Option<(f64, PolylineFoot)>) {
+    fn scan(&self, first: usize, end: usize, p: Vec2, best: &mut Option<(f64, SegmentHit)>) {
         for i in first..end {
-            if let Some((d2, foot)) = segment_foot(self.points, i, p)
-                && best.is_none_or(|(bd, bf)| d2 < bd || (d2 == bd && i < bf.segment))
+            if let Some((d2, hit)) = segment_hit(self.points, i, p)
+                && best.is_none_or(|(bd, bh)| d2 < bd || (d2 == bd && i < bh.segment))
             {
-                *best = Some((d2, foot));
+                *best = Some((d2, hit));
             }
         }
     }
