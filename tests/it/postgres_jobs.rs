@@ -688,3 +688,77 @@ async fn the_database_lost_is_503_with_retry_after_and_the_workers_resume() {
     assert_eq!(finished["status"], "succeeded", "{finished}");
     assert_eq!(finished["progress"]["completed"], json!(100));
 }
+
+/// Two heartbeats dropping a cancelled job's last two runs at once, or a completion beside
+/// a drop: each statement reads the other run as still in flight, and before
+/// `CLOSE_IF_IDLE` neither finished the job, whose `finished_at` then stayed unset (and
+/// retention never pruned it). Forty rounds of each pairing, run concurrently.
+#[tokio::test]
+async fn a_cancelled_job_is_finished_whichever_of_its_last_runs_ends_last() {
+    let Some(pg) = PgServer::start() else { return };
+    let q = queue(&pg, Duration::from_secs(30)).await;
+    for round in 0..80 {
+        let Submitted::Created(job) = q.submit(new_job(3, None), 10_000).await.expect("submits")
+        else {
+            panic!("not created");
+        };
+        let a = q.claim_next().await.expect("claims").expect("run 0");
+        let b = q.claim_next().await.expect("claims").expect("run 1");
+        let cancelled = q.cancel(job.id).await.expect("cancels").expect("the job");
+        assert_eq!(cancelled.status, Status::Cancelled);
+        assert!(cancelled.finished_at_ms.is_none(), "two runs in flight");
+        if round % 2 == 0 {
+            let (ra, rb) = tokio::join!(q.heartbeat(&a), q.heartbeat(&b));
+            assert!(
+                !ra.expect("answers") && !rb.expect("answers"),
+                "both dropped"
+            );
+        } else {
+            let (ra, rb) = tokio::join!(q.complete_run(&a, output("a")), q.heartbeat(&b));
+            assert!(
+                ra.expect("answers"),
+                "a completion after a cancel still counts"
+            );
+            assert!(!rb.expect("answers"), "the other run is dropped");
+        }
+        let after = q.get(job.id).await.expect("reads").expect("the job");
+        assert_eq!(after.status, Status::Cancelled);
+        assert!(
+            after.finished_at_ms.is_some(),
+            "round {round}: no run in flight, yet the job is not finished"
+        );
+    }
+}
+
+/// Claims, cancels and deletes of the same jobs at once: they lock runs before their job
+/// alike, so none of them deadlocks another (PostgreSQL would abort one with an error after
+/// `deadlock_timeout`). The window is narrow: on the code with the old lock order these
+/// 40 rounds passed too, so this checks that concurrent claims, cancels and deletes answer
+/// without an error; the order itself is argued in pg_queue.rs's module doc.
+#[tokio::test]
+async fn claims_cancels_and_deletes_at_once_never_deadlock() {
+    let Some(pg) = PgServer::start() else { return };
+    let q = queue(&pg, Duration::from_secs(30)).await;
+    for round in 0..40 {
+        let Submitted::Created(job) = q.submit(new_job(4, None), 10_000).await.expect("submits")
+        else {
+            panic!("not created");
+        };
+        let (c1, c2, cancel) = tokio::join!(q.claim_next(), q.claim_next(), async {
+            if round % 2 == 0 {
+                q.cancel(job.id).await.map(|_| ())
+            } else {
+                q.delete(job.id).await.map(|_| ())
+            }
+        });
+        c1.unwrap_or_else(|e| panic!("round {round}: a claim failed: {e}"));
+        c2.unwrap_or_else(|e| panic!("round {round}: a claim failed: {e}"));
+        cancel.unwrap_or_else(|e| panic!("round {round}: the cancel or delete failed: {e}"));
+        // Whatever was claimed ends (dropped, refused or completed) without an error.
+        while let Some(run) = q.claim_next().await.expect("claims") {
+            q.complete_run(&run, output("drain"))
+                .await
+                .expect("answers");
+        }
+    }
+}

@@ -13,6 +13,17 @@
 //! - A cancel drops the queued runs; the heartbeat of each run in flight sees the job
 //!   cancelled, marks the run cancelled and tells its worker to drop it (within one
 //!   heartbeat).
+//! - A cancelled job is finished (`finished_at`) once no run of it is in flight. Which
+//!   commit ends the last run is a race: two heartbeats dropping the last two runs at once,
+//!   or a completion beside a drop, each read the other's run as still running (a
+//!   statement sees only what was committed when it began) and neither closed the job.
+//!   Every party that may end a cancelled job's last run (the cancel, a heartbeat's drop, a
+//!   completion or a failure whose job it finds cancelled) therefore runs
+//!   [`CLOSE_IF_IDLE`] after its own commit, in a statement of its own: the last of them to
+//!   commit begins that statement after every other commit and sees no run in flight.
+//! - Locks are taken in one order, runs before their job, by claims, completions, cancels
+//!   and deletes alike, so that none of them deadlocks another (a cancel used to lock the
+//!   job first and a claim its run first).
 //!
 //! # Which commits wait for the disk
 //!
@@ -129,7 +140,18 @@ macro_rules! count_finished {
                               + (SELECT count(*) FROM job_runs r \
                                  WHERE r.job_seq = $1 AND r.status = 'cancelled') >= total \
                             THEN $5 ELSE finished_at END \
-           WHERE seq = $1 AND EXISTS (SELECT 1 FROM finished))"
+           WHERE seq = $1 AND EXISTS (SELECT 1 FROM finished) \
+           RETURNING status, finished_at)"
+    };
+}
+
+/// The end of a completion or a failure: whether the claim held, and whether its job is
+/// cancelled and not yet finished (then [`CLOSE_IF_IDLE`] follows the commit).
+macro_rules! finish_result {
+    () => {
+        " SELECT (SELECT count(*) FROM finished) AS finished, \
+           EXISTS (SELECT 1 FROM counted \
+                   WHERE status = 'cancelled' AND finished_at IS NULL) AS open_cancelled"
     };
 }
 
@@ -143,7 +165,7 @@ const COMPLETE: &str = concat!(
        INSERT INTO run_results (job_seq, run_index, summary, trace, trace_rows) \
        SELECT job_seq, run_index, $10, $11, $12 FROM finished), ",
     count_finished!(),
-    " SELECT count(*) FROM finished"
+    finish_result!()
 );
 
 /// A failure in one durable statement, as [`COMPLETE`] without a result.
@@ -152,8 +174,14 @@ const FAIL: &str = concat!(
     finish_claim!(),
     ", ",
     count_finished!(),
-    " SELECT count(*) FROM finished"
+    finish_result!()
 );
+
+/// Finish cancelled job `$1` at `$2` if no run of it is in flight, in a statement of its
+/// own after the commit that may have ended its last run (the module doc's race).
+const CLOSE_IF_IDLE: &str = "UPDATE jobs SET finished_at = $2 \
+    WHERE seq = $1 AND status = 'cancelled' AND finished_at IS NULL \
+      AND NOT EXISTS (SELECT 1 FROM job_runs WHERE job_seq = $1 AND status = 'running')";
 
 /// A heartbeat's renewal, without waiting for the disk (see the module doc): the claim's
 /// lease moved to `$4` if the claim holds; returns its job's status, or no row.
@@ -194,6 +222,31 @@ impl PgJobQueue {
     /// The pool (tests, diagnostics).
     pub fn pool(&self) -> &PgPool {
         &self.pool
+    }
+
+    /// Finish cancelled job `seq` if no run of it is in flight ([`CLOSE_IF_IDLE`]).
+    async fn close_if_idle(&self, seq: i64) -> Result<(), QueueError> {
+        sqlx::query(CLOSE_IF_IDLE)
+            .bind(seq)
+            .bind(now_ms())
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// What a completion's or a failure's row says: whether the claim held; closes a
+    /// cancelled job it may have left idle.
+    async fn finished(
+        &self,
+        claim: &ClaimedRun,
+        row: &sqlx::postgres::PgRow,
+    ) -> Result<bool, QueueError> {
+        let finished: i64 = row.try_get("finished")?;
+        let open_cancelled: bool = row.try_get("open_cancelled")?;
+        if open_cancelled {
+            self.close_if_idle(claim.job_key).await?;
+        }
+        Ok(finished == 1)
     }
 
     fn lease_ms(&self) -> i64 {
@@ -304,7 +357,7 @@ impl JobQueue for PgJobQueue {
         output: RunOutput,
     ) -> QueueFuture<'a, bool> {
         Box::pin(async move {
-            let finished: i64 = sqlx::query_scalar(COMPLETE)
+            let row = sqlx::query(COMPLETE)
                 .bind(claim.job_key)
                 .bind(i64::from(claim.index))
                 .bind(claim.attempt)
@@ -319,14 +372,14 @@ impl JobQueue for PgJobQueue {
                 .bind(i64::try_from(output.trace_rows).unwrap_or(i64::MAX))
                 .fetch_one(&self.pool)
                 .await?;
-            Ok(finished == 1)
+            self.finished(claim, &row).await
         })
     }
 
     fn fail_run<'a>(&'a self, claim: &'a ClaimedRun, error: &'a str) -> QueueFuture<'a, bool> {
         Box::pin(async move {
             let message = format!("run {}: {error}", claim.index);
-            let finished: i64 = sqlx::query_scalar(FAIL)
+            let row = sqlx::query(FAIL)
                 .bind(claim.job_key)
                 .bind(i64::from(claim.index))
                 .bind(claim.attempt)
@@ -338,7 +391,7 @@ impl JobQueue for PgJobQueue {
                 .bind(message)
                 .fetch_one(&self.pool)
                 .await?;
-            Ok(finished == 1)
+            self.finished(claim, &row).await
         })
     }
 
@@ -346,8 +399,11 @@ impl JobQueue for PgJobQueue {
         Box::pin(async move {
             let now = now_ms();
             let mut tx = self.pool.begin().await?;
+            // No lock on the job yet: its queued runs are locked first, as a claim does
+            // (the module doc's lock order). A job that turns final meanwhile has no queued
+            // run left to drop.
             let row: Option<(i64, String)> =
-                sqlx::query_as("SELECT seq, status FROM jobs WHERE id = $1 FOR UPDATE")
+                sqlx::query_as("SELECT seq, status FROM jobs WHERE id = $1")
                     .bind(id.to_string())
                     .fetch_optional(&mut *tx)
                     .await?;
@@ -381,17 +437,37 @@ impl JobQueue for PgJobQueue {
             }
             let job = job_by_seq(&mut tx, seq).await?;
             tx.commit().await?;
-            Ok(job)
+            match job {
+                Some(j) if j.status == Status::Cancelled && j.finished_at_ms.is_none() => {
+                    // A run that ended while this cancel was open was read as in flight.
+                    self.close_if_idle(seq).await?;
+                    let mut tx = self.pool.begin().await?;
+                    let job = job_by_seq(&mut tx, seq).await?;
+                    tx.commit().await?;
+                    Ok(job)
+                }
+                other => Ok(other),
+            }
         })
     }
 
     fn delete(&self, id: Uuid) -> QueueFuture<'_, bool> {
         Box::pin(async move {
+            // The runs before the job (the module doc's lock order); their results go with
+            // them (ON DELETE CASCADE).
+            let mut tx = self.pool.begin().await?;
+            sqlx::query(
+                "DELETE FROM job_runs WHERE job_seq = (SELECT seq FROM jobs WHERE id = $1)",
+            )
+            .bind(id.to_string())
+            .execute(&mut *tx)
+            .await?;
             let n = sqlx::query("DELETE FROM jobs WHERE id = $1")
                 .bind(id.to_string())
-                .execute(&self.pool)
+                .execute(&mut *tx)
                 .await?
                 .rows_affected();
+            tx.commit().await?;
             Ok(n > 0)
         })
     }
@@ -553,6 +629,7 @@ impl JobQueue for PgJobQueue {
                 .bind(now)
                 .execute(&self.pool)
                 .await?;
+            self.close_if_idle(claim.job_key).await?;
             Ok(false)
         })
     }
