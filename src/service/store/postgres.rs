@@ -8,6 +8,7 @@ use std::str::FromStr;
 use std::time::Duration;
 
 use anyhow::Context;
+use sqlx::Connection;
 use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions};
 
 /// The schema tdsteer's tables live in unless configured otherwise.
@@ -16,6 +17,15 @@ pub const DEFAULT_SCHEMA: &str = "tdsteer";
 /// How long opening the database may take before the process gives up (unreachable host,
 /// server not accepting connections): `serve` and `worker` exit well within 10 s.
 pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// A pooled connection idle at least this long is pinged before it is handed out; one used
+/// more recently is handed out as it is. sqlx's default pings every connection on every
+/// acquire, a round trip before each statement (4.5–5.4 ms of a batch's 16 ms at
+/// saturation, docs/performance.md). A connection that a lost server broke while it was in
+/// use fails its statement (503) and is dropped by the ping sqlx still sends when a
+/// connection goes back to the pool; one broken while idle fails the first statement
+/// handed it within this time, and is found by the ping after it.
+pub const IDLE_PING: Duration = Duration::from_secs(1);
 
 /// Whether `url` names a PostgreSQL database.
 pub fn is_postgres_url(url: &str) -> bool {
@@ -70,6 +80,15 @@ pub async fn connect(url: &str, schema: &str, connections: u32) -> anyhow::Resul
     let pool = PgPoolOptions::new()
         .max_connections(connections.max(1))
         .acquire_timeout(CONNECT_TIMEOUT)
+        .test_before_acquire(false)
+        .before_acquire(|connection, meta| {
+            Box::pin(async move {
+                if meta.idle_for >= IDLE_PING {
+                    connection.ping().await?;
+                }
+                Ok(true)
+            })
+        })
         .connect_with(options)
         .await
         .map_err(|e| anyhow::anyhow!("cannot connect to PostgreSQL at {shown}: {e}"))?;
