@@ -221,3 +221,81 @@ async fn assessments_are_stored_and_read_back_on_postgres() {
     // By id, per session in time order, and the plot drawn again from the stored input.
     common::assessments_read_back(&app, &ideal, &human).await;
 }
+
+/// `n` evaluations of `session` posted to `base` at once (times `from`, `from + 1`, …).
+async fn post_many(
+    client: &reqwest::Client,
+    base: &str,
+    session: &str,
+    from: usize,
+    n: usize,
+) -> Vec<reqwest::Response> {
+    let posts = (from..from + n).map(|i| {
+        client
+            .post(format!("{base}/v1/snapshots/evaluate"))
+            .json(&snapshot(session, i as f64, None))
+            .send()
+    });
+    futures::future::join_all(posts)
+        .await
+        .into_iter()
+        .map(|r| r.expect("sent"))
+        .collect()
+}
+
+/// The ids of `responses`, each asserted 200 with a stored id.
+async fn stored_ids(responses: Vec<reqwest::Response>, when: &str) -> Vec<String> {
+    let mut ids = Vec::with_capacity(responses.len());
+    for response in responses {
+        assert_eq!(response.status(), StatusCode::OK, "{when}");
+        let body: Value = response.json().await.expect("JSON");
+        ids.push(body["id"].as_str().expect("stored").to_owned());
+    }
+    ids
+}
+
+/// The evaluation writer keeps its connections between batches and the pool pings only
+/// connections idle for a second or more (src/service/store/postgres.rs, `IDLE_PING`): a
+/// server stopped at once (`pg_ctl -m immediate`, as a crash) makes every evaluation posted
+/// meanwhile a 503, and after its restart the next evaluations are stored with no failure
+/// (no broken connection is handed out again), and every evaluation acknowledged before the
+/// crash is still there.
+#[tokio::test]
+async fn evaluations_through_a_crashed_server_are_503_then_stored_after_its_restart() {
+    let Some(pg) = PgServer::start() else { return };
+    let client = reqwest::Client::new();
+    let (_serve, base) = serve(&pg, 0, &[]);
+    ready(&client, &base).await;
+
+    // 32 at once: several batches in flight, so several of the writer's connections open.
+    let before = stored_ids(post_many(&client, &base, "crash", 0, 32).await, "before").await;
+
+    pg.stop();
+    for response in post_many(&client, &base, "crash", 100, 6).await {
+        let problem = common::problem(response, StatusCode::SERVICE_UNAVAILABLE).await;
+        assert!(
+            problem["detail"]
+                .as_str()
+                .is_some_and(|d| d.contains("database")),
+            "{problem}"
+        );
+    }
+    // Down past IDLE_PING, so every connection kept from before is pinged before its reuse.
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    pg.start_again().expect("the server restarts");
+
+    // Twice 32 at once: every one stored, the first batch after the restart included.
+    let mut after = stored_ids(post_many(&client, &base, "crash", 200, 32).await, "after").await;
+    after.extend(stored_ids(post_many(&client, &base, "crash", 300, 32).await, "after").await);
+
+    for id in before.iter().chain(&after) {
+        let stored = get_json(&client, format!("{base}/v1/evaluations/{id}")).await;
+        assert_eq!(stored["id"], json!(id), "{}", pg.log());
+    }
+    let listed = session_ids(&client, &base, "crash").await;
+    assert_eq!(
+        listed.len(),
+        before.len() + after.len(),
+        "none of the 503s stored"
+    );
+}

@@ -7,18 +7,21 @@
 //! which takes whatever is queued (up to [`MAX_BATCH`]) and inserts it with one statement,
 //! `INSERT … SELECT FROM unnest($1, …, $9)`: nine array parameters whatever the batch size,
 //! so the statement is prepared once per connection and a batch is one round trip and one
-//! commit. Up to [`IN_FLIGHT`] batches commit at once on their own connections: a commit
-//! waits for the WAL flush, and the next batch gathers and goes meanwhile (the server flushes
-//! concurrent commits together). Several `serve` processes insert into the same table; their
-//! ids are UUID v7 and unique, and `seq` is drawn from one identity sequence.
+//! commit. Up to [`IN_FLIGHT`] batches commit at once, each on a connection the writer keeps
+//! for itself (taken from the pool once and detached, so a process has up to the pool's
+//! size plus [`IN_FLIGHT`] connections): a commit waits for the WAL flush, and the next batch
+//! gathers and goes meanwhile (the server flushes concurrent commits together). Several
+//! `serve` processes insert into the same table; their ids are UUID v7 and unique, and `seq`
+//! is drawn from one identity sequence.
 
-use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-use sqlx::postgres::PgPool;
-use tokio::sync::{Semaphore, mpsc};
+use sqlx::Connection;
+use sqlx::postgres::{PgConnection, PgPool};
+use tokio::sync::mpsc;
 use uuid::Uuid;
 
+use super::postgres::IDLE_PING;
 use super::shared::{
     WriteJob, after_or_start, evaluation_columns, evaluation_of, original_of, v7_lower_bound,
 };
@@ -130,15 +133,30 @@ impl PgStore {
     }
 }
 
-/// The writer: takes what is queued, up to [`MAX_BATCH`] rows, and inserts it on a pool
-/// connection, at most [`IN_FLIGHT`] batches at once; each job is answered after its batch
-/// commits or fails. A lost database fails the batches in flight (the handlers answer 503)
-/// and the next batch tries a new connection. Ends when every [`PgStore`] is dropped.
+/// One of the writer's [`IN_FLIGHT`] slots: the connection its last batch committed on,
+/// kept out of the pool, and when that batch ended; `None` before the first batch and
+/// after a failed one.
+type Slot = Option<(PgConnection, Instant)>;
+
+/// The writer: takes what is queued, up to [`MAX_BATCH`] rows, and inserts it on one of
+/// its connections, at most [`IN_FLIGHT`] batches at once; each job is answered after its
+/// batch commits or fails. A lost database fails the batches in flight (the handlers
+/// answer 503) and the next batch tries a new connection. Ends when every [`PgStore`] is
+/// dropped.
+///
+/// The writer keeps its connections instead of returning them to the pool after each
+/// batch: sqlx pings a connection as it goes back (a round trip to a server busy with the
+/// other batches), so a pooled batch was two round trips; a kept one is one.
 async fn writer_task(pool: PgPool, mut jobs: mpsc::Receiver<WriteJob>) {
-    let slots = Arc::new(Semaphore::new(IN_FLIGHT));
+    // The free slots; a batch takes one and gives it back when it has committed or failed.
+    let (free, mut slots) = mpsc::channel::<Slot>(IN_FLIGHT);
+    for _ in 0..IN_FLIGHT {
+        // Room for IN_FLIGHT, and nothing else sends yet.
+        let _ = free.try_send(None);
+    }
     loop {
         // A free slot first, so that rows queue up (and batch) while every slot commits.
-        let Ok(slot) = Arc::clone(&slots).acquire_owned().await else {
+        let Some(slot) = slots.recv().await else {
             return;
         };
         let mut batch = Vec::with_capacity(64);
@@ -146,9 +164,13 @@ async fn writer_task(pool: PgPool, mut jobs: mpsc::Receiver<WriteJob>) {
             return;
         }
         let pool = pool.clone();
+        let free = free.clone();
         tokio::spawn(async move {
-            let result = write_batch(&pool, &batch).await.map_err(|e| e.to_string());
-            drop(slot);
+            let (result, slot) = write_batch(&pool, slot, &batch).await;
+            // The channel has room for every slot, and the writer holds its receiver
+            // until it ends (then nothing needs the slot).
+            let _ = free.try_send(slot);
+            let result = result.map_err(|e| e.to_string());
             if let Err(error) = &result {
                 tracing::error!(%error, rows = batch.len(), "failed to store a batch of evaluations");
             }
@@ -160,9 +182,42 @@ async fn writer_task(pool: PgPool, mut jobs: mpsc::Receiver<WriteJob>) {
     }
 }
 
-/// One `INSERT … SELECT FROM unnest(…)` for the batch: atomic on its own (autocommit), one
-/// round trip.
-async fn write_batch(pool: &PgPool, batch: &[WriteJob]) -> Result<(), sqlx::Error> {
+/// The connection for a batch: the slot's, pinged first if it has been idle for
+/// [`IDLE_PING`] (as the pool does with its own) and dropped if that fails; else one taken
+/// from the pool and detached from it (the pool may open another in its place). Fails when
+/// the pool is closed, as the pool's own statements do.
+async fn connection(pool: &PgPool, slot: Slot) -> Result<PgConnection, sqlx::Error> {
+    if pool.is_closed() {
+        return Err(sqlx::Error::PoolClosed);
+    }
+    if let Some((mut connection, since)) = slot {
+        if since.elapsed() < IDLE_PING || connection.ping().await.is_ok() {
+            return Ok(connection);
+        }
+    }
+    Ok(pool.acquire().await?.detach())
+}
+
+/// One `INSERT … SELECT FROM unnest(…)` for the batch on the slot's connection: atomic on
+/// its own (autocommit), one round trip. Returns the slot to keep: the connection after a
+/// commit, nothing after a failure (a connection whose statement failed is not reused).
+async fn write_batch(
+    pool: &PgPool,
+    slot: Slot,
+    batch: &[WriteJob],
+) -> (Result<(), sqlx::Error>, Slot) {
+    let mut connection = match connection(pool, slot).await {
+        Ok(connection) => connection,
+        Err(error) => return (Err(error), None),
+    };
+    match insert(&mut connection, batch).await {
+        Ok(()) => (Ok(()), Some((connection, Instant::now()))),
+        Err(error) => (Err(error), None),
+    }
+}
+
+/// The batch's rows as the nine arrays of [`INSERT`], inserted on `connection`.
+async fn insert(connection: &mut PgConnection, batch: &[WriteJob]) -> Result<(), sqlx::Error> {
     let n = batch.len();
     let mut ids = Vec::with_capacity(n);
     let mut sessions = Vec::with_capacity(n);
@@ -194,7 +249,7 @@ async fn write_batch(pool: &PgPool, batch: &[WriteJob]) -> Result<(), sqlx::Erro
         .bind(responses)
         .bind(originals)
         .bind(media_types)
-        .execute(pool)
+        .execute(connection)
         .await
         .map(drop)
 }
