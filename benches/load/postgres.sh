@@ -14,6 +14,11 @@
 #     -c track_wal_io_timing=on" benches/load/postgres.sh run.sh
 # then prints, at the end, the statements' calls and mean execution times and the WAL's
 # syncs and their mean time.
+#
+# Always printed at the end: the commits (rows a commit: the writer's batch size) and the
+# CPU time of the PostgreSQL server over the whole run (the postmaster, its live children
+# and those it has reaped: the backends of the service, gone once it stopped), per 1,000
+# stored rows; a figure that depends far less on the machine's load than the rates do.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 script="${1:?the load script to run, e.g. run.sh}"
@@ -56,6 +61,25 @@ if [ "$statements" = 1 ]; then
     || (SELECT xact_commit FROM pg_stat_database WHERE datname = 'postgres') || ' commits' \
     FROM pg_stat_wal" || true
 fi
+# The server's CPU time in clock ticks: /proc/PID/stat fields 14-17 (utime, stime, cutime,
+# cstime) of the postmaster, 14-15 of each live child.
+server_ticks() {
+  local postmaster ticks child
+  postmaster="$(head -1 "$pgdir/data/postmaster.pid")"
+  ticks="$(awk '{ print $14 + $15 + $16 + $17 }' "/proc/$postmaster/stat")"
+  for child in $(pgrep -P "$postmaster"); do
+    ticks=$((ticks + $(awk '{ print $14 + $15 }' "/proc/$child/stat" 2>/dev/null || echo 0)))
+  done
+  echo "$ticks"
+}
+ticks="$(server_ticks || echo 0)"
+psql -Atc "SELECT xact_commit, (SELECT count(*) FROM tdsteer.evaluations) \
+  FROM pg_stat_database WHERE datname = 'postgres'" | tr '|' ' ' | {
+  read -r commits rows
+  awk -v c="$commits" -v r="$rows" -v t="$ticks" -v hz="$(getconf CLK_TCK)" 'BEGIN {
+    printf "== commits: %d (%.1f stored rows a commit); PostgreSQL CPU: %.2f s, %.1f ms per 1,000 stored rows\n",
+      c, r / (c > 0 ? c : 1), t / hz, t / hz * 1e6 / (r > 0 ? r : 1) }'
+} || true
 psql -Atc \
   "SELECT '== stored rows: ' || count(*) || ', bytes per row (table, TOAST, indexes): ' \
    || pg_total_relation_size('tdsteer.evaluations') / greatest(count(*), 1) \
