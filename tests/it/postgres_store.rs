@@ -256,14 +256,19 @@ async fn stored_ids(responses: Vec<reqwest::Response>, when: &str) -> Vec<String
 
 /// The evaluation writer keeps its connections between batches and the pool pings only
 /// connections idle for a second or more (src/service/store/postgres.rs, `IDLE_PING`): a
-/// server stopped at once (`pg_ctl -m immediate`, as a crash) makes every evaluation posted
-/// meanwhile a 503, and after its restart the next evaluations are stored with no failure
-/// (no broken connection is handed out again), and every evaluation acknowledged before the
-/// crash is still there.
+/// server stopped at once (`pg_ctl -m immediate`, as a crash) makes the evaluations posted
+/// meanwhile 503s, and after its restart the next evaluations are stored with no failure
+/// (the broken connections the writer still keeps are pinged, being idle, and replaced),
+/// and every evaluation acknowledged before the crash is still there.
 #[tokio::test]
 async fn evaluations_through_a_crashed_server_are_503_then_stored_after_its_restart() {
     let Some(pg) = PgServer::start() else { return };
-    let client = reqwest::Client::new();
+    // No keep-alive: the outage takes about the server's idle timeout (10 s), and a
+    // connection it closes just as the client reuses it is an error of the client's.
+    let client = reqwest::Client::builder()
+        .pool_max_idle_per_host(0)
+        .build()
+        .expect("a client");
     let (_serve, base) = serve(&pg, 0, &[]);
     ready(&client, &base).await;
 
@@ -271,14 +276,20 @@ async fn evaluations_through_a_crashed_server_are_503_then_stored_after_its_rest
     let before = stored_ids(post_many(&client, &base, "crash", 0, 32).await, "before").await;
 
     pg.stop();
-    for response in post_many(&client, &base, "crash", 100, 6).await {
-        let problem = common::problem(response, StatusCode::SERVICE_UNAVAILABLE).await;
-        assert!(
-            problem["detail"]
-                .as_str()
-                .is_some_and(|d| d.contains("database")),
-            "{problem}"
-        );
+    // One at a time: each takes the next of the writer's slots, whose connection (kept,
+    // used a moment ago, so not pinged) is broken. The slots not used here keep theirs
+    // until after the restart.
+    for i in 0..2 {
+        let response = post_many(&client, &base, "crash", 100 + i, 1).await;
+        for response in response {
+            let problem = common::problem(response, StatusCode::SERVICE_UNAVAILABLE).await;
+            assert!(
+                problem["detail"]
+                    .as_str()
+                    .is_some_and(|d| d.contains("database")),
+                "{problem}"
+            );
+        }
     }
     // Down past IDLE_PING, so every connection kept from before is pinged before its reuse.
     tokio::time::sleep(Duration::from_millis(1500)).await;
