@@ -6,6 +6,7 @@
 //! difficulty and gain series without a snapshot model.
 
 use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// The object that drives the steering on one side at one step: its gain and difficulty.
@@ -455,19 +456,46 @@ fn threshold_range(
     Ok((lo, td_max, n))
 }
 
+/// Used steps from which the τ grid of [`minimise_threshold`] is evaluated in parallel
+/// (below it a grid point costs microseconds and the threads' hand-off would dominate).
+const PARALLEL_GRID_STEPS: usize = 2_048;
+
 /// The τ in [lo, hi] minimising `rss`: a 200-cell grid, then `iterations` of golden section
 /// on the best grid point's two neighbouring cells, kept if it improves on the grid point.
-fn minimise_threshold(lo: f64, hi: f64, iterations: usize, mut rss: impl FnMut(f64) -> f64) -> f64 {
+///
+/// `rss` gets a scratch value (`scratch()` makes one; each thread of the grid has its own).
+/// With `parallel` the grid's 201 points are evaluated on rayon's pool; the values are the
+/// same as one after another (each point is its own evaluation), and the best is the first
+/// strict minimum in grid order either way, so the answer does not depend on `parallel`.
+/// The golden section is sequential (each point depends on the last).
+fn minimise_threshold<S>(
+    lo: f64,
+    hi: f64,
+    iterations: usize,
+    parallel: bool,
+    scratch: impl Fn() -> S + Sync + Send,
+    rss: impl Fn(f64, &mut S) -> f64 + Sync + Send,
+) -> f64 {
     const GRID: usize = 200;
     let h = (hi - lo) / GRID as f64;
+    let at = |i: usize| lo + h * i as f64;
+    let values: Vec<f64> = if parallel {
+        (0..=GRID)
+            .into_par_iter()
+            .map_init(&scratch, |s, i| rss(at(i), s))
+            .collect()
+    } else {
+        let mut s = scratch();
+        (0..=GRID).map(|i| rss(at(i), &mut s)).collect()
+    };
     let mut best = (f64::INFINITY, lo);
-    for i in 0..=GRID {
-        let tau = lo + h * i as f64;
-        let f = rss(tau);
+    for (i, &f) in values.iter().enumerate() {
         if f < best.0 {
-            best = (f, tau);
+            best = (f, at(i));
         }
     }
+    let mut s = scratch();
+    let mut rss = |tau: f64| rss(tau, &mut s);
     let (mut a, mut b) = ((best.1 - h).max(lo), (best.1 + h).min(hi));
     let r = 0.5 * (5f64.sqrt() - 1.0);
     let mut x1 = b - r * (b - a);
@@ -508,7 +536,14 @@ fn dead_zone_raw(
     tau_linear: Option<f64>,
 ) -> Result<RawFit, EstimationError> {
     let (lo, hi, n) = threshold_range(samples, mask, tau_linear)?;
-    let tau = minimise_threshold(lo, hi, 80, |tau| profile_rss(samples, mask, tau).0);
+    let tau = minimise_threshold(
+        lo,
+        hi,
+        80,
+        n >= PARALLEL_GRID_STEPS,
+        || (),
+        |tau, _| profile_rss(samples, mask, tau).0,
+    );
     let (rss, k_sen) = profile_rss(samples, mask, tau);
     if k_sen == 0.0 || k_sen.is_nan() {
         return Err(EstimationError::Degenerate(
@@ -570,31 +605,66 @@ fn censored_terms(
 /// a continuous piecewise quadratic with breakpoints at the sorted b. On each piece the
 /// unclamped terms U give f(K) = Σ_U (y − K·g)² + Σ_{clamped} (y − sign(g)·c)², minimised
 /// at Σ_U y·g / Σ_U g² clipped to the piece. Sweeping the breakpoints upward moves one term
-/// at a time from U to the clamped set: O(n log n). K ≤ 0 is the same with g → −g (the
-/// clamp is odd), so a negative gain is found and reported, never excluded.
+/// at a time from U to the clamped set. K ≤ 0 is the same with g → −g (the clamp is odd), so
+/// a negative gain is found and reported, never excluded.
+///
+/// The sweep stops once the clamped terms' own sum Σ_{clamped} (y − sign(g)·c)² reaches the
+/// best f so far: that sum only grows along the sweep and every later piece's f is at least
+/// it (its other part is a sum of squares, floored at 0), so no later piece can be strictly
+/// better. Only the breakpoints the sweep reaches are put in order: the next chunk of the
+/// smallest is selected (`select_nth_unstable`, linear) and sorted, chunks doubling. The
+/// order is (b, index), a total order, so the prefix is the full sort's prefix and the sums
+/// are the full sweep's, term for term. A fit whose optimum clamps few steps (and the
+/// uncapped fit, whose breakpoints are all far beyond it) then costs O(n) instead of
+/// O(n log n).
 fn censored_gain(terms: &[CensoredTerm], order: &mut Vec<(f64, usize)>) -> (f64, f64) {
+    let (rss, k, _) = censored_sweep(terms, order);
+    (rss, k)
+}
+
+/// [`censored_gain`] and how many breakpoints it put in order.
+fn censored_sweep(terms: &[CensoredTerm], order: &mut Vec<(f64, usize)>) -> (f64, f64, usize) {
     let mut best = (f64::INFINITY, 0.0);
-    // The breakpoints c/|g| do not depend on the sign: sorted once for both sweeps (the
-    // same order the sweep of each sign sorted for itself, so the same sums).
+    // The breakpoints c/|g| do not depend on the sign: one order for both sweeps. The sums
+    // over all terms, in one pass with it: those of K ≤ 0 (g → −g) are the same with Σy·g
+    // negated, exactly (a product's and a sum's rounding are odd; `0 − x` gives +0 for a
+    // sum that cancels, as summing the negated products does), so they are not summed again.
     order.clear();
-    order.extend(
-        terms
-            .iter()
-            .enumerate()
-            .filter(|(_, t)| t.g != 0.0)
-            .map(|(i, t)| (t.c / t.g.abs(), i)),
-    );
-    order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-    for sign in [1.0, -1.0] {
-        let (mut sgy, mut sgg, mut syy_u, mut r_clamped) = (0.0, 0.0, 0.0, 0.0);
-        for t in terms {
-            let g = sign * t.g;
-            sgy += t.y * g;
-            sgg += g * g;
-            syy_u += t.y * t.y;
+    let (mut sum_gy, mut sum_gg, mut sum_yy) = (0.0, 0.0, 0.0);
+    for (i, t) in terms.iter().enumerate() {
+        sum_gy += t.y * t.g;
+        sum_gg += t.g * t.g;
+        sum_yy += t.y * t.y;
+        if t.g != 0.0 {
+            order.push((t.c / t.g.abs(), i));
         }
+    }
+    let total = order.len();
+    let first_chunk = (total / 32).max(256);
+    // order[..sorted] holds the `sorted` smallest breakpoints in order.
+    let mut sorted = 0usize;
+    let by_key = |a: &(f64, usize), b: &(f64, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+    for sign in [1.0, -1.0] {
+        let (mut sgy, mut sgg, mut syy_u, mut r_clamped) = (
+            if sign > 0.0 { sum_gy } else { 0.0 - sum_gy },
+            sum_gg,
+            sum_yy,
+            0.0,
+        );
         let mut lo = 0.0;
-        for j in 0..=order.len() {
+        for j in 0..=total {
+            if r_clamped >= best.0 {
+                break;
+            }
+            if j == sorted && sorted < total {
+                let rest = &mut order[sorted..];
+                let m = first_chunk.max(sorted).min(rest.len());
+                if m < rest.len() {
+                    rest.select_nth_unstable_by(m, by_key);
+                }
+                rest[..m].sort_unstable_by(by_key);
+                sorted += m;
+            }
             let hi = order.get(j).map_or(f64::INFINITY, |o| o.0);
             let k = if sgg > 0.0 { sgy / sgg } else { lo }.clamp(lo, hi.max(lo));
             let f = (syy_u - 2.0 * k * sgy + k * k * sgg).max(0.0) + r_clamped;
@@ -612,7 +682,7 @@ fn censored_gain(terms: &[CensoredTerm], order: &mut Vec<(f64, usize)>) -> (f64,
             }
         }
     }
-    best
+    (best.0, best.1, sorted)
 }
 
 /// Censored dead-zone least squares: minimise Σ (Δδ_d − clamp(K_sen·Σ K_s·(TD − τ)⁺,
@@ -627,13 +697,15 @@ fn censored_raw(
     max_rate: f64,
 ) -> Result<RawFit, EstimationError> {
     let (lo, hi, n) = threshold_range(samples, mask, tau_linear)?;
-    let (mut terms, mut order) = (Vec::with_capacity(n), Vec::with_capacity(n));
-    let mut profile = |tau: f64| {
-        censored_terms(samples, mask, tau, max_rate, &mut terms);
-        censored_gain(&terms, &mut order)
+    let scratch = || (Vec::with_capacity(n), Vec::with_capacity(n));
+    let profile = |tau: f64, (terms, order): &mut (Vec<CensoredTerm>, Vec<(f64, usize)>)| {
+        censored_terms(samples, mask, tau, max_rate, terms);
+        censored_gain(terms, order)
     };
-    let tau = minimise_threshold(lo, hi, 60, |tau| profile(tau).0);
-    let (rss, k_sen) = profile(tau);
+    let tau = minimise_threshold(lo, hi, 60, n >= PARALLEL_GRID_STEPS, scratch, |tau, s| {
+        profile(tau, s).0
+    });
+    let (rss, k_sen) = profile(tau, &mut scratch());
     if k_sen == 0.0 || k_sen.is_nan() {
         return Err(EstimationError::Degenerate(
             "the best dead-zone fit has K_sen = 0: no reaction to any difficulty",
@@ -1234,6 +1306,121 @@ mod tests {
         )
         .expect("fit");
         assert_eq!(fit.fitted_on, FitDomain::Angles, "{fit:?}");
+    }
+
+    /// The sweep of [`censored_gain`] before the early stop and the partial sort: every
+    /// breakpoint sorted, every piece evaluated (the reference for the bit-for-bit test).
+    fn censored_gain_full_sweep(terms: &[CensoredTerm]) -> (f64, f64) {
+        let mut best = (f64::INFINITY, 0.0);
+        let mut order: Vec<(f64, usize)> = terms
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.g != 0.0)
+            .map(|(i, t)| (t.c / t.g.abs(), i))
+            .collect();
+        order.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for sign in [1.0, -1.0] {
+            let (mut sgy, mut sgg, mut syy_u, mut r_clamped) = (0.0, 0.0, 0.0, 0.0);
+            for t in terms {
+                let g = sign * t.g;
+                sgy += t.y * g;
+                sgg += g * g;
+                syy_u += t.y * t.y;
+            }
+            let mut lo = 0.0;
+            for j in 0..=order.len() {
+                let hi = order.get(j).map_or(f64::INFINITY, |o| o.0);
+                let k = if sgg > 0.0 { sgy / sgg } else { lo }.clamp(lo, hi.max(lo));
+                let f = (syy_u - 2.0 * k * sgy + k * k * sgg).max(0.0) + r_clamped;
+                if f < best.0 {
+                    best = (f, sign * k);
+                }
+                if let Some(&(b, i)) = order.get(j) {
+                    let t = terms[i];
+                    let g = sign * t.g;
+                    sgy -= t.y * g;
+                    sgg -= g * g;
+                    syy_u -= t.y * t.y;
+                    r_clamped += (t.y - g.signum() * t.c).powi(2);
+                    lo = b;
+                }
+            }
+        }
+        best
+    }
+
+    /// Terms of a censored driver of gain `k` with cap `c` (a share of them saturated),
+    /// noise of σ `noise`, some g = 0 (dead zone), some g < 0 (left side), and repeated
+    /// breakpoints (equal |g|, which the (b, index) order must break the same way).
+    fn censored_terms_for(n: usize, k: f64, c: f64, noise: f64, seed: u64) -> Vec<CensoredTerm> {
+        let mut rng = crate::model::fitting::synthetic::Gaussian::new(seed);
+        (0..n)
+            .map(|i| {
+                let g = match i % 7 {
+                    0 => 0.0,
+                    1 => 0.004,
+                    2 => -0.006 * rng.uniform(),
+                    _ => 0.01 * rng.uniform(),
+                };
+                let y = (k * g).clamp(-c, c) + noise * rng.sample();
+                CensoredTerm { g, c, y }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_early_stopped_censored_sweep_is_the_full_sweep_bit_for_bit() {
+        let mut order = Vec::new();
+        let (mut stopped_early, mut several_chunks) = (0, 0);
+        // Small and large sets (one chunk; several), a binding and a never-binding cap, a
+        // positive and a negative gain, with and without noise.
+        for (n, k, c, noise) in [
+            (40, 0.9, 0.005, 0.0),
+            (3_000, 0.9, 0.005, 1e-4),
+            (20_000, 0.9, 0.004, 3e-4),
+            (20_000, 0.9, 1e3, 1e-4),
+            (20_000, -0.7, 0.003, 1e-4),
+            (50_000, 1.3, 0.002, 0.0),
+            (50_000, 0.2, 0.05, 3e-3),
+        ] {
+            for seed in 0..3 {
+                let terms = censored_terms_for(n, k, c, noise, 7 + seed);
+                let (rss, gain, sorted) = censored_sweep(&terms, &mut order);
+                let (rss_full, gain_full) = censored_gain_full_sweep(&terms);
+                assert_eq!(rss.to_bits(), rss_full.to_bits(), "n {n} k {k} c {c}");
+                assert_eq!(gain.to_bits(), gain_full.to_bits(), "n {n} k {k} c {c}");
+                // The optimum's gain sign follows the driver's.
+                assert_eq!(gain > 0.0, k > 0.0, "n {n} k {k} c {c}: {gain}");
+                // A cap that never binds: the sweep stops in the first chunk.
+                if c > 1.0 {
+                    assert_eq!(sorted, (order.len() / 32).max(256).min(order.len()));
+                }
+                stopped_early += usize::from(sorted < order.len());
+                several_chunks += usize::from(sorted > (order.len() / 32).max(256));
+            }
+        }
+        // Both paths were exercised: a sweep that stopped before the last breakpoint, and
+        // one that sorted more than its first chunk.
+        assert!(stopped_early > 0 && several_chunks > 0);
+    }
+
+    #[test]
+    fn the_parallel_threshold_grid_gives_the_sequential_answer() {
+        // The censored profile of a saturating driver: the same τ bit for bit from the grid
+        // evaluated in parallel and one point after another.
+        let rate = 121f64.to_radians();
+        let s = capped_driver(1.23, 0.71, rate, 0.3f64.to_radians(), 11);
+        let mask: Vec<bool> = s.iter().map(|x| x.is_informative()).collect();
+        let (lo, hi, n) = threshold_range(&s, &mask, Some(0.5)).expect("range");
+        let profile = |tau: f64, (terms, order): &mut (Vec<CensoredTerm>, Vec<(f64, usize)>)| {
+            censored_terms(&s, &mask, tau, rate, terms);
+            censored_gain(terms, order).0
+        };
+        let scratch = || (Vec::with_capacity(n), Vec::with_capacity(n));
+        let par = minimise_threshold(lo, hi, 60, true, scratch, profile);
+        let seq = minimise_threshold(lo, hi, 60, false, scratch, profile);
+        assert_eq!(par.to_bits(), seq.to_bits());
+        assert!((par - 0.71).abs() < 0.05, "τ {par}");
     }
 
     #[test]
