@@ -219,7 +219,7 @@ pub fn fit(dir: &str, rows: Option<usize>, closed_loop: bool) {
         peak_rss_mb().unwrap_or(f64::NAN),
     );
     println!(
-        "  K_sen {:.6}, TD_min {:.6}, rate {:?}, T_p {:?} ± {:?} (stride {}), steps {:?}, \
+        "  K_sen {:?}, TD_min {:?}, rate {:?}, T_p {:?} ± {:?} (stride {}), steps {:?}, \
          open-loop corr {:?}, mean |e| {:.4} deg, closed loop {:?}",
         p.sensitivity_gain,
         p.min_difficulty,
