@@ -463,12 +463,13 @@ const PARALLEL_GRID_STEPS: usize = 2_048;
 /// The τ in [lo, hi] minimising `rss`: a 200-cell grid, then `iterations` of golden section
 /// on the best grid point's two neighbouring cells, kept if it improves on the grid point.
 ///
-/// `rss` gets a scratch value (`scratch()` makes one; each thread of the grid has its own).
+/// `rss` gets a scratch value (`scratch()` makes one; each thread of the grid has its own,
+/// all made on the calling thread).
 /// With `parallel` the grid's 201 points are evaluated on rayon's pool; the values are the
 /// same as one after another (each point is its own evaluation), and the best is the first
 /// strict minimum in grid order either way, so the answer does not depend on `parallel`.
 /// The golden section is sequential (each point depends on the last).
-fn minimise_threshold<S>(
+fn minimise_threshold<S: Send>(
     lo: f64,
     hi: f64,
     iterations: usize,
@@ -480,9 +481,23 @@ fn minimise_threshold<S>(
     let h = (hi - lo) / GRID as f64;
     let at = |i: usize| lo + h * i as f64;
     let values: Vec<f64> = if parallel {
+        // One scratch per pool thread, made here on the calling thread and taken by the
+        // job's thread index: their memory comes from and returns to this thread's malloc
+        // arena, not the workers' (where freed blocks of several MB stayed after the fit).
+        // A job's `rss` makes no rayon call, so a thread holds its slot for one point only.
+        let threads = rayon::current_num_threads().max(1);
+        let slots: Vec<std::sync::Mutex<S>> = (0..threads)
+            .map(|_| std::sync::Mutex::new(scratch()))
+            .collect();
         (0..=GRID)
             .into_par_iter()
-            .map_init(&scratch, |s, i| rss(at(i), s))
+            .map(|i| {
+                let slot = rayon::current_thread_index().unwrap_or(0) % threads;
+                let mut s = slots[slot]
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner);
+                rss(at(i), &mut s)
+            })
             .collect()
     } else {
         let mut s = scratch();
