@@ -445,6 +445,13 @@ mod tests {
             detail("error returned from database: (code: 5) database is locked"),
             "x: the database is locked by another connection"
         );
+        // sqlx's pool timeout names no lock: on PostgreSQL it is most often a server that
+        // cannot be reached.
+        assert_eq!(
+            detail("pool timed out while waiting for an open connection"),
+            "x: no database connection came free in time (the database is busy, or its \
+             server cannot be reached)"
+        );
         assert_eq!(
             detail("(code: 4874) disk I/O error"),
             "x: the database file could not be read or written (I/O error)"

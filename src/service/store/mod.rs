@@ -382,8 +382,11 @@ pub enum Fault {
     /// `SQLITE_FULL`, or `ENOSPC` from the file system.
     DiskFull,
     /// `SQLITE_BUSY` or `SQLITE_LOCKED`: another connection holds the lock past the busy
-    /// timeout; or no pooled connection came free in time.
+    /// timeout.
     Locked,
+    /// No pooled connection came free in time: every one busy, or (PostgreSQL) none could
+    /// be opened to the server.
+    PoolTimeout,
     /// `SQLITE_READONLY`: the file or its directory cannot be written.
     ReadOnly,
     /// `SQLITE_IOERR`: reading or writing the file failed.
@@ -414,7 +417,7 @@ impl Fault {
         if lower.contains("no space left") || lower.contains("os error 28") {
             Self::DiskFull
         } else if lower.contains("pool timed out") {
-            Self::Locked
+            Self::PoolTimeout
         } else if lower.contains("connection refused") || lower.contains("broken pipe") {
             Self::Unreachable
         } else {
@@ -440,6 +443,10 @@ impl Fault {
         match self {
             Self::DiskFull => "disk full: no space left for the database",
             Self::Locked => "the database is locked by another connection",
+            Self::PoolTimeout => {
+                "no database connection came free in time (the database is busy, or its \
+                 server cannot be reached)"
+            }
             Self::ReadOnly => "the database cannot be written (read-only file or directory)",
             Self::Io => "the database file could not be read or written (I/O error)",
             Self::CannotOpen => "the database file cannot be opened",
