@@ -44,6 +44,7 @@ mod retention_bound;
 mod scenario;
 mod store_errors;
 mod stream;
+mod stream_storage;
 mod surprises;
 mod timeouts;
 mod validation;

@@ -16,8 +16,8 @@ use crate::service::error::{ApiError, Problem};
 use crate::service::extract::{JsonOr, OtherEncoding};
 use crate::service::osi;
 use crate::service::state::AppState;
-use crate::service::store::evaluations::{compress, now_ms};
-use crate::service::store::{NewEvaluation, Original};
+use crate::service::store::NewEvaluation;
+use crate::service::store::evaluations::{Received, now_ms, packed_bodies};
 
 /// Snapshots larger than this (obstacles plus road-edge points) are evaluated on the
 /// blocking pool so they do not stall the runtime's workers.
@@ -134,9 +134,9 @@ pub async fn evaluate(
 ) -> Result<Response, ApiError> {
     let origins = body.osi.as_ref().map(|(_, _, origins)| origins);
     let valid = prepare(&state, &body.request, origins).await?;
-    let original = body.osi.as_ref().map(|(encoding, bytes, _)| Original {
-        media_type: encoding.media_type().to_owned(),
-        bytes: compress(bytes),
+    let original = body.osi.as_ref().map(|(encoding, bytes, _)| Received {
+        media_type: encoding.media_type(),
+        bytes,
     });
     let done = evaluate_and_store(&state, valid, &body.stored_request, original, |_| {}).await?;
     let mut http = ([(header::CONTENT_TYPE, "application/json")], done.body).into_response();
@@ -186,13 +186,14 @@ pub(crate) struct Answered {
 }
 
 /// Run the model on `valid`, let `adjust` amend the evaluation (a stream's driver hold),
-/// and store it with `request` (the JSON the snapshot was read from) and `original`
-/// unless the request said not to; the store has committed when this returns.
+/// and store it with `request` (the JSON the snapshot was read from) and `original` (the
+/// body as received, when that was not `request`) unless the request said not to; the
+/// store has committed when this returns. The three bodies are deflated together, once.
 pub(crate) async fn evaluate_and_store(
     state: &AppState,
     valid: ValidRequest,
     request: &[u8],
-    original: Option<Original>,
+    original: Option<Received<'_>>,
     adjust: impl FnOnce(&mut Evaluation),
 ) -> Result<Answered, ApiError> {
     let mut evaluation = run_model(valid.snapshot).await?;
@@ -207,6 +208,7 @@ pub(crate) async fn evaluate_and_store(
     if let Some(id) = id {
         let metrics = &state.metrics;
         metrics.evaluations_pending.fetch_add(1, Ordering::Relaxed);
+        let (request, response_body, original) = packed_bodies(request, &bytes, original);
         let stored = state
             .store
             .insert(NewEvaluation {
@@ -215,8 +217,8 @@ pub(crate) async fn evaluate_and_store(
                 time: valid.time,
                 created_at_ms: now_ms(),
                 model_version: response.model_version,
-                request: compress(request),
-                response: compress(&bytes),
+                request,
+                response: response_body,
                 original,
             })
             .await;

@@ -66,7 +66,7 @@ use crate::service::error::{ApiError, Problem};
 use crate::service::extract::{self, Path, Query};
 use crate::service::osi::{self, Encoding, OsiQuery};
 use crate::service::state::AppState;
-use crate::service::store::Original;
+use crate::service::store::evaluations::Received;
 
 /// Slack on the driver's sample time, s: a step is due at `sample_time − STEP_SLACK`.
 const STEP_SLACK: f64 = 1e-9;
@@ -226,7 +226,8 @@ struct Stream {
 struct Incoming {
     request: EvaluateRequest,
     origins: Option<osi::Origins>,
-    original: Original,
+    /// The message as received, and its media type.
+    original: (&'static str, Bytes),
 }
 
 fn close(code: u16, reason: &str) -> Message {
@@ -364,6 +365,10 @@ impl Stream {
                 horizon: self.query.horizon.unwrap_or(assess::DEFAULT_HORIZON),
                 plant: self.query.plant.map_or(assess::DEFAULT_PLANT, Into::into),
             });
+        let original = Received {
+            media_type: original.0,
+            bytes: &original.1,
+        };
         let answered = evaluate_and_store(&self.state, valid, &stored, Some(original), |e| {
             if !step {
                 e.steering_change = 0.0;
@@ -410,10 +415,7 @@ impl Stream {
                 Ok(Incoming {
                     request: mapped.request,
                     origins: Some(mapped.origins),
-                    original: Original {
-                        media_type: encoding.media_type().to_owned(),
-                        bytes: crate::service::store::evaluations::compress(&mapped.original),
-                    },
+                    original: (encoding.media_type(), mapped.original),
                 })
             }
             None => {
@@ -435,10 +437,7 @@ impl Stream {
                 Ok(Incoming {
                     request,
                     origins: None,
-                    original: Original {
-                        media_type: "application/json".to_owned(),
-                        bytes: crate::service::store::evaluations::compress(&body),
-                    },
+                    original: ("application/json", body),
                 })
             }
         }

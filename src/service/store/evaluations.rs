@@ -4,16 +4,18 @@
 //! connection and drains its queue into one transaction per batch: while a batch commits,
 //! the next one gathers, so under load each commit carries many rows and the per-commit cost
 //! (WAL append, locking) is shared. The bodies are raw-deflate compressed JSON at the fast
-//! level: a third of the size for about 10 µs per kilobyte, spent in the handlers (all cores)
-//! rather than the single writer; JSON keeps them readable by any tool after decompression,
-//! and the bytes are exactly what was received and sent.
+//! level, spent in the handlers (all cores) rather than the single writer; JSON keeps them
+//! readable by any tool after decompression, and the bytes are exactly what was received and
+//! sent. A row's request, response and original are deflated together as one pack
+//! ([`packed_bodies`]); rows stored before the packs have one deflated body a column, and
+//! both read back alike.
 
 use sqlx::Connection;
 use sqlx::sqlite::{SqliteConnection, SqlitePool};
 use tokio::sync::mpsc;
 use uuid::Uuid;
 
-pub use super::codec::{compress, decompress};
+pub use super::codec::{compress, decompress, pack};
 use super::shared::{
     WriteJob, after_or_start, evaluation_columns, evaluation_of, original_of, v7_lower_bound,
 };
@@ -34,7 +36,8 @@ const INSERT: &str = "INSERT INTO evaluations \
 /// Parameters of one row of [`INSERT`].
 const ROW_PARAMETERS: &str = ", (?, ?, ?, ?, ?, ?, ?, ?, ?)";
 
-/// An evaluation to store; the bodies are already compressed ([`compress`]).
+/// An evaluation to store; the bodies are already compressed: packed ([`packed_bodies`]),
+/// or one [`compress`]ed body a column as rows were stored before the packs (both read).
 #[derive(Debug, Clone)]
 pub struct NewEvaluation {
     /// The public id.
@@ -47,9 +50,10 @@ pub struct NewEvaluation {
     pub created_at_ms: i64,
     /// Version of the model.
     pub model_version: String,
-    /// Compressed request JSON.
+    /// Compressed request JSON, or the pack of the row's bodies, or empty when the pack is
+    /// in `original`.
     pub request: Vec<u8>,
-    /// Compressed response JSON.
+    /// Compressed response JSON, or empty when the row's bodies are packed.
     pub response: Vec<u8>,
     /// The body as received when it was not tdsteer's JSON (then `request` is the JSON it
     /// was mapped to): its compressed bytes and media type (migration 0008).
@@ -61,8 +65,40 @@ pub struct NewEvaluation {
 pub struct Original {
     /// Its media type, e.g. `application/x-protobuf; proto=osi3.GroundTruth`.
     pub media_type: String,
-    /// Compressed ([`compress`]) when stored; decompressed when read.
+    /// Compressed when stored (a [`pack`] of the row's bodies, or [`compress`]ed alone in
+    /// rows stored before the packs); decompressed when read.
     pub bytes: Vec<u8>,
+}
+
+/// A body as received, to store beside the JSON it was mapped to.
+#[derive(Debug, Clone, Copy)]
+pub struct Received<'a> {
+    /// Its media type.
+    pub media_type: &'a str,
+    /// The bytes as received.
+    pub bytes: &'a [u8],
+}
+
+/// The `request`, `response` and `original` of a new row, its bodies deflated as one
+/// [`pack`]: in `original` beside its media type when there is an original (`request` and
+/// `response` empty), else in `request` (`response` empty). Either way
+/// `coalesce(original, request)`, which [`Store::get_original`] reads, is the pack.
+pub fn packed_bodies(
+    request: &[u8],
+    response: &[u8],
+    original: Option<Received<'_>>,
+) -> (Vec<u8>, Vec<u8>, Option<Original>) {
+    match original {
+        Some(received) => (
+            Vec::new(),
+            Vec::new(),
+            Some(Original {
+                media_type: received.media_type.to_owned(),
+                bytes: pack(request, response, Some(received.bytes)),
+            }),
+        ),
+        None => (pack(request, response, None), Vec::new(), None),
+    }
 }
 
 /// A stored evaluation, bodies decompressed.

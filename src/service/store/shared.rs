@@ -20,7 +20,7 @@ use tokio::sync::{mpsc, oneshot};
 use uuid::Uuid;
 
 use super::StoreError;
-use super::codec::decompress;
+use super::codec::{decompress, is_packed, unpack};
 use super::drivers::{DriverRow, FitRow};
 use super::evaluations::{Cursor, EvaluationRow, NewEvaluation, Original};
 use crate::model::types::DriverParameters;
@@ -42,6 +42,8 @@ pub trait Columns {
     fn opt_real(&self, column: &str) -> Result<Option<f64>, sqlx::Error>;
     /// A `BLOB` (SQLite) or `bytea` (PostgreSQL) column.
     fn bytes(&self, column: &str) -> Result<Vec<u8>, sqlx::Error>;
+    /// A nullable `BLOB` or `bytea` column.
+    fn opt_bytes(&self, column: &str) -> Result<Option<Vec<u8>>, sqlx::Error>;
 }
 
 impl<R> Columns for R
@@ -84,12 +86,17 @@ where
     fn bytes(&self, column: &str) -> Result<Vec<u8>, sqlx::Error> {
         self.try_get(column)
     }
+
+    fn opt_bytes(&self, column: &str) -> Result<Option<Vec<u8>>, sqlx::Error> {
+        self.try_get(column)
+    }
 }
 
-/// The columns [`evaluation_of`] reads.
+/// The columns [`evaluation_of`] reads (`original` for the rows whose bodies are packed
+/// there).
 macro_rules! evaluation_columns {
     () => {
-        "seq, id, session, time, created_at, model_version, request, response, \
+        "seq, id, session, time, created_at, model_version, request, response, original, \
          original_media_type"
     };
 }
@@ -138,7 +145,11 @@ struct Stored {
     cursor: Cursor,
 }
 
-fn stored_of(row: &impl Columns) -> Result<Stored, StoreError> {
+/// The stored fields of `row`, its request and response read by the caller.
+fn stored_of(
+    row: &impl Columns,
+    (request, response): (Vec<u8>, Vec<u8>),
+) -> Result<Stored, StoreError> {
     let id = id_of(row)?;
     // An absent time is stored as +∞ (it sorts last); it reads back as absent.
     let time = row.real("time")?;
@@ -149,15 +160,38 @@ fn stored_of(row: &impl Columns) -> Result<Stored, StoreError> {
         time: time.is_finite().then_some(time),
         created_at_ms: row.int("created_at")?,
         model_version: row.text("model_version")?,
-        request: decompress(&row.bytes("request")?)?,
-        response: decompress(&row.bytes("response")?)?,
+        request,
+        response,
         cursor: Cursor { time, seq },
     })
 }
 
+/// The request and response of an evaluation row, inflated. A row of either layout reads
+/// (see [`super::evaluations::NewEvaluation`]): its bodies packed in `request`, or in
+/// `original` (then `request` and `response` are empty), or one deflated body a column
+/// (rows stored before the packs).
+fn evaluation_bodies(row: &impl Columns) -> Result<(Vec<u8>, Vec<u8>), StoreError> {
+    let request = row.bytes("request")?;
+    let packed = if is_packed(&request) {
+        unpack(&request)?
+    } else if request.is_empty() {
+        match row.opt_bytes("original")? {
+            Some(original) if is_packed(&original) => unpack(&original)?,
+            _ => {
+                return Err(StoreError::Corrupt(
+                    "an evaluation with an empty request and no packed original".to_owned(),
+                ));
+            }
+        }
+    } else {
+        return Ok((decompress(&request)?, decompress(&row.bytes("response")?)?));
+    };
+    Ok((packed.request, packed.response))
+}
+
 /// A row of [`evaluation_columns`].
 pub(crate) fn evaluation_of(row: &impl Columns) -> Result<EvaluationRow, StoreError> {
-    let s = stored_of(row)?;
+    let s = stored_of(row, evaluation_bodies(row)?)?;
     Ok(EvaluationRow {
         id: s.id,
         session: s.session,
@@ -175,7 +209,11 @@ pub(crate) fn evaluation_of(row: &impl Columns) -> Result<EvaluationRow, StoreEr
 pub(crate) fn assessment_of(
     row: &impl Columns,
 ) -> Result<super::assessments::AssessmentRow, StoreError> {
-    let s = stored_of(row)?;
+    let bodies = (
+        decompress(&row.bytes("request")?)?,
+        decompress(&row.bytes("response")?)?,
+    );
+    let s = stored_of(row, bodies)?;
     Ok(super::assessments::AssessmentRow {
         id: s.id,
         session: s.session,
@@ -189,13 +227,20 @@ pub(crate) fn assessment_of(
 }
 
 /// A row of `original_media_type, coalesce(original, request) AS body`: the body as
-/// received, JSON when no original was stored.
+/// received, JSON when no original was stored. A pack (in `original` when the row has an
+/// original, else in `request`) gives its original, or else its request.
 pub(crate) fn original_of(row: &impl Columns) -> Result<Original, StoreError> {
     let media_type = row.opt_text("original_media_type")?;
     let body = row.bytes("body")?;
+    let bytes = if is_packed(&body) {
+        let packed = unpack(&body)?;
+        packed.original.unwrap_or(packed.request)
+    } else {
+        decompress(&body)?
+    };
     Ok(Original {
         media_type: media_type.unwrap_or_else(|| "application/json".to_owned()),
-        bytes: decompress(&body)?,
+        bytes,
     })
 }
 
