@@ -2,7 +2,11 @@
 //! the benchmark snapshot (four obstacles, two road edges; tdsteer JSON, or with `--osi`
 //! the OSI GroundTruth fixture as protobuf binary) at a fixed rate, its `time` advancing by
 //! 1/rate. Latency is measured from each message's scheduled send time to its reply (a
-//! stalled service is charged for the messages it delayed), after a warm-up. At the end
+//! stalled service is charged for the messages it delayed), after a warm-up. The schedule
+//! is kept by one OS thread sleeping to each deadline ([`pace`]): tokio's timer rounds a
+//! deadline up to its next millisecond tick, so a message sent on it left 0–1 ms late and
+//! that lateness was counted in its round trip. How late each message was handed to its
+//! socket (the client's own error) is printed beside the round trips. At the end
 //! every stream's session is paged back and each reply's id must be there (no message
 //! lost); the client's own CPU time (getrusage) is reported beside the wall time.
 //!
@@ -12,7 +16,8 @@
 //! cargo bench --bench stream_load -- --addr 127.0.0.1:18082 --streams 50 --rate 100 --seconds 30
 //! ```
 
-use std::collections::{HashSet, VecDeque};
+use std::cmp::Reverse;
+use std::collections::{BinaryHeap, HashSet, VecDeque};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -20,6 +25,7 @@ use futures::{SinkExt, StreamExt};
 use prost::Message as _;
 use serde_json::{Value, json};
 use tdsteer::service::osi::proto::{GroundTruth, Timestamp};
+use tokio::sync::mpsc;
 use tokio_tungstenite::tungstenite::Message;
 
 #[derive(Debug, Clone)]
@@ -96,15 +102,62 @@ fn cpu_seconds() -> f64 {
     t(usage.ru_utime) + t(usage.ru_stime)
 }
 
+/// One stream's schedule: its first deadline, its period, how many messages, and where its
+/// deadlines go.
+struct Schedule {
+    first: Instant,
+    period: Duration,
+    total: u64,
+    due: mpsc::UnboundedSender<Instant>,
+}
+
+/// Send every stream its deadlines as they come, from this (OS) thread: `thread::sleep` is
+/// a high-resolution timer, here with 1 µs of slack (PR_SET_TIMERSLACK; the default is
+/// 50 µs). A deadline the thread missed is sent at once (a burst, as
+/// `MissedTickBehavior::Burst` would).
+fn pace(schedules: Vec<Schedule>) {
+    // SAFETY: prctl(PR_SET_TIMERSLACK) takes an integer and changes this thread only.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
+    let mut next: BinaryHeap<Reverse<(Instant, usize, u64)>> = schedules
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.total > 0)
+        .map(|(i, s)| Reverse((s.first, i, 0)))
+        .collect();
+    while let Some(Reverse((at, i, k))) = next.pop() {
+        let now = Instant::now();
+        if at > now {
+            std::thread::sleep(at - now);
+        }
+        let schedule = &schedules[i];
+        // A stream that ended early (its task failed) has dropped its receiver.
+        if schedule.due.send(at).is_ok() && k + 1 < schedule.total {
+            let k = k + 1;
+            next.push(Reverse((
+                schedule.first + schedule.period.mul_f64(k as f64),
+                i,
+                k,
+            )));
+        }
+    }
+}
+
 struct StreamResult {
     session: String,
     latencies: Vec<Duration>,
+    /// How late each message (after the warm-up) was handed to the socket.
+    lateness: Vec<Duration>,
     ids: Vec<String>,
     errors: usize,
     sent: u64,
 }
 
-async fn run_stream(o: Arc<Options>, index: usize, start: Instant) -> anyhow::Result<StreamResult> {
+async fn run_stream(
+    o: Arc<Options>,
+    index: usize,
+    start: Instant,
+    mut due: mpsc::UnboundedReceiver<Instant>,
+) -> anyhow::Result<StreamResult> {
     let session = format!("{}-{index}", o.run);
     let store = if o.store { "" } else { "?store=false" };
     let url = format!("ws://{}/v1/sessions/{session}/stream{store}", o.addr);
@@ -119,31 +172,34 @@ async fn run_stream(o: Arc<Options>, index: usize, start: Instant) -> anyhow::Re
         fields.remove("session");
     }
     let osi_template = GroundTruth::decode(std::fs::read(format!("{FIXTURE}.osi.pb"))?.as_slice())?;
-    let period = Duration::from_secs_f64(1.0 / o.rate);
-    let total = (o.seconds * o.rate).round() as u64;
-    // Streams start spread over one period, as independent vehicles would.
-    let offset = period.mul_f64(index as f64 / o.streams as f64);
+    let total = total_messages(&o);
     let scheduled: Arc<Mutex<VecDeque<Instant>>> = Arc::default();
+    let warm = start + Duration::from_secs_f64(o.warmup);
 
     let sender = {
         let scheduled = Arc::clone(&scheduled);
         let o = Arc::clone(&o);
         tokio::spawn(async move {
-            let mut ticker = tokio::time::interval_at((start + offset).into(), period);
-            ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+            let mut lateness = Vec::with_capacity(total as usize);
             for k in 0..total {
-                let at = ticker.tick().await.into_std();
+                // Made before its deadline, so that its serialization is not charged.
                 let m = message(&o, &json_template, &osi_template, k);
+                let at = due
+                    .recv()
+                    .await
+                    .ok_or_else(|| anyhow::anyhow!("the pacer stopped"))?;
                 scheduled
                     .lock()
                     .map_err(|_| anyhow::anyhow!("poisoned"))?
                     .push_back(at);
+                if at >= warm {
+                    lateness.push(Instant::now().saturating_duration_since(at));
+                }
                 sink.send(m).await?;
             }
-            anyhow::Ok(sink)
+            anyhow::Ok((sink, lateness))
         })
     };
-    let warm = start + Duration::from_secs_f64(o.warmup);
     let mut latencies = Vec::with_capacity(total as usize);
     let mut ids = Vec::with_capacity(total as usize);
     let mut errors = 0;
@@ -167,11 +223,12 @@ async fn run_stream(o: Arc<Options>, index: usize, start: Instant) -> anyhow::Re
             None => errors += 1,
         }
     }
-    let mut sink = sender.await??;
+    let (mut sink, lateness) = sender.await??;
     sink.close().await.ok();
     Ok(StreamResult {
         session,
         latencies,
+        lateness,
         ids,
         errors,
         sent: total,
@@ -204,6 +261,11 @@ async fn stored_ids(
     }
 }
 
+/// Messages each stream sends.
+fn total_messages(o: &Options) -> u64 {
+    (o.seconds * o.rate).round() as u64
+}
+
 fn percentile(sorted: &[Duration], p: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
@@ -232,15 +294,35 @@ async fn main() -> anyhow::Result<()> {
     let cpu_before = cpu_seconds();
     let wall = Instant::now();
     let start = Instant::now() + Duration::from_millis(200);
-    let tasks: Vec<_> = (0..o.streams)
-        .map(|i| tokio::spawn(run_stream(Arc::clone(&o), i, start)))
-        .collect();
+    let period = Duration::from_secs_f64(1.0 / o.rate);
+    let mut schedules = Vec::with_capacity(o.streams);
+    let mut tasks = Vec::with_capacity(o.streams);
+    for i in 0..o.streams {
+        let (due, deadlines) = mpsc::unbounded_channel();
+        schedules.push(Schedule {
+            // Streams start spread over one period, as independent vehicles would.
+            first: start + period.mul_f64(i as f64 / o.streams as f64),
+            period,
+            total: total_messages(&o),
+            due,
+        });
+        tasks.push(tokio::spawn(run_stream(
+            Arc::clone(&o),
+            i,
+            start,
+            deadlines,
+        )));
+    }
+    let pacer = std::thread::spawn(move || pace(schedules));
     let mut results = Vec::new();
     for task in tasks {
         results.push(task.await??);
     }
     let wall = wall.elapsed().as_secs_f64();
     let cpu = cpu_seconds() - cpu_before;
+    pacer
+        .join()
+        .map_err(|_| anyhow::anyhow!("the pacer panicked"))?;
 
     let mut latencies: Vec<Duration> = results
         .iter()
@@ -261,6 +343,17 @@ async fn main() -> anyhow::Result<()> {
         percentile(&latencies, 0.99),
         percentile(&latencies, 0.999),
         latencies.last().map_or(f64::NAN, |d| d.as_secs_f64() * 1e3)
+    );
+    let mut lateness: Vec<Duration> = results
+        .iter()
+        .flat_map(|r| r.lateness.iter().copied())
+        .collect();
+    lateness.sort();
+    println!(
+        "sent late by ms (client): p50 {:.3}  p99 {:.3}  max {:.3}",
+        percentile(&lateness, 0.50),
+        percentile(&lateness, 0.99),
+        lateness.last().map_or(f64::NAN, |d| d.as_secs_f64() * 1e3)
     );
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!(
