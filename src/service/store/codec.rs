@@ -250,7 +250,8 @@ mod tests {
         let request = br#"{"time":1.5,"ego":{"position":{"x":0,"y":0}},"obstacles":[]}"#.repeat(9);
         let response = br#"{"id":"x","steering_angle":0.01,"objects":[]}"#.repeat(7);
         let (big, small) = (noise(70_000, 7), noise(1_000, 9));
-        let cases: [(&[u8], &[u8], Option<&[u8]>); 6] = [
+        type Case<'a> = (&'a [u8], &'a [u8], Option<&'a [u8]>);
+        let cases: [Case<'_>; 6] = [
             (&request, &response, None),
             (&request, &response, Some(&request)),
             (&request, &response, Some(b"")),
