@@ -37,7 +37,7 @@
 //! - Nothing a client was told rests on them: a claim writes only a lease (and the job's
 //!   `running`/`started_at`, which the next claim writes again); a renewal only moves a
 //!   lease. Results, completions, failures, submissions and cancels stay durable, and the
-//!   heartbeat's own cancel path (the run and job marked cancelled) is a durable statement.
+//!   heartbeat's own cancel path (the run marked cancelled, then the job closed) is durable.
 //! - A completion's durable commit flushes the claim it depends on first (WAL is flushed in
 //!   order), so a stored result never refers to a claim the crash undid.
 //! - A lost renewal leaves the older, shorter lease: another worker may claim the run once
@@ -191,15 +191,11 @@ const RENEW: &str = "UPDATE job_runs r SET lease_until = $4 \
       set_config('synchronous_commit', 'off', true) AS commit_mode";
 
 /// A heartbeat that found its job cancelled, durably: the run ends cancelled at `$4` if the
-/// claim still holds, and the job is finished when no other run of it is in flight.
-const DROP_CANCELLED: &str = "WITH dropped AS ( \
-      UPDATE job_runs SET status = 'cancelled', finished_at = $4, lease_until = NULL \
-      WHERE job_seq = $1 AND run_index = $2 AND attempt = $3 AND status = 'running' \
-      RETURNING job_seq) \
-  UPDATE jobs SET finished_at = $4 \
-  WHERE seq = $1 AND finished_at IS NULL AND EXISTS (SELECT 1 FROM dropped) \
-    AND NOT EXISTS (SELECT 1 FROM job_runs \
-                    WHERE job_seq = $1 AND status = 'running' AND run_index <> $2)";
+/// claim still holds. Whether the job is then finished is [`CLOSE_IF_IDLE`]'s, after this
+/// commit.
+const DROP_CANCELLED: &str = "UPDATE job_runs SET status = 'cancelled', finished_at = $4, \
+      lease_until = NULL \
+    WHERE job_seq = $1 AND run_index = $2 AND attempt = $3 AND status = 'running'";
 
 /// The job queue in a PostgreSQL database.
 #[derive(Debug, Clone)]
