@@ -130,6 +130,50 @@ async fn store_false_answers_without_storing_and_the_answer_matches_the_model() 
     );
 }
 
+/// The `name;dur=ms` entries of a response's `Server-Timing` header, in order.
+fn server_timing(response: &reqwest::Response) -> Vec<(String, f64)> {
+    let header = response
+        .headers()
+        .get("server-timing")
+        .expect("a Server-Timing header")
+        .to_str()
+        .expect("ASCII");
+    header
+        .split(',')
+        .map(|entry| {
+            let (name, dur) = entry.trim().split_once(";dur=").expect("name;dur=ms");
+            (name.to_owned(), dur.parse().expect("a number of ms"))
+        })
+        .collect()
+}
+
+#[tokio::test]
+async fn the_server_timing_header_says_where_the_time_went() {
+    let app = TestApp::spawn().await;
+    for store in [true, false] {
+        let mut body = four_obstacles_two_edges();
+        body["store"] = json!(store);
+        let started = std::time::Instant::now();
+        let response = assess(&app, &body).await;
+        let elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
+        assert_eq!(response.status(), StatusCode::OK);
+        let phases = server_timing(&response);
+        let names: Vec<&str> = phases.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["wait", "model", "encode", "store"]);
+        assert!(phases.iter().all(|(_, ms)| *ms >= 0.0), "{phases:?}");
+        // The phases are parts of the request's own time.
+        let total: f64 = phases.iter().map(|(_, ms)| ms).sum();
+        assert!(
+            total <= elapsed_ms,
+            "{total} ms of phases in {elapsed_ms} ms"
+        );
+        // A few closed-loop predictions take more than a microsecond.
+        assert!(phases[1].1 > 1e-3, "{phases:?}");
+        // Nothing is committed when nothing is stored.
+        assert_eq!(phases[3].1 == 0.0, !store, "{phases:?}");
+    }
+}
+
 #[tokio::test]
 async fn the_fourteen_dof_is_offered_and_a_stored_profile_drives() {
     let app = TestApp::spawn().await;

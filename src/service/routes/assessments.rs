@@ -7,6 +7,8 @@
 //! response, in its own table (migration 0009), by a plain `INSERT` on the read pool: the
 //! evaluations' group-commit writer is not in its way.
 
+use std::time::{Duration, Instant};
+
 use anyhow::Context;
 use axum::Json;
 use axum::body::Bytes;
@@ -51,16 +53,31 @@ pub(crate) enum Pool {
     Simulation,
 }
 
+/// How long an assessment waited for a thread of its pool, and computed on it.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct ModelTiming {
+    /// From the hand-off to the pool to the start of the computation.
+    pub waited: Duration,
+    /// The computation.
+    pub computed: Duration,
+}
+
 /// Assess `input` on `pool`.
 pub(crate) async fn run_model(
     input: AssessmentInput,
     pool: Pool,
-) -> Result<(AssessmentInput, assess::Assessment), ApiError> {
+) -> Result<(AssessmentInput, assess::Assessment, ModelTiming), ApiError> {
+    let handed = Instant::now();
     let work = move || {
+        let started = Instant::now();
         let result = assess::assess(&input);
-        (input, result)
+        let timing = ModelTiming {
+            waited: started.saturating_duration_since(handed),
+            computed: started.elapsed(),
+        };
+        (input, result, timing)
     };
-    let (input, result) = match pool {
+    let (input, result, timing) = match pool {
         Pool::Blocking => tokio::task::spawn_blocking(work)
             .await
             .context("the assessment task failed")
@@ -77,7 +94,7 @@ pub(crate) async fn run_model(
         }
     };
     let assessment = result.map_err(model_errors)?;
-    Ok((input, assessment))
+    Ok((input, assessment, timing))
 }
 
 /// One of the `--max-pending-assessments` permits of the request path, or 503
@@ -90,13 +107,43 @@ fn admit(state: &AppState) -> Result<tokio::sync::OwnedSemaphorePermit, ApiError
         .map_err(|_| ApiError::AssessmentsBusy(state.config.max_pending_assessments))
 }
 
-/// An assessment answered: its id when stored and the response JSON.
+/// An assessment answered: its id when stored, the response JSON, and where its time went.
 #[derive(Debug)]
 pub(crate) struct Assessed {
     /// The stored assessment's id.
     pub id: Option<Uuid>,
     /// The response JSON.
     pub body: Vec<u8>,
+    /// The phases of [`assess_and_store`].
+    pub timing: Timing,
+}
+
+/// Where an assessment's time went on the server, reported in the response's
+/// `Server-Timing` header (W3C Server Timing): waiting for a thread of the pool, the
+/// model, encoding (the response's and the stored row's JSON and their deflate), and
+/// storing (the row's commit; 0 when not stored).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Timing {
+    /// The model's wait and computation.
+    pub model: ModelTiming,
+    /// JSON and deflate.
+    pub encode: Duration,
+    /// The commit of the stored row.
+    pub store: Duration,
+}
+
+impl Timing {
+    /// The `Server-Timing` header's value: `wait`, `model`, `encode` and `store`, in ms.
+    pub fn header(&self) -> String {
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        format!(
+            "wait;dur={:.3}, model;dur={:.3}, encode;dur={:.3}, store;dur={:.3}",
+            ms(self.model.waited),
+            ms(self.model.computed),
+            ms(self.encode),
+            ms(self.store)
+        )
+    }
 }
 
 /// Assess `valid` on `pool` and store it with `request` (the JSON it was read from) unless
@@ -112,32 +159,40 @@ pub(crate) async fn assess_and_store(
         Pool::Blocking => Some(admit(state)?),
         Pool::Simulation => None,
     };
-    let (input, assessment) = run_model(valid.input(), pool).await?;
+    let (input, assessment, model) = run_model(valid.input(), pool).await?;
+    let encoding = Instant::now();
     let id = valid.valid.store.then(Uuid::now_v7);
     let response = AssessResponse::new(id.map(|id| id.to_string()), &input, &assessment);
     let body = serde_json::to_vec(&response).context("failed to serialize a response")?;
+    let mut timing = Timing {
+        model,
+        ..Timing::default()
+    };
     if let Some(id) = id {
         let input = serde_json::to_vec(&input).context("failed to serialize an input")?;
-        store::insert(
-            state.store.pool(),
-            &NewAssessment {
-                id,
-                session: valid.valid.session.clone(),
-                time: valid.valid.time,
-                created_at_ms: now_ms(),
-                model_version: response.model_version,
-                request: compress(request),
-                response: compress(&body),
-                input: compress(&input),
-            },
-        )
-        .await
-        .map_err(|e| match e {
-            StoreError::Corrupt(_) => ApiError::Internal(e.into()),
-            _ => ApiError::database("the assessment could not be stored", &e),
-        })?;
+        let row = NewAssessment {
+            id,
+            session: valid.valid.session.clone(),
+            time: valid.valid.time,
+            created_at_ms: now_ms(),
+            model_version: response.model_version,
+            request: compress(request),
+            response: compress(&body),
+            input: compress(&input),
+        };
+        let storing = Instant::now();
+        timing.encode = storing.saturating_duration_since(encoding);
+        store::insert(state.store.pool(), &row)
+            .await
+            .map_err(|e| match e {
+                StoreError::Corrupt(_) => ApiError::Internal(e.into()),
+                _ => ApiError::database("the assessment could not be stored", &e),
+            })?;
+        timing.store = storing.elapsed();
+    } else {
+        timing.encode = encoding.elapsed();
     }
-    Ok(Assessed { id, body })
+    Ok(Assessed { id, body, timing })
 }
 
 /// The query of an assessment posted as an OSI GroundTruth, whose body carries only the
@@ -345,7 +400,10 @@ async fn prepare(
     )),
     responses(
         (status = 200, description = "The assessment", body = AssessResponse,
-            headers(("location" = String, description = "The stored assessment, when stored"))),
+            headers(("location" = String, description = "The stored assessment, when stored"),
+                ("server-timing" = String, description = "Where the time went on the server, ms \
+                    (W3C Server Timing): `wait` for a thread, `model`, `encode` (JSON and deflate), \
+                    `store` (the commit; 0 when not stored)"))),
         (status = 400, description = "The body is not JSON, or not the protobuf its type names", body = Problem,
             content_type = "application/problem+json"),
         (status = 413, description = "The body is over the limit", body = Problem,
@@ -363,6 +421,9 @@ pub async fn assess(State(state): State<AppState>, body: AssessBody) -> Result<R
     let valid = prepare(&state, &body.request, body.origins.as_ref()).await?;
     let done = assess_and_store(&state, valid, &body.stored_request, Pool::Blocking).await?;
     let mut http = ([(header::CONTENT_TYPE, "application/json")], done.body).into_response();
+    if let Ok(timing) = HeaderValue::from_str(&done.timing.header()) {
+        http.headers_mut().insert("server-timing", timing);
+    }
     if let Some(id) = done.id
         && let Ok(location) = HeaderValue::from_str(&format!("/v1/assessments/{id}"))
     {
@@ -444,7 +505,7 @@ pub async fn get_plot(
     let input: AssessmentInput =
         serde_json::from_slice(&input).context("a stored assessment input does not parse")?;
     let _admitted = admit(&state)?;
-    let (_, assessment) = run_model(input, Pool::Blocking).await?;
+    let (_, assessment, _) = run_model(input, Pool::Blocking).await?;
     let svg = report::assessment_svg(&assessment);
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response())
 }
