@@ -304,6 +304,26 @@ async fn oversized_messages_close_the_stream_and_shutdown_sends_a_close_frame() 
 }
 
 #[tokio::test]
+async fn a_message_many_reads_long_is_answered_as_a_short_one() {
+    // The service reads a socket 8 KiB at a time: a 100 kB message takes a dozen reads.
+    let app = TestApp::spawn().await;
+    let mut socket = open(&app, "/v1/sessions/drive-long/stream").await;
+    let short = exchange(&mut socket, text(&drifting_car(0.0))).await;
+    let padded = format!("{}{}", " ".repeat(100_000), drifting_car(0.5));
+    let long = exchange(&mut socket, Message::text(padded)).await;
+    assert!(long["id"].is_string(), "{long}");
+    let mut again = open(&app, "/v1/sessions/drive-long-2/stream").await;
+    exchange(&mut again, text(&drifting_car(0.0))).await;
+    let unpadded = exchange(&mut again, text(&drifting_car(0.5))).await;
+    // The same answer as the same scene sent short, on a stream in the same state.
+    for field in ["steering_angle", "steering_change", "obstacles"] {
+        assert!(!long[field].is_null(), "{field}: {long}");
+        assert_eq!(long[field], unpadded[field], "{field}");
+    }
+    assert!(short["id"].is_string());
+}
+
+#[tokio::test]
 async fn an_idle_stream_is_closed() {
     let dir = tempfile::tempdir().expect("a temporary directory");
     let mut config =

@@ -188,8 +188,16 @@ pub async fn stream(
     Ok(upgrade
         .max_message_size(limit)
         .max_frame_size(limit)
+        .read_buffer_size(READ_BUFFER_BYTES)
         .on_upgrade(move |socket| stream.run(socket)))
 }
+
+/// Bytes a WebSocket read asks the socket for. tungstenite zeroes that much of its buffer
+/// before every read (and a message costs two: its own and the one that finds the socket
+/// empty), so its default of 128 KiB wrote 256 kB of zeros a message, 3 % of the service's
+/// CPU at 50 streams of 100 Hz; a snapshot is 1–2 kB, and a larger message takes a read
+/// per 8 KiB.
+const READ_BUFFER_BYTES: usize = 8 * 1024;
 
 /// The driver's state along a stream.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
