@@ -551,19 +551,12 @@ pub(crate) fn estimate_parameters_with(
         let stride = steps
             .div_ceil(options.preview.max_profile_steps.max(1))
             .max(1);
-        let memo = std::cell::RefCell::new(Vec::<(f64, Option<(f64, usize)>)>::new());
-        let evaluate = |t: f64| -> Option<(f64, usize)> {
-            if let Some((_, v)) = memo
-                .borrow()
-                .iter()
-                .find(|(x, _)| x.to_bits() == t.to_bits())
-            {
-                return *v;
-            }
-            // Only the estimator whose residual is the profile's cost runs (the other's
-            // result at a trial T_p is never read): the same value as `estimate_at`'s.
+        // The conditional fit's residual and steps used at `t`. Only the estimator whose
+        // residual is the profile's cost runs (the other's result at a trial T_p is never
+        // read): the same value as `estimate_at`'s.
+        let conditional_cost = |t: f64| -> Option<(f64, usize)> {
             let samples = samples_at(t, stride);
-            let v = samples
+            samples
                 .iter()
                 .any(RegressionSample::is_informative)
                 .then(|| {
@@ -576,7 +569,24 @@ pub(crate) fn estimate_parameters_with(
                     .ok()
                 })
                 .flatten()
-                .map(|f| (f.residual_std, f.samples_used));
+                .map(|f| (f.residual_std, f.samples_used))
+        };
+        // The grid's points do not depend on one another: they are computed on rayon's pool
+        // first (each value as it would be alone) and read from the memo by the search.
+        let grid: Vec<(f64, Option<(f64, usize)>)> = preview::grid_times(&options.preview)
+            .into_par_iter()
+            .map(|t| (t, conditional_cost(t)))
+            .collect();
+        let memo = std::cell::RefCell::new(grid);
+        let evaluate = |t: f64| -> Option<(f64, usize)> {
+            if let Some((_, v)) = memo
+                .borrow()
+                .iter()
+                .find(|(x, _)| x.to_bits() == t.to_bits())
+            {
+                return *v;
+            }
+            let v = conditional_cost(t);
             memo.borrow_mut().push((t, v));
             v
         };

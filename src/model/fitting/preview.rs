@@ -84,21 +84,26 @@ pub struct ProfileMinimum {
 /// The golden ratio's conjugate (√5 − 1)/2.
 const INV_PHI: f64 = 0.618_033_988_749_894_9;
 
+/// The grid's preview times, in the order [`minimize_profile`] asks for them: i·`grid_step`
+/// (the step at least 1 ms) for i from 0 to `max`/`grid_step` rounded, clamped to `max`. A
+/// caller may compute their costs beforehand (they are independent) and answer from a memo.
+pub fn grid_times(search: &PreviewSearch) -> Vec<f64> {
+    let step = search.grid_step.max(1e-3);
+    let n = (search.max / step).round().max(1.0) as usize;
+    (0..=n).map(|i| (i as f64 * step).min(search.max)).collect()
+}
+
 /// Minimise `cost` over [0, search.max] (module doc). `None` when the cost is undefined at
 /// every grid point.
 pub fn minimize_profile(
     cost: &dyn Fn(f64) -> Option<f64>,
     search: &PreviewSearch,
 ) -> Option<ProfileMinimum> {
-    let step = search.grid_step.max(1e-3);
-    let n = (search.max / step).round().max(1.0) as usize;
-    let grid: Vec<ProfilePoint> = (0..=n)
-        .map(|i| {
-            let t = (i as f64 * step).min(search.max);
-            ProfilePoint {
-                preview_time: t,
-                cost: cost(t).filter(|c| c.is_finite()),
-            }
+    let grid: Vec<ProfilePoint> = grid_times(search)
+        .into_iter()
+        .map(|t| ProfilePoint {
+            preview_time: t,
+            cost: cost(t).filter(|c| c.is_finite()),
         })
         .collect();
     let (best_i, best) = grid
@@ -314,6 +319,42 @@ pub fn profile_half_width(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_search_asks_for_the_grid_times_first_bit_for_bit() {
+        // A caller computes the grid's costs beforehand from `grid_times` and answers the
+        // search from a memo keyed by the bits: the search's first questions must be them.
+        for search in [
+            PreviewSearch::default(),
+            PreviewSearch {
+                max: 1.9,
+                grid_step: 0.3,
+                ..PreviewSearch::default()
+            },
+            PreviewSearch {
+                max: 2.0,
+                grid_step: 0.3,
+                ..PreviewSearch::default()
+            },
+        ] {
+            let asked = std::cell::RefCell::new(Vec::new());
+            let cost = |t: f64| {
+                asked.borrow_mut().push(t);
+                Some((t - 0.8).abs())
+            };
+            minimize_profile(&cost, &search).expect("a minimum");
+            let grid = grid_times(&search);
+            let asked = asked.into_inner();
+            assert!(asked.len() > grid.len(), "the refinement asks more");
+            let first: Vec<u64> = asked[..grid.len()].iter().map(|t| t.to_bits()).collect();
+            let expected: Vec<u64> = grid.iter().map(|t| t.to_bits()).collect();
+            assert_eq!(first, expected);
+            assert_eq!(grid.first(), Some(&0.0));
+            // 1.9 / 0.3 rounds to 6 steps (the last 1.8); 2.0 / 0.3 to 7, clamped to 2.0.
+            assert!(grid.iter().all(|t| *t <= search.max));
+            assert!(search.max - grid[grid.len() - 1] < search.grid_step);
+        }
+    }
 
     #[test]
     fn finds_an_interior_minimum_off_the_grid() {
