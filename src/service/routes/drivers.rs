@@ -623,10 +623,8 @@ pub async fn create_fit(
     // encoded bytes alone.
     let (report, result, series_json, logs) = tokio::task::spawn_blocking(move || {
         let result = serde_json::to_vec(&report).context("serializing a fit")?;
-        let series_json = serde_json::to_vec(&series).context("serializing the series")?;
+        let series_json = store::compress_json(&series).context("serializing the series")?;
         drop(series);
-        let mut series_json = store::compress(&series_json);
-        series_json.shrink_to_fit();
         let logs: Vec<NewLog> = logs
             .into_iter()
             .map(|(environment, samples)| NewLog::encode(environment, &samples))

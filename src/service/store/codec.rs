@@ -198,6 +198,23 @@ pub fn unpack(bytes: &[u8]) -> Result<Bodies, StoreError> {
     })
 }
 
+/// `value` as JSON, raw-deflated at the fast level as it is written (the JSON text never
+/// exists whole: a 1,000,000-row fit's plot series are about 100 MB of it). Read back by
+/// [`decompress`], as a body from [`compress`] is.
+pub fn compress_json<T: serde::Serialize + ?Sized>(value: &T) -> serde_json::Result<Vec<u8>> {
+    let encoder = flate2::write::DeflateEncoder::new(Vec::new(), Compression::fast());
+    // serde_json writes a few bytes at a time; the deflater is fed in 64 KiB pieces.
+    let mut writer = std::io::BufWriter::with_capacity(1 << 16, encoder);
+    serde_json::to_writer(&mut writer, value)?;
+    let encoder = writer
+        .into_inner()
+        .map_err(|e| serde_json::Error::io(e.into_error()))?;
+    let mut out = encoder.finish().map_err(serde_json::Error::io)?;
+    // The output grew by doubling: the spare capacity is up to its size again.
+    out.shrink_to_fit();
+    Ok(out)
+}
+
 /// Inverse of [`compress`].
 pub fn decompress(bytes: &[u8]) -> Result<Vec<u8>, StoreError> {
     let mut out = Vec::with_capacity(bytes.len() * 3);
@@ -231,6 +248,27 @@ pub fn decode_trace_csv(gz: &[u8]) -> Result<String, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn json_deflated_as_written_inflates_to_the_json_text() {
+        // Larger than the 64 KiB pieces the deflater is fed, with repeats to find.
+        let value: Vec<(f64, String)> = (0..20_000)
+            .map(|i| (f64::from(i) * 0.01, format!("row {}", i % 97)))
+            .collect();
+        let blob = compress_json(&value).expect("serialised");
+        let text = serde_json::to_vec(&value).expect("serialised");
+        assert!(
+            blob.len() < text.len() / 3,
+            "{} of {}",
+            blob.len(),
+            text.len()
+        );
+        assert_eq!(decompress(&blob).expect("inflated"), text);
+        assert_eq!(
+            decompress(&compress_json(&()).expect("serialised")).expect("inflated"),
+            b"null"
+        );
+    }
 
     /// `n` bytes of xorshift noise (incompressible).
     fn noise(n: usize, seed: u64) -> Vec<u8> {

@@ -14,6 +14,7 @@ use flate2::write::DeflateEncoder;
 use sqlx::Row;
 use sqlx::sqlite::SqliteRow;
 
+pub use super::codec::compress_json;
 use super::database::Pool;
 pub use super::evaluations::compress;
 use super::evaluations::decompress;
