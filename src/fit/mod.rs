@@ -424,8 +424,29 @@ fn report_of(
     for (i, s) in summaries.iter().enumerate() {
         if s.accelerations == Some(AccelerationSourceDto::BicycleModel) {
             warnings.push(format!(
-                "log {i}: no ax, ay, yaw_acceleration columns and only {} rows, too few for                  the differentiator: the snapshots used the bicycle model's accelerations,                  which can bias K_sen and TD_min where the logged car's differ",
+                "log {i}: no ax, ay, yaw_acceleration columns and only {} rows, too few for \
+                 the differentiator: the snapshots used the bicycle model's accelerations, \
+                 which can bias K_sen and TD_min where the logged car's differ",
                 s.rows
+            ));
+        }
+        // Under two rows a driver step, the differentiator's window spans a steering
+        // command: docs/fidelity.md measured the yaw acceleration 21-42 % off the plant's
+        // on 24 Hz logs, and K_sen up to 20 % high with TD_min up to 0.08 1/s low.
+        let sample_time = envs.get(i).map(|e| e.sample_time());
+        if s.accelerations == Some(AccelerationSourceDto::Differentiated)
+            && let (Some(step), Some(ts)) = (s.step, sample_time)
+            && step > 0.5 * ts * (1.0 + 1e-6)
+        {
+            warnings.push(format!(
+                "log {i}: no ax, ay, yaw_acceleration columns, and at {:.0} Hz ({:.1} rows a \
+                 driver step of {:.4} s) the derivative of the logged motion spans steering \
+                 commands: on such logs the differentiated yaw acceleration was 21-42% off and \
+                 K_sen up to 20% high, TD_min up to 0.08 1/s low (docs/fidelity.md); log the \
+                 accelerations, or log at twice the driver's rate or more, for a sharper fit",
+                1.0 / step,
+                ts / step,
+                ts
             ));
         }
     }

@@ -697,16 +697,30 @@ async fn a_fit_reports_its_reading_and_refuses_unknown_timings_and_coarse_logs()
     );
     // This 24 Hz log without accelerations fits K_sen about 10% high (docs/fidelity.md:
     // the three-row differentiator at the driver's rate straddles the steering steps); the
-    // recovery bands are tests/fitting_logs.rs's.
+    // recovery bands are tests/fitting_logs.rs's. The result says so.
     assert!(
         fit["parameters"]["sensitivity_gain"]
             .as_f64()
             .is_some_and(|k| k > 0.0)
     );
+    let spans = |fit: &Value| {
+        fit["warnings"]
+            .as_array()
+            .expect("warnings")
+            .iter()
+            .any(|w| {
+                w.as_str().is_some_and(|w| {
+                    w.starts_with("log 0:") && w.contains("spans steering commands")
+                })
+            })
+    };
+    assert!(spans(&fit), "{warnings:?}");
 
     // auto (the default) tries both on a log at the driver's rate and reports both.
     let (status, fit) = post_fit(&app, &id, &json_log()).await;
     assert_eq!(status, StatusCode::CREATED, "{fit}");
+    // With its acceleration columns the log is not differentiated: no such warning.
+    assert!(!spans(&fit), "{}", fit["warnings"]);
     assert_eq!(fit["steering_timing"]["requested"], "auto");
     assert_eq!(fit["steering_timing"]["used"], "commanded");
     let trials = fit["steering_timing"]["trials"].as_array().expect("trials");
