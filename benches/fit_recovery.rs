@@ -92,9 +92,9 @@ fn main() {
 /// Print the matrix, the cases whose name contains `filter` (all for `None`).
 pub fn print_matrix(filter: Option<String>) {
     println!(
-        "| case | log | timing | accelerations | K_sen | err | TD_min | err | rate °/s | err |"
+        "| case | log | timing | accelerations | K_sen | err | TD_min | err | rate °/s | err | T_p s (truth) |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     for case in recovery::cases() {
         if filter
             .as_ref()
@@ -125,7 +125,7 @@ pub fn print_matrix(filter: Option<String>) {
                         noisy.push((k, td));
                     }
                     println!(
-                        "| {} | {} | {:?} | {:?} | {:.4} | {:+.2}% | {:.4} | {:+.4} | {} | {} |",
+                        "| {} | {} | {:?} | {:?} | {:.4} | {:+.2}% | {:.4} | {:+.4} | {} | {} | {:.3} ({:.2}) |",
                         case.name,
                         v.name(),
                         f.timing,
@@ -137,6 +137,8 @@ pub fn print_matrix(filter: Option<String>) {
                         p.max_steering_wheel_rate
                             .map_or("none".to_owned(), |r| format!("{:.1}", r.to_degrees())),
                         rate.map_or("-".to_owned(), |r| format!("{:+.2}%", 100.0 * r)),
+                        p.preview_time,
+                        truth.preview_time,
                     );
                 }
                 Err(e) => println!("| {} | {} | failed: {e} |", case.name, v.name()),
@@ -149,7 +151,7 @@ pub fn print_matrix(filter: Option<String>) {
             let worst_k = noisy.iter().map(|(k, _)| k.abs()).fold(0.0, f64::max);
             let worst_td = noisy.iter().map(|(_, t)| t.abs()).fold(0.0, f64::max);
             println!(
-                "| {} | 100 Hz noisy, {} seeds | | | RMS | {:.2}% (worst {:.2}%) | RMS | {:.4} (worst {:.4}) | | |",
+                "| {} | 100 Hz noisy, {} seeds | | | RMS | {:.2}% (worst {:.2}%) | RMS | {:.4} (worst {:.4}) | | | |",
                 case.name,
                 noisy.len(),
                 100.0 * rms_k,
