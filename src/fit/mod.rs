@@ -482,6 +482,15 @@ fn report_of(
             "the logs' environments state different vehicles: `vehicle` names the first".to_owned(),
         );
     }
+    if let Some(minimum) = r.preview.zero_within_interval_of {
+        warnings.push(format!(
+            "the preview time's profile has its minimum at {minimum:.3} s, but T_p = 0 lies \
+             within its 1σ interval (half-width {:.3} s): the logs cannot tell a preview from \
+             none, so the fit takes 0 (the paper's §2 driver) and fits K_sen, TD_min and the \
+             rate at it",
+            r.preview.uncertainty.unwrap_or(f64::NAN)
+        ));
+    }
     if !r.max_steering_wheel_rate.cap_observed {
         warnings.push(format!(
             "no rate cap observed: the log is explained better without one, so the fitted driver has none; the log's peak steering-wheel rate is {:.3} rad/s ({:.0}°/s)",

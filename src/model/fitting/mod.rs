@@ -274,6 +274,10 @@ pub struct PreviewFit {
     /// Samples the profile's fit used at its minimum.
     #[serde(default)]
     pub profile_samples_used: usize,
+    /// The profile's own minimum, s, when it lay above 0 but T_p = 0 was within its 1σ
+    /// interval and 0 was taken (the logs cannot tell a preview from none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zero_within_interval_of: Option<f64>,
 }
 
 fn one() -> usize {
@@ -539,6 +543,7 @@ pub(crate) fn estimate_parameters_with(
         profile: Vec::new(),
         profile_stride: 1,
         profile_samples_used: 0,
+        zero_within_interval_of: None,
     };
     let preview_fit = if !options.preview.enabled {
         not_told("not fitted (the fit's options assume no preview)")
@@ -613,14 +618,21 @@ pub(crate) fn estimate_parameters_with(
                     options.preview.grid_step,
                     options.preview.tolerance * 0.5,
                 );
+                // Zero preview is the nested, simpler driver (§2's): when its residual lies
+                // within the minimum's 1σ level, the logs cannot tell the minimum's T_p from
+                // 0, and 0 is taken. On noisy logs of drivers without preview the profile's
+                // minimum wandered to 0.1 s and TD_min followed it by +0.2-0.3 1/s.
+                let zero_fits = m.preview_time > 0.0
+                    && evaluate(0.0).is_some_and(|(c, _)| c.is_finite() && c <= level);
                 PreviewFit {
-                    preview_time: Some(m.preview_time),
+                    preview_time: Some(if zero_fits { 0.0 } else { m.preview_time }),
                     // Scaled to the whole log below when the profile was strided.
                     uncertainty: Some(half),
                     reason: None,
                     profile: m.grid,
                     profile_stride: stride,
                     profile_samples_used: used,
+                    zero_within_interval_of: zero_fits.then_some(m.preview_time),
                 }
             }
         }
