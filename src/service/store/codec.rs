@@ -198,9 +198,9 @@ pub fn unpack(bytes: &[u8]) -> Result<Bodies, StoreError> {
     })
 }
 
-/// `value` as JSON, raw-deflated at the fast level as it is written (the JSON text never
-/// exists whole: a 1,000,000-row fit's plot series are about 100 MB of it). Read back by
-/// [`decompress`], as a body from [`compress`] is.
+/// `value` as JSON, raw-deflated at the fast level as it is written: the JSON text never
+/// exists whole (a 1,000,000-row fit's plot series, 5 MB deflated, took 13–17 MB off the
+/// fit's peak this way). Read back by [`decompress`], as a body from [`compress`] is.
 pub fn compress_json<T: serde::Serialize + ?Sized>(value: &T) -> serde_json::Result<Vec<u8>> {
     let encoder = flate2::write::DeflateEncoder::new(Vec::new(), Compression::fast());
     // serde_json writes a few bytes at a time; the deflater is fed in 64 KiB pieces.
