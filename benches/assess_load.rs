@@ -23,6 +23,8 @@ use std::time::{Duration, Instant};
 use serde_json::json;
 use tokio::sync::mpsc;
 
+#[path = "common/client.rs"]
+mod client;
 #[path = "../tests/it/common/snapshot.rs"]
 mod snapshot;
 
@@ -95,21 +97,10 @@ fn summary(mut v: Vec<f64>) -> String {
     )
 }
 
-/// The client's own CPU time so far, s.
-fn cpu_seconds() -> f64 {
-    // SAFETY: getrusage writes into the struct it is given.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: RUSAGE_SELF and a valid pointer.
-    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
-    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
-    t(usage.ru_utime) + t(usage.ru_stime)
-}
-
 /// Send the deadlines `first + k·period`, k < `total`, as they come, from this (OS) thread
 /// (`thread::sleep` with 1 µs of timer slack); a missed one is sent at once.
 fn pace(first: Instant, period: Duration, total: u64, due: mpsc::UnboundedSender<Instant>) {
-    // SAFETY: prctl(PR_SET_TIMERSLACK) takes an integer and changes this thread only.
-    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
+    client::tight_timer_slack();
     for k in 0..total {
         let at = first + period.mul_f64(k as f64);
         let now = Instant::now();
@@ -194,7 +185,7 @@ async fn main() {
     let warm = start + Duration::from_secs_f64(o.warmup);
     let (tx, mut due) = mpsc::unbounded_channel();
     let pacer = std::thread::spawn(move || pace(start, period, total, tx));
-    let cpu_before = cpu_seconds();
+    let cpu_before = client::cpu_seconds();
     let mut tasks = Vec::with_capacity(total as usize);
     while let Some(scheduled) = due.recv().await {
         let late = Instant::now().saturating_duration_since(scheduled);
@@ -236,7 +227,7 @@ async fn main() {
     for t in tasks {
         let _ = t.await;
     }
-    let cpu = cpu_seconds() - cpu_before;
+    let cpu = client::cpu_seconds() - cpu_before;
     pacer.join().expect("the pacer");
     let elapsed = start.elapsed().as_secs_f64();
     let results = std::mem::take(&mut *results.lock().expect("a lock"));

@@ -22,6 +22,9 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::Mutex;
 
+#[path = "common/client.rs"]
+mod client;
+
 const REQUEST: &[u8] = b"GET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n";
 
 struct Options {
@@ -75,15 +78,6 @@ fn raise_nofile() {
             libc::setrlimit(libc::RLIMIT_NOFILE, &l);
         }
     }
-}
-
-/// This process's CPU time (user + system), s.
-fn cpu_seconds() -> f64 {
-    // SAFETY: getrusage writes only the struct passed.
-    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
-    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
-    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
-    t(u.ru_utime) + t(u.ru_stime)
 }
 
 /// A slow client: connect, send a request line and then one header line every `interval`,
@@ -234,7 +228,7 @@ fn main() {
             .collect();
         // Let the slow connections open and send their first lines.
         tokio::time::sleep(Duration::from_secs(2)).await;
-        let cpu0 = cpu_seconds();
+        let cpu0 = client::cpu_seconds();
         let wall0 = Instant::now();
         let count = (o.rate * o.seconds) as usize;
         let start = Instant::now();
@@ -254,7 +248,7 @@ fn main() {
             let _ = t.await;
         }
         let took = start.elapsed().as_secs_f64();
-        let cpu = cpu_seconds() - cpu0;
+        let cpu = client::cpu_seconds() - cpu0;
         let wall = wall0.elapsed().as_secs_f64();
         let mut closed = Vec::new();
         let mut open_failed = 0;

@@ -28,6 +28,9 @@ use tdsteer::service::osi::proto::{GroundTruth, Timestamp};
 use tokio::sync::mpsc;
 use tokio_tungstenite::tungstenite::Message;
 
+#[path = "common/client.rs"]
+mod client;
+
 #[derive(Debug, Clone)]
 struct Options {
     addr: String,
@@ -92,16 +95,6 @@ fn message(o: &Options, json_template: &Value, osi_template: &GroundTruth, k: u6
     }
 }
 
-/// (user + system) CPU seconds of this process.
-fn cpu_seconds() -> f64 {
-    // SAFETY: getrusage writes the struct it is given.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: RUSAGE_SELF and a valid pointer.
-    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
-    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
-    t(usage.ru_utime) + t(usage.ru_stime)
-}
-
 /// One stream's schedule: its first deadline, its period, how many messages, and where its
 /// deadlines go.
 struct Schedule {
@@ -116,8 +109,7 @@ struct Schedule {
 /// 50 µs). A deadline the thread missed is sent at once (a burst, as
 /// `MissedTickBehavior::Burst` would).
 fn pace(schedules: Vec<Schedule>) {
-    // SAFETY: prctl(PR_SET_TIMERSLACK) takes an integer and changes this thread only.
-    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
+    client::tight_timer_slack();
     let mut next: BinaryHeap<Reverse<(Instant, usize, u64)>> = schedules
         .iter()
         .enumerate()
@@ -291,7 +283,7 @@ async fn main() -> anyhow::Result<()> {
         if o.store { "stored" } else { "not stored" },
         o.addr
     );
-    let cpu_before = cpu_seconds();
+    let cpu_before = client::cpu_seconds();
     let wall = Instant::now();
     let start = Instant::now() + Duration::from_millis(200);
     let period = Duration::from_secs_f64(1.0 / o.rate);
@@ -319,7 +311,7 @@ async fn main() -> anyhow::Result<()> {
         results.push(task.await??);
     }
     let wall = wall.elapsed().as_secs_f64();
-    let cpu = cpu_seconds() - cpu_before;
+    let cpu = client::cpu_seconds() - cpu_before;
     pacer
         .join()
         .map_err(|_| anyhow::anyhow!("the pacer panicked"))?;
