@@ -245,6 +245,20 @@ pub fn decode_trace_csv(gz: &[u8]) -> Result<String, String> {
     Ok(text)
 }
 
+/// `n` bytes of xorshift noise (incompressible), for the store's tests.
+#[cfg(test)]
+pub(crate) fn noise(n: usize, seed: u64) -> Vec<u8> {
+    let mut state = seed | 1;
+    (0..n)
+        .map(|_| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state as u8
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -268,19 +282,6 @@ mod tests {
             decompress(&compress_json(&()).expect("serialised")).expect("inflated"),
             b"null"
         );
-    }
-
-    /// `n` bytes of xorshift noise (incompressible).
-    fn noise(n: usize, seed: u64) -> Vec<u8> {
-        let mut state = seed | 1;
-        (0..n)
-            .map(|_| {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                state as u8
-            })
-            .collect()
     }
 
     #[test]

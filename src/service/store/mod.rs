@@ -677,18 +677,9 @@ mod tests {
         let tasks = (0..TASKS).map(|task| {
             let pool = pool.clone();
             tokio::spawn(async move {
-                let mut state = 0x2545_f491_4f6c_dd1du64 ^ task;
-                for _ in 0..ROWS {
-                    let body: Vec<u8> = (0..BODY)
-                        .map(|_| {
-                            state ^= state << 13;
-                            state ^= state >> 7;
-                            state ^= state << 17;
-                            state as u8
-                        })
-                        .collect();
+                for row in 0..ROWS as u64 {
                     sqlx::query("INSERT INTO scratch (body) VALUES (?)")
-                        .bind(body)
+                        .bind(codec::noise(BODY, task << 32 | row))
                         .execute(&pool)
                         .await
                         .expect("every row commits");
