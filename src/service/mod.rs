@@ -92,6 +92,7 @@ pub async fn serve(config: Config) -> anyhow::Result<()> {
     );
     let streams = state.shutdown.clone();
     let stopping = streams.clone();
+    let store = state.store.clone();
     let stats = state.server.clone();
     let signalled = std::sync::Arc::new(std::sync::OnceLock::new());
     let signal_time = signalled.clone();
@@ -114,12 +115,21 @@ pub async fn serve(config: Config) -> anyhow::Result<()> {
     if finished && !streams.drained(left).await {
         tracing::warn!("some streams did not close within {STREAM_DRAIN:?}");
     }
+    // Every request is answered and every stream closed: no row is queued but a stream's
+    // last. The database's connections close here, not on sqlx's threads as the process
+    // exits, so SQLite's last close checkpoints and removes the WAL.
+    if !store.close(STORE_CLOSE).await {
+        tracing::warn!("the database did not close within {STORE_CLOSE:?}; its WAL stays");
+    }
     Ok(())
 }
 
 /// How long `serve` waits, after the last request, for the WebSocket streams to finish the
 /// message in hand and send their close frames.
 const STREAM_DRAIN: Duration = Duration::from_secs(5);
+
+/// How long `serve` waits, after the streams, for the database's connections to close.
+const STORE_CLOSE: Duration = Duration::from_secs(5);
 
 pub(crate) async fn shutdown_signal() {
     let ctrl_c = async {

@@ -88,6 +88,17 @@ impl Database {
         &self.pool
     }
 
+    /// Close the database for a clean stop, waiting at most `limit` (see [`Store::close`]);
+    /// whether everything closed in time.
+    pub async fn close(&self, limit: std::time::Duration) -> bool {
+        match &self.evaluations {
+            Evaluations::Sqlite(store) => store.close(limit).await,
+            Evaluations::Postgres(store) => tokio::time::timeout(limit, store.pool().close())
+                .await
+                .is_ok(),
+        }
+    }
+
     /// `SELECT 1`: is the database reachable?
     pub async fn ping(&self) -> Result<(), StoreError> {
         match &self.evaluations {

@@ -135,7 +135,8 @@ pub struct Cursor {
 }
 
 /// The writer task: one transaction per batch of queued rows; each job is answered after
-/// its batch commits (or fails). Ends when every [`Store`] is dropped.
+/// its batch commits (or fails). Ends when every [`Store`] is dropped, or once `stop` is
+/// set ([`Store::close`]) and the rows queued by then are written.
 ///
 /// Before committing, the writer yields to the scheduler and takes whatever the handlers
 /// queued meanwhile, until a yield brings nothing new (at most [`GATHER_YIELDS`] times). A
@@ -145,11 +146,26 @@ pub struct Cursor {
 pub(crate) async fn writer(
     mut connection: SqliteConnection,
     mut jobs: mpsc::Receiver<WriteJob>,
+    mut stop: tokio::sync::watch::Receiver<bool>,
     tail: TailCheckpoint,
     mut count_bound: Option<CountBound>,
 ) {
     let mut batch = Vec::with_capacity(MAX_BATCH);
-    while jobs.recv_many(&mut batch, MAX_BATCH).await > 0 {
+    let mut stopping = false;
+    loop {
+        let received = tokio::select! {
+            // `recv_many` is cancel safe: a row it had not taken stays queued.
+            received = jobs.recv_many(&mut batch, MAX_BATCH) => received,
+            // Set, or every `Store` dropped: no new rows; those queued are still received.
+            _ = stop.wait_for(|stop| *stop), if !stopping => {
+                stopping = true;
+                jobs.close();
+                continue;
+            }
+        };
+        if received == 0 {
+            break;
+        }
         for _ in 0..GATHER_YIELDS {
             tokio::task::yield_now().await;
             let before = batch.len();
@@ -479,6 +495,70 @@ pub(crate) async fn prune(pool: &SqlitePool, retention: Retention) -> Result<u64
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn row(i: usize) -> NewEvaluation {
+        NewEvaluation {
+            id: Uuid::now_v7(),
+            session: Some("close".to_owned()),
+            time: Some(i as f64),
+            created_at_ms: now_ms(),
+            model_version: "test".to_owned(),
+            request: compress(format!("{{\"n\":{i}}}").as_bytes()),
+            response: compress(b"{}"),
+            original: None,
+        }
+    }
+
+    /// Rows queued when the store is closed are committed; later ones are refused; the
+    /// last connection's close leaves the database as one file with every row in it.
+    #[tokio::test]
+    async fn closing_commits_the_queued_rows_and_leaves_one_file() {
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        let url = format!("sqlite://{}", dir.path().join("close.db").display());
+        let store = Store::open(&url).await.expect("the store opens");
+        const QUEUED: usize = 300;
+        let inserts: Vec<_> = (0..QUEUED)
+            .map(|i| {
+                let store = store.clone();
+                tokio::spawn(async move { store.insert(row(i)).await })
+            })
+            .collect();
+        // On the current-thread runtime each task queues its row at its first poll; the
+        // writer has committed at most a batch of them when the stop is set.
+        tokio::task::yield_now().await;
+        assert!(
+            store.close(std::time::Duration::from_secs(10)).await,
+            "closed in time"
+        );
+        for insert in inserts {
+            insert
+                .await
+                .expect("the task")
+                .expect("a queued row commits");
+        }
+        assert!(matches!(
+            store.insert(row(QUEUED)).await,
+            Err(StoreError::WriterGone)
+        ));
+        let mut names: Vec<String> = std::fs::read_dir(dir.path())
+            .expect("the directory")
+            .map(|e| {
+                e.expect("an entry")
+                    .file_name()
+                    .to_string_lossy()
+                    .into_owned()
+            })
+            .collect();
+        names.sort();
+        assert_eq!(names, ["close.db"], "no WAL and no index after the close");
+        drop(store);
+        let again = Store::open(&url).await.expect("reopens");
+        let stored: i64 = sqlx::query_scalar("SELECT count(*) FROM evaluations")
+            .fetch_one(again.pool())
+            .await
+            .expect("a count");
+        assert_eq!(stored, QUEUED as i64);
+    }
 
     #[tokio::test]
     async fn hundreds_of_queued_rows_go_in_as_one_statement_a_batch() {

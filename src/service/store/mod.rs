@@ -73,6 +73,16 @@ pub enum StoreError {
 pub struct Store {
     pool: SqlitePool,
     writer: mpsc::Sender<shared::WriteJob>,
+    writer_task: Arc<WriterTask>,
+}
+
+/// The writer task's stop signal and its handle, for [`Store::close`].
+#[derive(Debug)]
+struct WriterTask {
+    /// Set once: the writer takes no more rows, writes those queued and closes.
+    stop: tokio::sync::watch::Sender<bool>,
+    /// Taken by the first [`Store::close`].
+    handle: tokio::sync::Mutex<Option<tokio::task::JoinHandle<()>>>,
 }
 
 /// Connection options for `url`: file created if missing, WAL, synchronous=NORMAL (a commit
@@ -173,10 +183,12 @@ impl Store {
                 )
             })?;
         let (writer, jobs) = mpsc::channel(WRITE_QUEUE);
+        let (stop, stopped) = tokio::sync::watch::channel(false);
         let tail = TailCheckpoint::default();
-        tokio::spawn(evaluations::writer(
+        let handle = tokio::spawn(evaluations::writer(
             connection,
             jobs,
+            stopped,
             tail.clone(),
             count_bound,
         ));
@@ -187,7 +199,36 @@ impl Store {
             tail,
             wal.tail_frames,
         ));
-        Ok(Self { pool, writer })
+        Ok(Self {
+            pool,
+            writer,
+            writer_task: Arc::new(WriterTask {
+                stop,
+                handle: tokio::sync::Mutex::new(Some(handle)),
+            }),
+        })
+    }
+
+    /// Close the database for a clean stop, waiting at most `limit`: the writer takes no
+    /// more rows (a later insert fails with [`StoreError::WriterGone`]), commits those
+    /// queued and closes its connection, then the pool closes its own. SQLite checkpoints
+    /// the WAL into the database when its last connection closes and removes the WAL and
+    /// its index, so a stopped service leaves the database as one file. Without this the
+    /// connections closed on sqlx's threads as the process exited, which they could lose,
+    /// leaving both behind (and a restart on a full disk then found its index already
+    /// allocated). Returns whether everything closed within `limit`: a pool connection
+    /// still held (a run's last write) keeps its pool open until then.
+    pub async fn close(&self, limit: Duration) -> bool {
+        let closing = async {
+            self.writer_task.stop.send_replace(true);
+            if let Some(handle) = self.writer_task.handle.lock().await.take()
+                && let Err(error) = handle.await
+            {
+                tracing::warn!(%error, "the writer task failed");
+            }
+            self.pool.close().await;
+        };
+        tokio::time::timeout(limit, closing).await.is_ok()
     }
 
     /// `SELECT 1`: is the database reachable?
