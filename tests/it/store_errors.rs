@@ -287,8 +287,42 @@ async fn a_full_disk_is_called_disk_full_while_running_and_at_start() {
     assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
     let (_, stderr) = exited(child);
     assert!(!stderr.contains("panicked"), "{stderr}");
+    let names = |dir: &Path| -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .expect("the directory")
+            .map(|e| {
+                e.expect("an entry")
+                    .file_name()
+                    .to_string_lossy()
+                    .into_owned()
+            })
+            .collect();
+        names.sort();
+        names
+    };
+    assert_eq!(
+        names(dir.path()),
+        ["full.db"],
+        "a clean stop leaves one file"
+    );
+    let filler = disk.fill();
+    refused_on_a_full_disk(&url);
+
+    // Killed, the server leaves its WAL and index (already allocated): still refused.
+    std::fs::remove_file(&filler).expect("space freed");
+    let mut child = serve(&url, port);
+    ready(&client, &base, &mut child).await;
+    assert_eq!(post(&client, &base).await.0, 200);
+    child.kill().expect("SIGKILL");
+    let _ = child.wait();
+    assert_eq!(names(dir.path()), ["full.db", "full.db-shm", "full.db-wal"]);
     let _filler = disk.fill();
-    let (status, stderr) = exited(serve(&url, free_port()));
+    refused_on_a_full_disk(&url);
+}
+
+/// `serve` on `url` exits unsuccessfully with "disk full" on its error line.
+fn refused_on_a_full_disk(url: &str) {
+    let (status, stderr) = exited(serve(url, free_port()));
     assert!(!status.success(), "the server started on a full disk");
     let line = stderr
         .lines()

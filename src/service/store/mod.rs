@@ -123,6 +123,18 @@ impl Store {
         // Read only, and before anything else: a file that is not tdsteer's is refused as
         // it was found (no switch to WAL, no migration table).
         refuse_foreign(&options, url).await?;
+        // A database on a full disk is refused whatever SQLite would make of it: a file
+        // whose WAL and index a previous process left opens, migrates and serves with no
+        // byte to spare, and then fails every write.
+        let path = options.get_filename();
+        if path != std::path::Path::new(":memory:") && file_system_full(path) {
+            anyhow::bail!(
+                "failed to open the database {url:?}: {} (less than {} kB free on its file \
+                 system)",
+                Fault::DiskFull.describe(),
+                FULL_BELOW / 1024
+            );
+        }
         // The pool's connections write too (assessments, profiles, jobs). SQLite's default
         // has the commit that leaves 1,000 frames in the WAL checkpoint it inline, with two
         // syncs; at 200 stored assessments/s (12 kB a row) that was one commit every 1.5 s
@@ -647,8 +659,12 @@ pub(crate) fn file_system_full(path: &std::path::Path) -> bool {
     } else {
         stat.f_bavail
     };
-    blocks.saturating_mul(stat.f_frsize) < 64 * 1024
+    blocks.saturating_mul(stat.f_frsize) < FULL_BELOW
 }
+
+/// Free bytes below which [`file_system_full`] calls a file system full: less than a WAL
+/// index (32 kB) and a few pages.
+const FULL_BELOW: u64 = 64 * 1024;
 
 /// Never known to be full where statvfs is not available.
 #[cfg(not(unix))]
