@@ -379,12 +379,17 @@ async fn a_multipart_csv_fit_matches_the_json_one() {
     assert_near_truth(&fit["parameters"]);
     // The stored log keeps every column the fit used, the trace's accelerations included:
     // 11 little-endian f64 a row, row-major.
-    let sql = "SELECT rows, columns, samples FROM driver_logs";
-    let row: Result<(i64, i64, Vec<u8>), _> = match app.state.store.pool() {
+    let sql = "SELECT rows, columns FROM driver_logs";
+    let row: Result<(i64, i64), _> = match app.state.store.pool() {
         Pool::Sqlite(pool) => sqlx::query_as(sql).fetch_one(pool).await,
         Pool::Postgres(pool) => sqlx::query_as(sql).fetch_one(pool).await,
     };
-    let (rows, columns, samples) = row.expect("one stored log");
+    let (rows, columns) = row.expect("one stored log");
+    let fit_id = fit["id"].as_str().expect("the fit's id");
+    let samples = tdsteer::service::store::drivers::log_samples(app.state.store.pool(), fit_id, 0)
+        .await
+        .expect("a read")
+        .expect("the fit's first log");
     let bytes =
         tdsteer::service::store::evaluations::decompress(&samples).expect("a deflated blob");
     let tr = &trace().trace;

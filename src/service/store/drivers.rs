@@ -1,5 +1,5 @@
 //! Stored driver profiles, their fits and the logs behind the fits (migrations 0003, 0004,
-//! 0006).
+//! 0006, 0010).
 //!
 //! Writes here are rare (a profile, a fit) and go straight through the pool, each in its own
 //! transaction; SQLite's busy timeout orders them with the evaluations' writer. Each function
@@ -69,21 +69,27 @@ pub struct NewLog {
     pub environment: String,
     /// The log's rows.
     pub rows: i64,
-    /// f64 per row in `samples` (8, or 11 with the accelerations).
+    /// f64 per row in the samples (8, or 11 with the accelerations).
     pub columns: i64,
-    /// The samples as stored: deflated little-endian f64, row-major (migration 0004).
-    pub samples: Vec<u8>,
+    /// The samples as stored: deflated little-endian f64, row-major (migration 0004), in
+    /// pieces of at most [`LOG_PIECE_BYTES`] (migration 0010), each its own row.
+    pub pieces: Vec<Vec<u8>>,
 }
+
+/// The largest piece of a stored log's deflated samples (migration 0010): binding a piece
+/// copies it, and writing it builds a record as large, so a piece, not the log, is what the
+/// database holds twice more while a fit is stored.
+pub const LOG_PIECE_BYTES: usize = 1 << 20;
 
 impl NewLog {
     /// Encode a validated log for storage (CPU-bound: about a second for a million rows).
     pub fn encode(environment: String, log: &Log) -> Self {
-        let (columns, samples) = encode_log(log);
+        let (columns, pieces) = encode_log(log);
         Self {
             environment,
             rows: i64::try_from(log.len()).unwrap_or(i64::MAX),
             columns,
-            samples,
+            pieces,
         }
     }
 }
@@ -208,12 +214,13 @@ pub async fn delete_driver(pool: &Pool, id: &str) -> Result<bool, StoreError> {
 /// The samples as little-endian f64, row-major, deflated as they are written (the
 /// uncompressed bytes never exist whole: a 1,000,000-row log is 64 MB of them): the eight
 /// columns of [`Column::ALL`], then `ax, ay, yaw_acceleration` when the log has them.
-/// Returns (f64 per row, blob); migration 0004.
-fn encode_log(log: &Log) -> (i64, Vec<u8>) {
+/// Returns (f64 per row, the deflate stream in pieces of [`LOG_PIECE_BYTES`], the last one
+/// shorter); migrations 0004 and 0010.
+fn encode_log(log: &Log) -> (i64, Vec<Vec<u8>>) {
     use std::io::Write as _;
     let columns: Vec<&[f64]> = Column::ALL.iter().map(|c| log.column(*c)).collect();
     let per_row = columns.len() + if log.has_accelerations() { 3 } else { 0 };
-    let mut encoder = DeflateEncoder::new(Vec::new(), Compression::fast());
+    let mut encoder = DeflateEncoder::new(Pieces::default(), Compression::fast());
     let mut row = Vec::with_capacity(per_row * 8);
     for i in 0..log.len() {
         row.clear();
@@ -227,10 +234,78 @@ fn encode_log(log: &Log) -> (i64, Vec<u8>) {
             .write_all(&row)
             .expect("deflating into memory cannot fail");
     }
-    let mut blob = encoder.finish().expect("deflating into memory cannot fail");
-    // The output grew by doubling: the spare capacity is up to the blob's size again.
-    blob.shrink_to_fit();
-    (i64::try_from(per_row).unwrap_or(i64::MAX), blob)
+    let pieces = encoder
+        .finish()
+        .expect("deflating into memory cannot fail")
+        .into_pieces();
+    (i64::try_from(per_row).unwrap_or(i64::MAX), pieces)
+}
+
+/// A byte sink that keeps what is written in pieces of [`LOG_PIECE_BYTES`], each allocated
+/// at its full size once: no buffer grows by doubling (a 49 MB blob grown so had held up to
+/// 64 MB, and shrinking it copied it).
+#[derive(Debug, Default)]
+struct Pieces {
+    full: Vec<Vec<u8>>,
+    current: Vec<u8>,
+}
+
+impl Pieces {
+    fn into_pieces(mut self) -> Vec<Vec<u8>> {
+        if !self.current.is_empty() {
+            self.current.shrink_to_fit();
+            self.full.push(self.current);
+        }
+        self.full
+    }
+}
+
+impl std::io::Write for Pieces {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        if self.current.capacity() == 0 {
+            self.current.reserve_exact(LOG_PIECE_BYTES);
+        }
+        let n = bytes.len().min(LOG_PIECE_BYTES - self.current.len());
+        self.current.extend_from_slice(&bytes[..n]);
+        if self.current.len() == LOG_PIECE_BYTES {
+            self.full.push(std::mem::take(&mut self.current));
+        }
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// The deflated samples of log `position` of fit `fit_id` as stored, the pieces joined
+/// (migration 0010) or the whole blob of a log stored before; `None` when there is no such
+/// log. Decompressed, they are the log's f64 rows ([`NewLog::pieces`]).
+pub async fn log_samples(
+    pool: &Pool,
+    fit_id: &str,
+    position: i64,
+) -> Result<Option<Vec<u8>>, StoreError> {
+    let pool = match pool {
+        Pool::Sqlite(pool) => pool,
+        Pool::Postgres(pool) => return pg::log_samples(pool, fit_id, position).await,
+    };
+    let log: Option<(i64, Vec<u8>)> =
+        sqlx::query_as("SELECT seq, samples FROM driver_logs WHERE fit_id = ? AND position = ?")
+            .bind(fit_id)
+            .bind(position)
+            .fetch_optional(pool)
+            .await?;
+    let Some((seq, mut samples)) = log else {
+        return Ok(None);
+    };
+    let pieces: Vec<Vec<u8>> =
+        sqlx::query_scalar("SELECT bytes FROM driver_log_pieces WHERE log_seq = ? ORDER BY piece")
+            .bind(seq)
+            .fetch_all(pool)
+            .await?;
+    samples.extend(pieces.into_iter().flatten());
+    Ok(Some(samples))
 }
 
 /// Store a fit with its logs; when plausible, its parameters become the profile's. `false`
@@ -268,19 +343,27 @@ pub async fn insert_fit(pool: &Pool, fit: NewFit) -> Result<bool, StoreError> {
     .execute(&mut *tx)
     .await?;
     for (position, log) in fit.logs.into_iter().enumerate() {
-        sqlx::query(
+        let seq: i64 = sqlx::query_scalar(
             "INSERT INTO driver_logs (fit_id, position, rows, environment, columns, samples) \
-             VALUES (?, ?, ?, ?, ?, ?)",
+             VALUES (?, ?, ?, ?, ?, X'') RETURNING seq",
         )
-        .persistent(false)
         .bind(&fit.id)
         .bind(i64::try_from(position).unwrap_or(i64::MAX))
         .bind(log.rows)
         .bind(log.environment)
         .bind(log.columns)
-        .bind(log.samples)
-        .execute(&mut *tx)
+        .fetch_one(&mut *tx)
         .await?;
+        // Each piece dropped once written: the log's memory goes as it is stored.
+        for (piece, bytes) in log.pieces.into_iter().enumerate() {
+            sqlx::query("INSERT INTO driver_log_pieces (log_seq, piece, bytes) VALUES (?, ?, ?)")
+                .persistent(false)
+                .bind(seq)
+                .bind(i64::try_from(piece).unwrap_or(i64::MAX))
+                .bind(bytes)
+                .execute(&mut *tx)
+                .await?;
+        }
     }
     if fit.plausible {
         let p = fit.parameters;
@@ -375,4 +458,133 @@ pub async fn lookup_parameters(
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::fitting::LogSample;
+
+    /// A log of `rows` rows whose values (but time) are pseudo-random mantissas: deflate
+    /// cannot shrink them much, so the stream is several pieces long.
+    fn noisy_log(rows: usize) -> Log {
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            f64::from_bits((state >> 12) | 0x3ff0_0000_0000_0000) - 1.0
+        };
+        Log::from_samples((0..rows).map(|i| LogSample {
+            t: i as f64 * 0.01,
+            x: next(),
+            y: next(),
+            yaw: next(),
+            vx: 10.0 + next(),
+            vy: next(),
+            yaw_rate: next(),
+            steering_wheel_angle: next(),
+        }))
+        .expect("a valid log")
+    }
+
+    /// The rows as [`encode_log`] lays them out before deflating.
+    fn raw_rows(log: &Log) -> Vec<u8> {
+        let mut raw = Vec::new();
+        for i in 0..log.len() {
+            for c in Column::ALL {
+                raw.extend_from_slice(&log.column(c)[i].to_le_bytes());
+            }
+        }
+        raw
+    }
+
+    #[test]
+    fn a_log_is_deflated_into_full_pieces_and_a_shorter_last_one() {
+        let log = noisy_log(40_000);
+        let (columns, pieces) = encode_log(&log);
+        assert_eq!(columns, 8);
+        assert!(pieces.len() >= 2, "{} pieces", pieces.len());
+        let (last, full) = pieces.split_last().expect("pieces");
+        assert!(full.iter().all(|p| p.len() == LOG_PIECE_BYTES));
+        assert!(!last.is_empty() && last.len() <= LOG_PIECE_BYTES);
+        assert!(
+            pieces.iter().all(|p| p.capacity() == p.len()),
+            "no spare capacity"
+        );
+        let stream: Vec<u8> = pieces.concat();
+        assert_eq!(
+            decompress(&stream).expect("one deflate stream"),
+            raw_rows(&log)
+        );
+        // A short log is one piece.
+        let (_, one) = encode_log(&noisy_log(10));
+        assert_eq!(one.len(), 1);
+    }
+
+    /// Stored in pieces, read back joined; a row stored before migration 0010 (its samples
+    /// whole, no pieces) reads back as it was; deleting the profile deletes the pieces.
+    #[tokio::test]
+    async fn a_log_stored_in_pieces_reads_back_whole_and_goes_with_its_profile() {
+        let dir = tempfile::tempdir().expect("a temporary directory");
+        let url = format!("sqlite://{}", dir.path().join("pieces.db").display());
+        let store = super::super::Store::open(&url).await.expect("opens");
+        let pool = Pool::Sqlite(store.pool().clone());
+        create_driver(&pool, "d1", "Pieces", None, 0)
+            .await
+            .expect("a profile");
+        let log = noisy_log(40_000);
+        let new = NewLog::encode("{}".to_owned(), &log);
+        let pieces = new.pieces.len();
+        assert!(pieces >= 2);
+        let fit = NewFit {
+            id: "f1".to_owned(),
+            driver_id: "d1".to_owned(),
+            created_at_ms: 0,
+            parameters: DriverParameters::default(),
+            preview_time: None,
+            preview_time_reason: None,
+            plausible: false,
+            result: b"{}".to_vec(),
+            series: compress(b"[]"),
+            logs: vec![new],
+        };
+        assert!(insert_fit(&pool, fit).await.expect("stored"));
+        let stream = log_samples(&pool, "f1", 0)
+            .await
+            .expect("a read")
+            .expect("the log");
+        assert_eq!(decompress(&stream).expect("deflated"), raw_rows(&log));
+        assert!(log_samples(&pool, "f1", 1).await.expect("a read").is_none());
+        let count = |sql: &'static str| {
+            let pool = store.pool().clone();
+            async move {
+                sqlx::query_scalar::<_, i64>(sql)
+                    .fetch_one(&pool)
+                    .await
+                    .expect("a count")
+            }
+        };
+        assert_eq!(
+            count("SELECT count(*) FROM driver_log_pieces").await,
+            pieces as i64
+        );
+        // A log as stored before the pieces: the whole stream in `samples`.
+        let old = compress(b"eight bytes, twice");
+        sqlx::query(
+            "INSERT INTO driver_logs (fit_id, position, rows, environment, columns, samples) \
+             VALUES ('f1', 1, 0, '{}', 8, ?)",
+        )
+        .bind(&old)
+        .execute(store.pool())
+        .await
+        .expect("an old row");
+        assert_eq!(
+            log_samples(&pool, "f1", 1).await.expect("a read"),
+            Some(old)
+        );
+        assert!(delete_driver(&pool, "d1").await.expect("deleted"));
+        assert_eq!(count("SELECT count(*) FROM driver_log_pieces").await, 0);
+        assert_eq!(count("SELECT count(*) FROM driver_logs").await, 0);
+    }
 }

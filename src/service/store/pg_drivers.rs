@@ -106,18 +106,28 @@ pub(crate) async fn insert_fit(pool: &PgPool, fit: NewFit) -> Result<bool, Store
     .execute(&mut *tx)
     .await?;
     for (position, log) in fit.logs.into_iter().enumerate() {
-        sqlx::query(
+        let seq: i64 = sqlx::query_scalar(
             "INSERT INTO driver_logs (fit_id, position, rows, environment, columns, samples) \
-             VALUES ($1, $2, $3, $4, $5, $6)",
+             VALUES ($1, $2, $3, $4, $5, ''::bytea) RETURNING seq",
         )
         .bind(&fit.id)
         .bind(i64::try_from(position).unwrap_or(i64::MAX))
         .bind(log.rows)
         .bind(log.environment)
         .bind(log.columns)
-        .bind(log.samples)
-        .execute(&mut *tx)
+        .fetch_one(&mut *tx)
         .await?;
+        for (piece, bytes) in log.pieces.into_iter().enumerate() {
+            sqlx::query(
+                "INSERT INTO driver_log_pieces (log_seq, piece, bytes) VALUES ($1, $2, $3)",
+            )
+            .persistent(false)
+            .bind(seq)
+            .bind(i64::try_from(piece).unwrap_or(i64::MAX))
+            .bind(bytes)
+            .execute(&mut *tx)
+            .await?;
+        }
     }
     if fit.plausible {
         let p = fit.parameters;
@@ -171,4 +181,27 @@ pub(crate) async fn get_fit_series(pool: &PgPool, id: &str) -> Result<Option<Vec
             .fetch_optional(pool)
             .await?;
     series.map(|s| decompress(&s)).transpose()
+}
+
+pub(crate) async fn log_samples(
+    pool: &PgPool,
+    fit_id: &str,
+    position: i64,
+) -> Result<Option<Vec<u8>>, StoreError> {
+    let log: Option<(i64, Vec<u8>)> =
+        sqlx::query_as("SELECT seq, samples FROM driver_logs WHERE fit_id = $1 AND position = $2")
+            .bind(fit_id)
+            .bind(position)
+            .fetch_optional(pool)
+            .await?;
+    let Some((seq, mut samples)) = log else {
+        return Ok(None);
+    };
+    let pieces: Vec<Vec<u8>> =
+        sqlx::query_scalar("SELECT bytes FROM driver_log_pieces WHERE log_seq = $1 ORDER BY piece")
+            .bind(seq)
+            .fetch_all(pool)
+            .await?;
+    samples.extend(pieces.into_iter().flatten());
+    Ok(Some(samples))
 }
