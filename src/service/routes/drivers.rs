@@ -582,6 +582,21 @@ pub async fn create_fit(
         .and_then(|v| v.to_str().ok())
         .is_some_and(|v| v.to_ascii_lowercase().starts_with("multipart/form-data"));
     let admission = FitAdmission::admit(&state, declared.unwrap_or(max_bytes as u64), multipart)?;
+    let answer = admitted_fit(&state, id, request, max_bytes, multipart).await;
+    // Before the answer is sent: a client that posts its next fit on this one's answer
+    // finds the permits free.
+    admission.release().await;
+    answer
+}
+
+/// [`create_fit`] once admitted: read, parse, fit and store.
+async fn admitted_fit(
+    state: &AppState,
+    id: String,
+    request: Request,
+    max_bytes: usize,
+    multipart: bool,
+) -> Result<Response, ApiError> {
     let pool = state.store.pool().clone();
     existing_driver(&pool, &id).await?;
     let limit = BodyLimit::new(max_bytes);
@@ -589,7 +604,7 @@ pub async fn create_fit(
     let request = Request::from_parts(parts, limit.wrap(body));
     let started = std::time::Instant::now();
     let (logs, options) = if multipart {
-        let multipart = Multipart::from_request(request, &state)
+        let multipart = Multipart::from_request(request, state)
             .await
             .map_err(|e| ApiError::MalformedJson(e.body_text()))?;
         parse_multipart(multipart, &limit).await?
@@ -674,7 +689,6 @@ pub async fn create_fit(
         rss_after_store_mb = rss_mb(),
         "fit phase timings"
     );
-    drop(admission);
     Ok(json_response(
         StatusCode::CREATED,
         result,
@@ -765,26 +779,39 @@ impl FitAdmission {
     }
 }
 
+impl FitAdmission {
+    /// Give the fit's memory back, then release the permits, and wait for both: the fit's
+    /// answer follows. (Dropped instead, when the client went away mid-fit, the same is
+    /// done without anyone waiting.)
+    async fn release(mut self) {
+        if let Some(permits) = self.permits.take() {
+            let _ = tokio::task::spawn_blocking(move || trim_then_release(permits)).await;
+        }
+    }
+}
+
+/// The heap trimmed (milliseconds: it walks the whole heap), then `permits` released.
+fn trim_then_release<P>(permits: P) {
+    let before = rss_mb();
+    let started = std::time::Instant::now();
+    release_free_memory();
+    tracing::info!(
+        trim_ms = started.elapsed().as_secs_f64() * 1e3,
+        rss_before_mb = before,
+        rss_after_mb = rss_mb(),
+        "fit memory given back"
+    );
+    drop(permits);
+}
+
 impl Drop for FitAdmission {
     fn drop(&mut self) {
         let Some(permits) = self.permits.take() else {
             return;
         };
-        // The trim walks the whole heap (milliseconds): on the blocking pool, the permits
-        // released after it. Outside a runtime (shutting down) they are simply released.
+        // On the blocking pool; outside a runtime (shutting down) simply released.
         if let Ok(runtime) = tokio::runtime::Handle::try_current() {
-            runtime.spawn_blocking(move || {
-                let before = rss_mb();
-                let started = std::time::Instant::now();
-                release_free_memory();
-                tracing::info!(
-                    trim_ms = started.elapsed().as_secs_f64() * 1e3,
-                    rss_before_mb = before,
-                    rss_after_mb = rss_mb(),
-                    "fit memory given back"
-                );
-                drop(permits);
-            });
+            runtime.spawn_blocking(move || trim_then_release(permits));
         }
     }
 }
