@@ -310,6 +310,9 @@ async fn a_full_disk_is_called_disk_full_while_running_and_at_start() {
 
     // Killed, the server leaves its WAL and index (already allocated): still refused.
     std::fs::remove_file(&filler).expect("space freed");
+    // A new port: the first may have been taken by another test meanwhile.
+    let port = free_port();
+    let base = format!("http://127.0.0.1:{port}");
     let mut child = serve(&url, port);
     ready(&client, &base, &mut child).await;
     assert_eq!(post(&client, &base).await.0, 200);

@@ -335,11 +335,12 @@ async fn an_idle_stream_is_closed() {
         .expect("a port");
     let addr = listener.local_addr().expect("an address");
     tokio::spawn(async move { axum::serve(listener, router(state)).await });
+    // Before the connect: the server's idle clock starts before the client sees the upgrade.
+    let started = std::time::Instant::now();
     let (mut socket, _) =
         tokio_tungstenite::connect_async(format!("ws://{addr}/v1/sessions/idle/stream"))
             .await
             .expect("the stream opens");
-    let started = std::time::Instant::now();
     let close = tokio::time::timeout(Duration::from_secs(10), socket.next())
         .await
         .expect("closed in time")

@@ -240,14 +240,12 @@ async fn sigterm_with_stalled_clients_exits_within_the_bound() {
         .spawn()
         .expect("serve starts");
     let addr = format!("127.0.0.1:{port}");
-    let deadline = Instant::now() + Duration::from_secs(20);
-    let mut body = loop {
-        if let Ok(stream) = TcpStream::connect(&addr).await {
-            break stream;
-        }
-        assert!(Instant::now() < deadline, "the service did not start");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    };
+    // Ready, not merely listening: the port is bound before the database is opened, and
+    // SIGTERM is the service's to handle only once it serves.
+    let client = reqwest::Client::new();
+    let base = format!("http://{addr}");
+    crate::common::wait_ready(&client, &base).await;
+    let mut body = TcpStream::connect(&addr).await.expect("connects");
     body.write_all(
         b"POST /v1/drivers HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n\
           Content-Length: 1000\r\n\r\n{\"name\":",
@@ -258,7 +256,29 @@ async fn sigterm_with_stalled_clients_exits_within_the_bound() {
     head.write_all(b"GET /v1/jobs HTTP/1.1\r\nHost: loc")
         .await
         .expect("written");
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    // Both stalled connections accepted (the probe's own is the third open one).
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let metrics = client
+            .get(format!("{base}/metrics"))
+            .send()
+            .await
+            .expect("metrics")
+            .text()
+            .await
+            .expect("a body");
+        let open = metrics
+            .lines()
+            .find_map(|l| l.strip_prefix("tdsteer_connections_open "))
+            .and_then(|v| v.trim().parse::<f64>().ok())
+            .unwrap_or(0.0);
+        if open >= 3.0 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "{open} connections open");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    drop(client);
     assert!(child.try_wait().expect("waitable").is_none());
 
     let pid = i32::try_from(child.id()).expect("a pid");
@@ -277,9 +297,10 @@ async fn sigterm_with_stalled_clients_exits_within_the_bound() {
     };
     let took = signalled.elapsed();
     assert!(status.success(), "{status:?}");
-    // The stalled body holds a request in progress, so the server waits out its bound.
+    // The stalled body holds a request in progress, so the server waits out its bound
+    // (then closes the database: milliseconds, up to 5 s on a stalled disk).
     assert!(
-        took >= Duration::from_millis(1800) && took < Duration::from_millis(4000),
+        took >= Duration::from_millis(1800) && took < Duration::from_millis(7500),
         "exited {took:?} after SIGTERM"
     );
     drop((body, head));

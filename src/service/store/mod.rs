@@ -701,8 +701,11 @@ mod tests {
     async fn commits_of_the_pool_alone_checkpoint_at_the_tail_threshold_and_rewind_the_wal() {
         let dir = tempfile::tempdir().expect("a temporary directory");
         let url = format!("sqlite://{}", dir.path().join("pool.db").display());
+        // No background pass during the run (its first tick is at the start): only the
+        // commits' own checkpoints are under test, and a pass holding the checkpoint lock
+        // through a slow sync would make them find it busy and the WAL grow past the bound.
         let wal = WalTuning {
-            checkpoint_interval: Duration::from_millis(20),
+            checkpoint_interval: Duration::from_secs(3600),
             tail_frames: 256,
         };
         let store = Store::open_with(&url, wal, None)
