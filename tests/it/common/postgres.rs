@@ -98,10 +98,10 @@ impl PgServer {
             std::fs::set_permissions(dir.path(), std::fs::Permissions::from_mode(0o700))
                 .map_err(|e| e.to_string())?;
         }
-        let server = Self {
+        let mut server = Self {
             bin,
             dir,
-            port: free_port(),
+            port: 0,
             run_as,
         };
         let data = server.data();
@@ -121,8 +121,26 @@ impl PgServer {
                 "--no-sync",
             ],
         )?;
-        server.start_again()?;
-        Ok(server)
+        // The port chosen just before the first start, not before initdb (seconds under
+        // load, in which another test may bind it), and chosen again if it was taken.
+        let mut tries = 0;
+        loop {
+            server.port = free_port();
+            match server.start_again() {
+                Ok(()) => return Ok(server),
+                Err(error) if tries < 3 && server.port_was_taken() => {
+                    tries += 1;
+                    eprintln!("port {} taken, another: {error}", server.port);
+                }
+                Err(error) => return Err(error),
+            }
+        }
+    }
+
+    /// Whether the server's log says its last start found the port in use.
+    fn port_was_taken(&self) -> bool {
+        std::fs::read_to_string(self.dir.path().join("log"))
+            .is_ok_and(|log| log.contains("Address already in use"))
     }
 
     fn data(&self) -> String {
