@@ -18,11 +18,7 @@ struct Server {
 
 impl Server {
     fn start(database: &str) -> Self {
-        // A port the OS had free a moment ago.
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .and_then(|l| l.local_addr())
-            .expect("a free port")
-            .port();
+        let port = crate::common::free_port();
         let child = Command::new(env!("CARGO_BIN_EXE_tdsteer"))
             .args([
                 "serve",

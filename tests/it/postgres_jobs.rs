@@ -8,6 +8,7 @@
 //! line, where none can be started (unless `TDSTEER_REQUIRE_POSTGRES=1`).
 
 use crate::common;
+use crate::common::free_port;
 
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -48,13 +49,6 @@ impl Drop for Proc {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
-}
-
-pub(crate) fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .expect("a free port")
-        .port()
 }
 
 /// `serve --workers N` on a free port, SQLite beside PostgreSQL jobs; its base URL.
@@ -159,7 +153,10 @@ async fn queue(pg: &PgServer, lease: Duration) -> PgJobQueue {
 #[tokio::test]
 async fn claims_never_overlap_leases_expire_and_a_late_writer_is_refused() {
     let Some(pg) = PgServer::start() else { return };
-    let q = queue(&pg, Duration::from_secs(3)).await;
+    // Long enough that 40 claims and 39 completions (each a commit with its fsync) end
+    // well within it on a loaded machine.
+    let lease = Duration::from_secs(6);
+    let q = queue(&pg, lease).await;
     let Submitted::Created(job) = q.submit(new_job(40, None), 1000).await.expect("submits") else {
         panic!("not created");
     };
@@ -206,7 +203,7 @@ async fn claims_never_overlap_leases_expire_and_a_late_writer_is_refused() {
         q.heartbeat(&first).await.expect("renews"),
         "the lease renews"
     );
-    tokio::time::sleep(Duration::from_millis(3300)).await;
+    tokio::time::sleep(lease + Duration::from_millis(300)).await;
     let again = q
         .claim_next()
         .await

@@ -17,7 +17,8 @@ use reqwest::StatusCode;
 use serde_json::{Value, json};
 use tdsteer::service::examples::tight_gap_assessment;
 
-use crate::postgres_jobs::{Proc, free_port, get_json, ready};
+use crate::common::free_port;
+use crate::postgres_jobs::{Proc, get_json, ready};
 
 /// `serve --database <pg> --workers N` on a free port; its base URL.
 fn serve(pg: &PgServer, workers: usize, extra: &[&str]) -> (Proc, String) {

@@ -12,7 +12,7 @@ use sqlx::sqlite::SqliteConnectOptions;
 use tdsteer::service::AppState;
 use tdsteer::service::config::Config;
 
-use crate::common::empty_snapshot;
+use crate::common::{empty_snapshot, free_port};
 
 /// Another program's SQLite file with an `evaluations` table of its own, in the default
 /// rollback-journal mode: `serve` refuses it, and its bytes, journal mode (header bytes 18
@@ -77,14 +77,6 @@ async fn a_foreign_database_is_refused_before_anything_in_it_changes() {
         ["other.db"],
         "no WAL, no -shm, no journal"
     );
-}
-
-/// A free port on loopback.
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .expect("a free port")
-        .port()
 }
 
 /// `tdsteer serve` with `--database url` on `port`, its stderr captured.

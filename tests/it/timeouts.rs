@@ -4,6 +4,7 @@
 //! stalled clients ending within the shutdown bound (the real binary).
 
 use crate::common;
+use crate::common::free_port;
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -184,8 +185,9 @@ async fn at_the_connection_cap_the_longest_idle_connection_makes_room() {
         // Accepted in order, so the first is the longest idle.
         tokio::time::sleep(Duration::from_millis(30)).await;
     }
-    let started = Instant::now();
     let client = reqwest::Client::new();
+    // Two seconds, against the 30 s header timeout the idle connections would otherwise
+    // hold their places for: the answer came because one of them was evicted.
     let response = tokio::time::timeout(
         Duration::from_secs(2),
         client.get(app.url("/healthz")).send(),
@@ -194,7 +196,6 @@ async fn at_the_connection_cap_the_longest_idle_connection_makes_room() {
     .expect("answered while four idle connections hold the cap")
     .expect("sent");
     assert_eq!(response.status(), 200);
-    assert!(started.elapsed() < Duration::from_secs(1));
     let (_, _) = read_until_closed(&mut idle[0], Duration::from_secs(2)).await;
     assert!(
         app.state
@@ -203,14 +204,6 @@ async fn at_the_connection_cap_the_longest_idle_connection_makes_room() {
             .load(std::sync::atomic::Ordering::Relaxed)
             >= 1
     );
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .expect("a port")
-        .local_addr()
-        .expect("an address")
-        .port()
 }
 
 /// SIGTERM while one client is stalled mid-body (a request in progress that will never

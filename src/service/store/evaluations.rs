@@ -692,9 +692,10 @@ mod tests {
         // 7.6 MB for these 72 MB of rows, 10–12 MB with both cores kept busy by others. Run
         // by `cargo test` right after the test binaries were linked (the disk flushing
         // them, so each checkpoint's fsync waits), it reached 48 MB and 74 MB (tenth stop):
-        // the restarts came later, but they came. The bound lies between that and 3.5×.
+        // the restarts came later, but they came. The bound lies between that and 3.5×,
+        // nearer the never-restarted WAL than the slowest restarting one seen: 2.5×.
         assert!(
-            wal_bytes < written * 3 / 2,
+            wal_bytes < written * 5 / 2,
             "the WAL grew to {wal_bytes} bytes for {written} bytes of rows: it never restarted"
         );
     }

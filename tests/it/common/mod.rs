@@ -207,13 +207,35 @@ pub fn serve(listener: tokio::net::TcpListener, state: AppState) {
     ));
 }
 
-/// A port free on 127.0.0.1 a moment ago, for a child process to listen on.
+/// A port free on 127.0.0.1 a moment ago, for a child process (a tdsteer or a PostgreSQL
+/// server) to listen on.
+///
+/// Taken from 20000-32767, below Linux's ephemeral range (32768-60999): a port the kernel
+/// handed out for `bind(0)` or for the local end of an outgoing connection (every test's
+/// HTTP client makes those) would be given out again by the kernel as soon as it was
+/// released, so between this check and the child's own bind another socket could take it.
+/// No kernel-chosen socket takes a port below that range, and each call of this process
+/// moves on to the next one, so two tests never receive the same port.
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .expect("a port")
-        .local_addr()
-        .expect("an address")
-        .port()
+    use std::sync::atomic::{AtomicU32, Ordering};
+    const FIRST: u32 = 20_000;
+    const SPAN: u32 = 32_768 - FIRST;
+    static NEXT: AtomicU32 = AtomicU32::new(u32::MAX);
+    // Start at a place that depends on the process, so that two test binaries run at
+    // once (or a tdsteer left over from an earlier run) are unlikely to meet.
+    let _ = NEXT.compare_exchange(
+        u32::MAX,
+        std::process::id().wrapping_mul(7_919) % SPAN,
+        Ordering::SeqCst,
+        Ordering::SeqCst,
+    );
+    for _ in 0..SPAN {
+        let port = (FIRST + NEXT.fetch_add(1, Ordering::SeqCst) % SPAN) as u16;
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            return port;
+        }
+    }
+    panic!("no free port below the ephemeral range");
 }
 
 /// `tdsteer serve` (the real binary) on 127.0.0.1:`port` over the SQLite file `database`,
