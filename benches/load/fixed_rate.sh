@@ -35,7 +35,9 @@ if [ -z "$rate" ] || [ "${TDSTEER_BENCH_SATURATE:-0}" = 1 ]; then
   rate="${rate:-$half}"
 fi
 echo "== fixed rate $rate/s: oha -z $duration -q $rate -c 50 --latency-correction"
-oha --no-tui -z "$duration" -q "$rate" -c 50 --latency-correction -m POST \
+# --redirect 0: oha 1.10 follows a `Location` header whatever the status, and the stored
+# evaluation's 200 carries one (its own URL), so it would POST there and count the 405.
+oha --no-tui -z "$duration" -q "$rate" -c 50 --latency-correction --redirect 0 -m POST \
   -T application/json -D "$dir/body.json" "$url"
 if command -v sqlite3 >/dev/null; then
   echo "== stored rows: $(sqlite3 "$dir/bench.db" 'SELECT count(*) FROM evaluations')"
