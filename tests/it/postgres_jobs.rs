@@ -153,8 +153,8 @@ async fn queue(pg: &PgServer, lease: Duration) -> PgJobQueue {
 #[tokio::test]
 async fn claims_never_overlap_leases_expire_and_a_late_writer_is_refused() {
     let Some(pg) = PgServer::start() else { return };
-    // Long enough that 40 claims and 39 completions (each a commit with its fsync) end
-    // well within it on a loaded machine.
+    // Long enough that 40 claims and 39 durable completions (each waiting for its fsync)
+    // end well within it on a loaded machine.
     let lease = Duration::from_secs(6);
     let q = queue(&pg, lease).await;
     let Submitted::Created(job) = q.submit(new_job(40, None), 1000).await.expect("submits") else {
