@@ -404,9 +404,12 @@ async fn three_workers_one_killed_mid_run_the_job_completes_with_every_run_store
     let mut workers: Vec<Proc> = (0..3).map(|_| worker(&pg)).collect();
 
     let speeds: Vec<f64> = (0..CRASH_RUNS).map(|i| 40.0 + 0.1 * i as f64).collect();
-    // 20 s of simulated time: runs long next to the worker's three round trips, so a kill
-    // lands inside one (at 8 s, 300 runs took 3 s and a kill fell between runs).
-    let body = json!({"sweep": {"base": scenario(40.0, 20.0), "vary": {"speed_kmh": speeds}}});
+    // 120 s of simulated time: runs long next to the worker's three round trips, so a kill
+    // lands inside one, and a job long enough for several kill cycles if one does not (at
+    // 8 s, 300 runs took 3 s and a kill fell between runs; after the model's speed-ups 20 s
+    // took 3 s again, and a kill that fell between runs left no second cycle in CI; 60 s
+    // took 7 s on a quiet machine).
+    let body = json!({"sweep": {"base": scenario(40.0, 120.0), "vary": {"speed_kmh": speeds}}});
     let r = client
         .post(format!("{base}/v1/jobs"))
         .json(&body)
@@ -434,6 +437,7 @@ async fn three_workers_one_killed_mid_run_the_job_completes_with_every_run_store
     // always inside a run; if the kill fell between two runs (no run is taken over once
     // the lease has passed), start a new worker and kill another, up to five times.
     let deadline = Instant::now() + Duration::from_secs(180);
+    let mut kills = 0;
     for cycle in 0..5 {
         loop {
             let j = get_json(&client, format!("{base}/v1/jobs/{id}")).await;
@@ -446,6 +450,7 @@ async fn three_workers_one_killed_mid_run_the_job_completes_with_every_run_store
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
         workers[0].kill();
+        kills += 1;
         workers[0] = worker(&pg);
         // Past the 2 s lease, the killed worker's run has been claimed again.
         tokio::time::sleep(Duration::from_millis(3000)).await;
@@ -468,6 +473,11 @@ async fn three_workers_one_killed_mid_run_the_job_completes_with_every_run_store
         assert!(Instant::now() < deadline, "the job did not finish: {j}");
         tokio::time::sleep(Duration::from_millis(100)).await;
     };
+    // For the log of a failure: how near the kills came to the job's end.
+    eprintln!(
+        "{kills} kill(s); the job ran from {} to {}",
+        finished["started_at"], finished["finished_at"]
+    );
     assert_eq!(finished["status"], "succeeded", "{finished}");
     assert_eq!(finished["progress"]["completed"], json!(CRASH_RUNS));
 
