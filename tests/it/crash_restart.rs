@@ -110,8 +110,8 @@ async fn a_killed_server_finishes_the_job_on_restart_with_each_run_stored_once()
 
     let mut server = Server::start(&database);
     server.ready(&client).await;
-    // Runs of 120 s simulated, about a tenth of a second each since the model's speed-ups
-    // (20 s took 20-30 ms), so the kill lands inside one and the job outlasts a restart.
+    // Runs of 120 s simulated, six times the 20 s that took 20-30 ms a run after the
+    // model's speed-ups, so the kill lands inside one and the job outlasts a restart.
     let speeds: Vec<f64> = (0..RUNS).map(|i| 40.0 + 2.0 * i as f64).collect();
     let body = json!({"sweep": {"base": {"builtin": "tight_gap", "gap": 0.6, "dx": 30.0, "duration": 120.0},
                                 "vary": {"speed_kmh": speeds}}});
