@@ -247,6 +247,99 @@ async fn claims_never_overlap_leases_expire_and_a_late_writer_is_refused() {
     assert_eq!(trace.summary, "{\"by\":\"b\"}");
 }
 
+/// Counts of job `id` as stored: (status, completed, started_at set, finished_at set).
+async fn counts(q: &PgJobQueue, id: uuid::Uuid) -> (Status, u64, bool, bool) {
+    let j = q.get(id).await.expect("reads").expect("the job");
+    (
+        j.status,
+        j.completed,
+        j.started_at_ms.is_some(),
+        j.finished_at_ms.is_some(),
+    )
+}
+
+#[tokio::test]
+async fn a_completion_claims_the_next_run_in_its_statement() {
+    let Some(pg) = PgServer::start() else { return };
+    let lease = Duration::from_secs(6);
+    let q = queue(&pg, lease).await;
+    let Submitted::Created(a) = q.submit(new_job(3, None), 1000).await.expect("submits") else {
+        panic!("not created");
+    };
+    let Submitted::Created(b) = q.submit(new_job(1, None), 1000).await.expect("submits") else {
+        panic!("not created");
+    };
+    let first = q.claim_next().await.expect("claims").expect("run 0");
+    assert_eq!((first.job_id, first.index), (a.id, 0));
+
+    // The next run of the same job: its job counted once, not started again.
+    let (held, next) = q
+        .complete_and_claim(&first, output("0"))
+        .await
+        .expect("stores");
+    assert!(held);
+    let next = next.expect("run 1 claimed with the completion");
+    assert_eq!((next.job_id, next.index), (a.id, 1));
+    assert!(next.attempt > first.attempt, "a token of its own");
+    assert_eq!(counts(&q, a.id).await, (Status::Running, 1, true, false));
+    assert!(
+        q.heartbeat(&next).await.expect("renews"),
+        "the folded claim holds a lease"
+    );
+
+    // A claim whose lease expired: the completion is refused, and the fold takes the run
+    // again with a new token, as any claimer would.
+    tokio::time::sleep(lease + Duration::from_millis(300)).await;
+    let (held, again) = q
+        .complete_and_claim(&next, output("late"))
+        .await
+        .expect("answers");
+    assert!(!held, "a late writer stores nothing");
+    let again = again.expect("the expired run claimed again");
+    assert_eq!((again.job_id, again.index), (a.id, 1));
+    assert!(again.attempt > next.attempt);
+    assert_eq!(counts(&q, a.id).await, (Status::Running, 1, true, false));
+
+    let (held, last) = q
+        .complete_and_claim(&again, output("1"))
+        .await
+        .expect("stores");
+    assert!(held);
+    let last = last.expect("run 2");
+    assert_eq!((last.job_id, last.index), (a.id, 2));
+
+    // The last run of job a: a is finished, and the fold's claim starts job b.
+    assert_eq!(counts(&q, b.id).await, (Status::Queued, 0, false, false));
+    let (held, other) = q
+        .complete_and_claim(&last, output("2"))
+        .await
+        .expect("stores");
+    assert!(held);
+    let other = other.expect("job b's run");
+    assert_eq!((other.job_id, other.index), (b.id, 0));
+    assert_eq!(counts(&q, a.id).await, (Status::Succeeded, 3, true, true));
+    assert_eq!(counts(&q, b.id).await, (Status::Running, 0, true, false));
+
+    // Nothing left to claim.
+    let (held, none) = q
+        .complete_and_claim(&other, output("b"))
+        .await
+        .expect("stores");
+    assert!(held);
+    assert!(none.is_none());
+    assert_eq!(counts(&q, b.id).await, (Status::Succeeded, 1, true, true));
+    let trace = q.trace(a.id, 1).await.expect("reads").expect("a trace");
+    assert_eq!(
+        trace.summary, "{\"by\":\"1\"}",
+        "the late writer's result is not stored"
+    );
+    let rows: i64 = sqlx::query_scalar("SELECT count(*) FROM tdsteer.run_results")
+        .fetch_one(q.pool())
+        .await
+        .expect("counts");
+    assert_eq!(rows, 4, "one result per run");
+}
+
 #[tokio::test]
 async fn a_cancel_reaches_a_run_in_flight_at_its_next_heartbeat() {
     let Some(pg) = PgServer::start() else { return };

@@ -9,7 +9,9 @@
 //!   `attempt`, while it is running and before its lease expired, so a late writer stores
 //!   nothing; the primary key of `run_results` refuses a second result in any case.
 //! - A completion writes the result, marks the run and counts it on its job in one
-//!   statement (one round trip, one transaction).
+//!   statement (one round trip, one transaction); a worker's completion also claims its
+//!   next run in that statement ([`COMPLETE_AND_CLAIM`]), so a run costs the database one
+//!   durable round trip, plus a heartbeat per heartbeat period while it runs.
 //! - A cancel drops the queued runs; the heartbeat of each run in flight sees the job
 //!   cancelled, marks the run cancelled and tells its worker to drop it (within one
 //!   heartbeat).
@@ -75,37 +77,51 @@ use crate::service::clock::now_ms;
 /// across processes).
 const SUBMIT_LOCK: i64 = 7_242_032;
 
+/// The common table expressions of a claim, `$now` the time and `$until` the lease's end
+/// (placeholders of the statement that includes them): the run whose lease expired first
+/// (a killed worker's run is redone at once rather than after the queue drains), else the
+/// oldest job's lowest queued index. The job becomes `running` on its first claim; only
+/// that claim writes the job's row, so the other claims do not queue behind each other on
+/// it. `$guard` adds a condition on the job row `j` that `started` may write. `claimed`
+/// holds the claim, or no row.
+macro_rules! claim_next {
+    ($now:literal, $until:literal, $guard:literal) => {
+        concat!(
+            "expired AS ( \
+               SELECT job_seq, run_index FROM job_runs \
+               WHERE status = 'running' AND lease_until < ", $now, " \
+               ORDER BY lease_until LIMIT 1 FOR UPDATE SKIP LOCKED), \
+             queued AS ( \
+               SELECT job_seq, run_index FROM job_runs \
+               WHERE status = 'queued' AND NOT EXISTS (SELECT 1 FROM expired) \
+               ORDER BY job_seq, run_index LIMIT 1 FOR UPDATE SKIP LOCKED), \
+             claimed AS ( \
+               UPDATE job_runs r SET status = 'running', \
+                 attempt = GREATEST(r.attempt + 1, \
+                                    (extract(epoch FROM clock_timestamp()) * 1000000)::bigint), \
+                 claims = r.claims + 1, claimed_at = ", $now, ", lease_until = ", $until, " \
+               FROM (SELECT * FROM expired UNION ALL SELECT * FROM queued) AS next \
+               WHERE r.job_seq = next.job_seq AND r.run_index = next.run_index \
+               RETURNING r.job_seq, r.run_index, r.attempt, r.work), \
+             started AS ( \
+               UPDATE jobs j SET status = CASE WHEN j.status = 'queued' THEN 'running' \
+                   ELSE j.status END, \
+                 started_at = COALESCE(j.started_at, ", $now, ") \
+               FROM claimed c \
+               WHERE j.seq = c.job_seq AND (j.status = 'queued' OR j.started_at IS NULL)", $guard, ")"
+        )
+    };
+}
+
 /// Claim one run (`$1` now, `$2` the lease's end), in one statement and without waiting
-/// for the disk (see the module doc): the run whose lease expired first (a killed worker's
-/// run is redone at once rather than after the queue drains), else the oldest job's lowest
-/// queued index. The job becomes `running` on its first claim; only that claim writes the
-/// job's row, so the other claims do not queue behind each other on it. Returns the claim
-/// and the job's public id, or no row.
-const CLAIM: &str = "WITH expired AS ( \
-      SELECT job_seq, run_index FROM job_runs \
-      WHERE status = 'running' AND lease_until < $1 \
-      ORDER BY lease_until LIMIT 1 FOR UPDATE SKIP LOCKED), \
-    queued AS ( \
-      SELECT job_seq, run_index FROM job_runs \
-      WHERE status = 'queued' AND NOT EXISTS (SELECT 1 FROM expired) \
-      ORDER BY job_seq, run_index LIMIT 1 FOR UPDATE SKIP LOCKED), \
-    claimed AS ( \
-      UPDATE job_runs r SET status = 'running', \
-        attempt = GREATEST(r.attempt + 1, \
-                           (extract(epoch FROM clock_timestamp()) * 1000000)::bigint), \
-        claims = r.claims + 1, claimed_at = $1, lease_until = $2 \
-      FROM (SELECT * FROM expired UNION ALL SELECT * FROM queued) AS next \
-      WHERE r.job_seq = next.job_seq AND r.run_index = next.run_index \
-      RETURNING r.job_seq, r.run_index, r.attempt, r.work), \
-    started AS ( \
-      UPDATE jobs j SET status = CASE WHEN j.status = 'queued' THEN 'running' \
-          ELSE j.status END, \
-        started_at = COALESCE(j.started_at, $1) \
-      FROM claimed c \
-      WHERE j.seq = c.job_seq AND (j.status = 'queued' OR j.started_at IS NULL)) \
-  SELECT c.job_seq, c.run_index, c.attempt, c.work, j.id, \
-    set_config('synchronous_commit', 'off', true) AS commit_mode \
-  FROM claimed c JOIN jobs j ON j.seq = c.job_seq";
+/// for the disk (see the module doc). Returns the claim and the job's public id, or no row.
+const CLAIM: &str = concat!(
+    "WITH ",
+    claim_next!("$1", "$2", ""),
+    " SELECT c.job_seq, c.run_index, c.attempt, c.work, j.id, \
+       set_config('synchronous_commit', 'off', true) AS commit_mode \
+     FROM claimed c JOIN jobs j ON j.seq = c.job_seq"
+);
 
 /// The first part of a completion or a failure: mark the claimed run `$4` (`succeeded` or
 /// `failed`, `$6` its error) at `$5` if the claim still holds: same attempt, running, lease
@@ -166,6 +182,44 @@ const COMPLETE: &str = concat!(
        SELECT job_seq, run_index, $10, $11, $12 FROM finished), ",
     count_finished!(),
     finish_result!()
+);
+
+/// A completion and the worker's next claim in one durable statement ([`COMPLETE`], then
+/// [`claim_next!`] at `$5` with the lease's end `$13`): one round trip per run instead of
+/// two. Returns [`COMPLETE`]'s two columns and the claim's (null when nothing was
+/// claimable); the claim is made whether or not the completion's claim held.
+///
+/// Why the two parts never touch one row twice (which a statement may not do: only one of
+/// the updates would take effect):
+/// - The run completed is `running` under a lease that has not expired, so neither
+///   `expired` nor `queued` picks it. When its lease has expired, `finished` matches
+///   nothing and the claim may take the run again, as any claimer would.
+/// - `started` writes a job only on its first claim (`queued`, or no `started_at`), while
+///   the job `counted` writes has a run that was claimed: its `started_at` is set. The
+///   guard on `$1` states it in the statement.
+///
+/// Locks: runs before their jobs as everywhere (module doc); the two job rows a fold may
+/// lock are the completed run's job and, on its first claim only, another one. A deadlock
+/// would need two folds each holding the other's job, one of them still queued: PostgreSQL
+/// then aborts one statement and the worker's retry stores it again.
+const COMPLETE_AND_CLAIM: &str = concat!(
+    "WITH ",
+    finish_claim!(),
+    ", stored AS ( \
+       INSERT INTO run_results (job_seq, run_index, summary, trace, trace_rows) \
+       SELECT job_seq, run_index, $10, $11, $12 FROM finished), ",
+    count_finished!(),
+    ", ",
+    claim_next!(
+        "$5",
+        "$13",
+        " AND NOT (j.seq = $1 AND EXISTS (SELECT 1 FROM finished))"
+    ),
+    finish_result!(),
+    ", n.job_seq, n.run_index, n.attempt, n.work, n.id \
+     FROM (SELECT 1) AS one LEFT JOIN ( \
+       SELECT c.job_seq, c.run_index, c.attempt, c.work, j.id \
+       FROM claimed c JOIN jobs j ON j.seq = c.job_seq) AS n ON true"
 );
 
 /// A failure in one durable statement, as [`COMPLETE`] without a result.
@@ -248,6 +302,18 @@ impl PgJobQueue {
     fn lease_ms(&self) -> i64 {
         i64::try_from(self.lease.as_millis()).unwrap_or(i64::MAX)
     }
+}
+
+/// The claim a [`CLAIM`] or [`COMPLETE_AND_CLAIM`] row holds, if any (null columns: none).
+fn claim_in(row: &sqlx::postgres::PgRow) -> Result<Option<ClaimedRun>, QueueError> {
+    let Some(job_seq) = row.try_get::<Option<i64>, _>("job_seq")? else {
+        return Ok(None);
+    };
+    let index: i64 = row.try_get("run_index")?;
+    let attempt: i64 = row.try_get("attempt")?;
+    let work: String = row.try_get("work")?;
+    let id: String = row.try_get("id")?;
+    claim_of(&id, job_seq, index, attempt, &work).map(Some)
 }
 
 async fn job_by_seq(
@@ -335,15 +401,10 @@ impl JobQueue for PgJobQueue {
                 .bind(now.saturating_add(self.lease_ms()))
                 .fetch_optional(&self.pool)
                 .await?;
-            let Some(row) = row else {
-                return Ok(None);
-            };
-            let job_seq: i64 = row.try_get("job_seq")?;
-            let index: i64 = row.try_get("run_index")?;
-            let attempt: i64 = row.try_get("attempt")?;
-            let work: String = row.try_get("work")?;
-            let id: String = row.try_get("id")?;
-            claim_of(&id, job_seq, index, attempt, &work).map(Some)
+            match row {
+                Some(row) => claim_in(&row),
+                None => Ok(None),
+            }
         })
     }
 
@@ -369,6 +430,34 @@ impl JobQueue for PgJobQueue {
                 .fetch_one(&self.pool)
                 .await?;
             self.finished(claim, &row).await
+        })
+    }
+
+    fn complete_and_claim<'a>(
+        &'a self,
+        claim: &'a ClaimedRun,
+        output: RunOutput,
+    ) -> QueueFuture<'a, (bool, Option<ClaimedRun>)> {
+        Box::pin(async move {
+            let now = now_ms();
+            let row = sqlx::query(COMPLETE_AND_CLAIM)
+                .bind(claim.job_key)
+                .bind(i64::from(claim.index))
+                .bind(claim.attempt)
+                .bind("succeeded")
+                .bind(now)
+                .bind(None::<String>)
+                .bind(1_i64)
+                .bind(0_i64)
+                .bind(None::<String>)
+                .bind(output.summary)
+                .bind(output.trace_gz)
+                .bind(i64::try_from(output.trace_rows).unwrap_or(i64::MAX))
+                .bind(now.saturating_add(self.lease_ms()))
+                .fetch_one(&self.pool)
+                .await?;
+            let stored = self.finished(claim, &row).await?;
+            Ok((stored, claim_in(&row)?))
         })
     }
 

@@ -198,6 +198,28 @@ pub trait JobQueue: Send + Sync + std::fmt::Debug + 'static {
         claim: &'a ClaimedRun,
         output: RunOutput,
     ) -> QueueFuture<'a, bool>;
+    /// [`JobQueue::complete_run`], then [`JobQueue::claim_next`] for the worker's next run:
+    /// whether the completion's claim held, and the next claim. A queue may do both in one
+    /// round trip (PostgreSQL does); this default makes two calls, and a failed claim after
+    /// a stored completion is logged and answered as no claim (the worker's next
+    /// [`JobQueue::claim_next`] tries again with its back-off).
+    fn complete_and_claim<'a>(
+        &'a self,
+        claim: &'a ClaimedRun,
+        output: RunOutput,
+    ) -> QueueFuture<'a, (bool, Option<ClaimedRun>)> {
+        Box::pin(async move {
+            let stored = self.complete_run(claim, output).await?;
+            let next = match self.claim_next().await {
+                Ok(next) => next,
+                Err(error) => {
+                    tracing::warn!(%error, "claiming the next run after a completion failed");
+                    None
+                }
+            };
+            Ok((stored, next))
+        })
+    }
     /// Mark the run failed with `error`; `false` when the claim is void.
     fn fail_run<'a>(&'a self, claim: &'a ClaimedRun, error: &'a str) -> QueueFuture<'a, bool>;
     /// Cancel the job's queued runs. Runs in flight finish and are kept. The job becomes

@@ -84,25 +84,36 @@ pub fn spawn_workers(queue: Arc<dyn JobQueue>, wake: Arc<Notify>, n: usize) -> V
 
 async fn worker(id: usize, queue: Arc<dyn JobQueue>, wake: Arc<Notify>) {
     let mut backoff = ERROR_BACKOFF;
+    // The claim a completion handed over (`JobQueue::complete_and_claim`), run without
+    // asking the queue again.
+    let mut next: Option<ClaimedRun> = None;
     loop {
-        // Registered before the claim, so a submission between the claim and the wait
-        // still wakes this worker.
-        let woken = wake.notified();
-        match queue.claim_next().await {
-            Ok(Some(claim)) => {
-                backoff = ERROR_BACKOFF;
-                execute(id, queue.as_ref(), claim).await;
+        let claim = match next.take() {
+            Some(claim) => claim,
+            None => {
+                // Registered before the claim, so a submission between the claim and the
+                // wait still wakes this worker.
+                let woken = wake.notified();
+                match queue.claim_next().await {
+                    Ok(Some(claim)) => {
+                        backoff = ERROR_BACKOFF;
+                        claim
+                    }
+                    Ok(None) => {
+                        backoff = ERROR_BACKOFF;
+                        let _ = tokio::time::timeout(IDLE_POLL, woken).await;
+                        continue;
+                    }
+                    Err(error) => {
+                        tracing::warn!(worker = id, %error, ?backoff, "claiming a run failed; backing off");
+                        tokio::time::sleep(backoff).await;
+                        backoff = (backoff * 2).min(MAX_BACKOFF);
+                        continue;
+                    }
+                }
             }
-            Ok(None) => {
-                backoff = ERROR_BACKOFF;
-                let _ = tokio::time::timeout(IDLE_POLL, woken).await;
-            }
-            Err(error) => {
-                tracing::warn!(worker = id, %error, ?backoff, "claiming a run failed; backing off");
-                tokio::time::sleep(backoff).await;
-                backoff = (backoff * 2).min(MAX_BACKOFF);
-            }
-        }
+        };
+        next = execute(id, queue.as_ref(), claim).await;
     }
 }
 
@@ -145,26 +156,30 @@ async fn run_with_heartbeat<T>(
     }
 }
 
-async fn execute(id: usize, queue: &dyn JobQueue, claim: ClaimedRun) {
+/// Run `claim` and store its outcome; the worker's next claim when the completion made one.
+async fn execute(id: usize, queue: &dyn JobQueue, claim: ClaimedRun) -> Option<ClaimedRun> {
     use crate::service::metrics::{RUNS_FINISHED, RUNS_RUNNING};
     use std::sync::atomic::Ordering;
     RUNS_RUNNING.fetch_add(1, Ordering::Relaxed);
-    execute_claim(id, queue, claim).await;
+    let next = execute_claim(id, queue, claim).await;
     RUNS_RUNNING.fetch_sub(1, Ordering::Relaxed);
     RUNS_FINISHED.fetch_add(1, Ordering::Relaxed);
+    next
 }
 
-async fn execute_claim(id: usize, queue: &dyn JobQueue, claim: ClaimedRun) {
+async fn execute_claim(id: usize, queue: &dyn JobQueue, claim: ClaimedRun) -> Option<ClaimedRun> {
     let work = claim.work.clone();
     // The blocking thread only waits; the run (and a scan's parallel speeds) executes on
     // the low-priority simulation pool.
     let simulation =
         tokio::task::spawn_blocking(move || simulation_pool().install(|| runner::execute(&work)));
-    let Some(outcome) = run_with_heartbeat(id, queue, &claim, simulation).await else {
-        return;
-    };
+    // No outcome: the run was dropped (its claim lost or its job cancelled); nothing to
+    // store and no next claim.
+    let outcome = run_with_heartbeat(id, queue, &claim, simulation).await?;
     // A failed store (database busy or briefly gone) is retried: the transaction either
     // committed or did not, and a replay of a committed one is refused by the claim check.
+    // (A committed completion whose answer was lost also made a claim, which nobody runs:
+    // that run waits for its lease to expire, as a killed worker's would.)
     let result = match outcome {
         Ok(Ok(output)) => Ok(output),
         Ok(Err(message)) => Err(message),
@@ -175,8 +190,11 @@ async fn execute_claim(id: usize, queue: &dyn JobQueue, claim: ClaimedRun) {
     let mut attempt = 0;
     let stored = loop {
         let stored = match &result {
-            Ok(output) => queue.complete_run(&claim, output.clone()).await,
-            Err(message) => queue.fail_run(&claim, message).await,
+            Ok(output) => queue.complete_and_claim(&claim, output.clone()).await,
+            Err(message) => queue
+                .fail_run(&claim, message)
+                .await
+                .map(|held| (held, None)),
         };
         attempt += 1;
         match stored {
@@ -188,21 +206,27 @@ async fn execute_claim(id: usize, queue: &dyn JobQueue, claim: ClaimedRun) {
         }
     };
     match stored {
-        Ok(true) => {}
-        Ok(false) => tracing::info!(
-            worker = id,
-            job = %claim.job_id,
-            run = claim.index,
-            "claim void (job cancelled, deleted or run requeued); result dropped"
-        ),
+        Ok((true, next)) => next,
+        Ok((false, next)) => {
+            tracing::info!(
+                worker = id,
+                job = %claim.job_id,
+                run = claim.index,
+                "claim void (job cancelled, deleted or run requeued); result dropped"
+            );
+            next
+        }
         // The run stays `running`: requeued at the next start (SQLite) or claimable again
         // once its lease expires (PostgreSQL).
-        Err(error) => tracing::error!(
-            worker = id,
-            job = %claim.job_id,
-            run = claim.index,
-            %error,
-            "storing a run failed"
-        ),
+        Err(error) => {
+            tracing::error!(
+                worker = id,
+                job = %claim.job_id,
+                run = claim.index,
+                %error,
+                "storing a run failed"
+            );
+            None
+        }
     }
 }
