@@ -375,6 +375,10 @@ async fn cancel_stops_queued_runs_and_keeps_the_job() {
     let cancelled: Value = r.json().await.expect("a job");
     assert_eq!(cancelled["status"], "cancelled");
     assert!(cancelled["finished_at"].is_string());
+    assert_eq!(
+        cancelled["progress"]["cancelled"], 3,
+        "every queued run counted"
+    );
     let runs: Value = app
         .get(&format!("/v1/jobs/{id}/runs"))
         .await

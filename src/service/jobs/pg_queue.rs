@@ -140,7 +140,10 @@ macro_rules! finish_claim {
 /// `$9` the job's error if it is the first) and close the job when it was the last one, as
 /// the SQLite queue's `count_finished`. Every right-hand side reads the row as it was
 /// before the statement; a concurrent completion of the same job waits for the row and
-/// then reads it as that one left it.
+/// then reads it as that one left it. A run is cancelled only with its job (a cancel, or a
+/// heartbeat that found the job cancelled), so the cancelled runs, a scan of all the job's
+/// runs, are counted only on a cancelled job: elsewhere a completion costs the same whatever
+/// the job's size (before, every completion of a 2,000-run job read its 2,000 runs).
 macro_rules! count_finished {
     () => {
         "counted AS ( \
@@ -153,8 +156,10 @@ macro_rules! count_finished {
                        THEN CASE WHEN failed + $8 > 0 THEN 'failed' ELSE 'succeeded' END \
                        ELSE status END, \
              finished_at = CASE WHEN finished_at IS NULL AND completed + failed + 1 \
-                              + (SELECT count(*) FROM job_runs r \
-                                 WHERE r.job_seq = $1 AND r.status = 'cancelled') >= total \
+                              + CASE WHEN status = 'cancelled' THEN \
+                                  (SELECT count(*) FROM job_runs r \
+                                   WHERE r.job_seq = $1 AND r.status = 'cancelled') \
+                                ELSE 0 END >= total \
                             THEN $5 ELSE finished_at END \
            WHERE seq = $1 AND EXISTS (SELECT 1 FROM finished) \
            RETURNING status, finished_at)"

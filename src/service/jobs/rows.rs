@@ -10,12 +10,17 @@ use super::queue::{ClaimedRun, JobRecord, QueueError, RunRecord, Status, StoredT
 use crate::service::store::shared::Columns;
 
 /// The job's columns, with the count of its cancelled runs (the primary key of `job_runs`
-/// starts with `job_seq`, so the count reads one job's rows); what [`job_of`] reads.
+/// starts with `job_seq`, so the count reads one job's rows); what [`job_of`] reads. A run
+/// is cancelled only with its job (in the cancel's transaction, or by a heartbeat after
+/// it), so only a cancelled job's runs are counted: reading the progress of a job that was
+/// not cancelled does not scan its runs.
 macro_rules! job_columns {
     () => {
         "seq, id, status, total, completed, failed, \
-         (SELECT count(*) FROM job_runs r WHERE r.job_seq = jobs.seq AND r.status = 'cancelled') \
-         AS cancelled, created_at, started_at, finished_at, error"
+         CASE WHEN jobs.status = 'cancelled' THEN \
+           (SELECT count(*) FROM job_runs r \
+            WHERE r.job_seq = jobs.seq AND r.status = 'cancelled') \
+         ELSE 0 END AS cancelled, created_at, started_at, finished_at, error"
     };
 }
 pub(crate) use job_columns;

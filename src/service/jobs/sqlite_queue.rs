@@ -46,7 +46,9 @@ async fn job_by_seq(
 
 /// Count one finished run on its job and close the job when it was the last one.
 /// `succeeded` says which counter; a cancelled job stays cancelled, and its `finished_at`
-/// is set when the last of the runs that were in flight at the cancel ends.
+/// is set when the last of the runs that were in flight at the cancel ends. Runs are
+/// cancelled only with their job, so the scan that counts them runs only on a cancelled
+/// job, and a completion does not cost more on a larger job.
 async fn count_finished(
     tx: &mut Transaction<'static, Sqlite>,
     job_seq: i64,
@@ -64,8 +66,10 @@ async fn count_finished(
                   THEN CASE WHEN failed + ?3 > 0 THEN 'failed' ELSE 'succeeded' END \
                   ELSE status END, \
         finished_at = CASE WHEN finished_at IS NULL AND completed + failed + 1 \
-                         + (SELECT count(*) FROM job_runs r \
-                            WHERE r.job_seq = ?1 AND r.status = 'cancelled') >= total \
+                         + CASE WHEN status = 'cancelled' THEN \
+                             (SELECT count(*) FROM job_runs r \
+                              WHERE r.job_seq = ?1 AND r.status = 'cancelled') \
+                           ELSE 0 END >= total \
                        THEN ?5 ELSE finished_at END \
         WHERE seq = ?1";
     sqlx::query(sql)
