@@ -2,11 +2,13 @@
 //! tests start theirs (tests/it/common/postgres.rs; as `nobody` when run as root).
 //!
 //! `cargo bench --bench pg_queue -- overhead`: the queue's cost per run as a worker sees
-//! it, measured over 2,000 runs by one claimer: one claim, one heartbeat and one completion
-//! (a 2 kB gzip'd trace), each one database round trip, with the server's WAL syncs per run
-//! (`pg_stat_wal`). Printed twice: with one heartbeat per run as measured, and with the
-//! heartbeats a worker really sends (one per heartbeat period of 10 s while the run lasts,
-//! so the run's time here / 10 s of them per run). Target: ≤ 1 ms per run.
+//! it, measured over 2,000 runs by one claimer, two ways interleaved twice: (a) one claim,
+//! one heartbeat and one completion (a 2 kB gzip'd trace), each one database round trip;
+//! (b) as the worker does it, one heartbeat and one completion that claims the next run in
+//! its statement (`JobQueue::complete_and_claim`). Each with the server's WAL syncs per run
+//! (`pg_stat_wal`), and with one heartbeat per run as measured and with the heartbeats a
+//! worker really sends (one per heartbeat period of 10 s while the run lasts, so the run's
+//! time here / 10 s of them per run). Target: ≤ 1 ms per run.
 //!
 //! `cargo bench --bench pg_queue -- sweep`: a 2,000-run tight-gap sweep through HTTP, with
 //! the same two simulation threads on both sides, interleaved A/B/A/B: (A) PostgreSQL jobs,
@@ -81,55 +83,104 @@ async fn overhead(pg: &PgServer) {
         runs: vec![work; runs],
         created_at_ms: 0,
     };
-    q.submit(job, u64::MAX).await.expect("submits");
     let output = RunOutput {
         summary: "{\"collided\":false}".into(),
         trace_gz: (0..2048u32).map(|i| (i * 7919 % 251) as u8).collect(),
         trace_rows: 400,
     };
-    let (mut claim_t, mut beat_t, mut done_t) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
-    let syncs_before = wal_syncs(&pool).await;
-    let started = Instant::now();
-    for _ in 0..runs {
-        let t = Instant::now();
-        let c = q.claim_next().await.expect("claims").expect("a run");
-        claim_t += t.elapsed();
-        let t = Instant::now();
-        assert!(q.heartbeat(&c).await.expect("renews"));
-        beat_t += t.elapsed();
-        let t = Instant::now();
-        assert!(q.complete_run(&c, output.clone()).await.expect("stores"));
-        done_t += t.elapsed();
-    }
-    let total = started.elapsed();
-    let syncs = match (syncs_before, wal_syncs(&pool).await) {
-        (Some(a), Some(b)) => format!("{:.2}", (b - a) as f64 / runs as f64),
-        _ => "unknown".to_owned(),
-    };
     let per = |d: Duration| d.as_secs_f64() * 1e3 / runs as f64;
-    println!(
-        "overhead, one heartbeat per run: {runs} runs, per run {:.3} ms (claim {:.3}, \
-         heartbeat {:.3}, complete {:.3}); WAL syncs per run {syncs}; load {}",
-        per(total),
-        per(claim_t),
-        per(beat_t),
-        per(done_t),
-        uptime().trim()
-    );
     // A worker renews a lease once per heartbeat period while the run lasts, and not at all
     // for a run shorter than the period (its claim set the lease).
     let beats_per_run = run_s / heartbeat_period.as_secs_f64();
     println!(
-        "overhead, heartbeats as a worker sends them: a run of this work takes {:.2} ms here, \
-         so {beats_per_run:.5} heartbeats per run at a {} s period; per run {:.3} ms \
-         (claim {:.3} + complete {:.3} + {beats_per_run:.5} x heartbeat {:.3})",
+        "a run of this work takes {:.2} ms here, so {beats_per_run:.5} heartbeats per run at a \
+         {} s period",
         run_s * 1e3,
-        heartbeat_period.as_secs(),
-        per(claim_t) + per(done_t) + beats_per_run * per(beat_t),
-        per(claim_t),
-        per(done_t),
-        per(beat_t),
+        heartbeat_period.as_secs()
     );
+    // Two rounds of each way, interleaved: (a) a claim, a heartbeat and a completion, three
+    // round trips; (b) as a worker runs since the fold: a heartbeat, then the completion
+    // that also claims the next run (`complete_and_claim`), two round trips.
+    for round in 0..2 {
+        let mut fresh = job.clone();
+        fresh.id = uuid::Uuid::now_v7();
+        q.submit(fresh, u64::MAX).await.expect("submits");
+        let (mut claim_t, mut beat_t, mut done_t) =
+            (Duration::ZERO, Duration::ZERO, Duration::ZERO);
+        let syncs_before = wal_syncs(&pool).await;
+        let started = Instant::now();
+        for _ in 0..runs {
+            let t = Instant::now();
+            let c = q.claim_next().await.expect("claims").expect("a run");
+            claim_t += t.elapsed();
+            let t = Instant::now();
+            assert!(q.heartbeat(&c).await.expect("renews"));
+            beat_t += t.elapsed();
+            let t = Instant::now();
+            assert!(q.complete_run(&c, output.clone()).await.expect("stores"));
+            done_t += t.elapsed();
+        }
+        let total = started.elapsed();
+        let syncs = syncs_per_run(&pool, syncs_before, runs).await;
+        println!(
+            "round {round} (a) claim, heartbeat, complete: {runs} runs, per run {:.3} ms (claim \
+             {:.3}, heartbeat {:.3}, complete {:.3}); with the heartbeats a worker sends {:.3} \
+             ms; WAL syncs per run {syncs}; load {}",
+            per(total),
+            per(claim_t),
+            per(beat_t),
+            per(done_t),
+            per(claim_t) + per(done_t) + beats_per_run * per(beat_t),
+            uptime().trim()
+        );
+
+        let mut fresh = job.clone();
+        fresh.id = uuid::Uuid::now_v7();
+        q.submit(fresh, u64::MAX).await.expect("submits");
+        let (mut beat_t, mut fold_t) = (Duration::ZERO, Duration::ZERO);
+        let syncs_before = wal_syncs(&pool).await;
+        let started = Instant::now();
+        let t = Instant::now();
+        let mut next = q.claim_next().await.expect("claims");
+        let claim_t = t.elapsed();
+        let mut done = 0;
+        while let Some(c) = next {
+            let t = Instant::now();
+            assert!(q.heartbeat(&c).await.expect("renews"));
+            beat_t += t.elapsed();
+            let t = Instant::now();
+            let (held, claimed) = q
+                .complete_and_claim(&c, output.clone())
+                .await
+                .expect("stores");
+            fold_t += t.elapsed();
+            assert!(held);
+            done += 1;
+            next = claimed;
+        }
+        assert_eq!(done, runs, "every run claimed by a fold");
+        let total = started.elapsed();
+        let syncs = syncs_per_run(&pool, syncs_before, runs).await;
+        println!(
+            "round {round} (b) heartbeat, complete and claim: {runs} runs, per run {:.3} ms \
+             (first claim {:.3} ms in all, heartbeat {:.3}, complete and claim {:.3}); with the \
+             heartbeats a worker sends {:.3} ms; WAL syncs per run {syncs}; load {}",
+            per(total),
+            claim_t.as_secs_f64() * 1e3,
+            per(beat_t),
+            per(fold_t),
+            per(claim_t) + per(fold_t) + beats_per_run * per(beat_t),
+            uptime().trim()
+        );
+    }
+}
+
+/// WAL syncs per run since `before`, as text.
+async fn syncs_per_run(pool: &sqlx::PgPool, before: Option<i64>, runs: usize) -> String {
+    match (before, wal_syncs(pool).await) {
+        (Some(a), Some(b)) => format!("{:.2}", (b - a) as f64 / runs as f64),
+        _ => "unknown".to_owned(),
+    }
 }
 
 struct Proc(Child);
