@@ -651,11 +651,39 @@ impl<'a> IndexedPolyline<'a> {
         hi: Vec2,
         segment_distance: impl Fn(Vec2, Vec2) -> f64,
     ) -> Option<f64> {
+        self.min_segment_distance_below(lo, hi, f64::INFINITY, |a, b, _| segment_distance(a, b))
+    }
+
+    /// [`IndexedPolyline::min_segment_distance`] for a caller that needs the distance only
+    /// when it is below `bound` (a running minimum): the least of `bound` and the per-segment
+    /// distances. The answer is the same value as `min(bound, min_segment_distance(…))`, bit
+    /// for bit, but the descent starts with `bound` as its best so far and skips every box
+    /// beyond it, so a shape far from its closest approach so far visits few boxes.
+    /// `segment_distance(a, b, best)` is given the best so far and may answer any number
+    /// ≥ `best` instead of the distance when it can show (a cheaper lower bound) that the
+    /// distance is at least `best`; otherwise it answers the distance.
+    ///
+    /// // Why the value is the same. Let d be the unbounded minimum and s its segment. In
+    /// // either descent the best so far never drops below d, and s's box lies no farther
+    /// // than d (up to the rounding the margin covers), so s is never skipped; when s is
+    /// // measured the best so far is above d (then the lower bound is at most d, and s's
+    /// // distance is computed) or already d. So when d < bound both return d, the minimum
+    /// // of computed values of which d is the least. When d ≥ bound, every number folded
+    /// // in is ≥ bound, and the answer is `bound`.
+    pub fn min_segment_distance_below(
+        &self,
+        lo: Vec2,
+        hi: Vec2,
+        bound: f64,
+        segment_distance: impl Fn(Vec2, Vec2, f64) -> f64,
+    ) -> Option<f64> {
         if !(self.prunable && prunable(lo) && prunable(hi)) {
             return None;
         }
+        // A NaN bound bounds nothing.
+        let bound = if bound.is_nan() { f64::INFINITY } else { bound };
         let Some(root) = self.nodes.first() else {
-            return Some(f64::INFINITY);
+            return Some(bound);
         };
         // The squared margin: boxes are compared by their squared distances (no square
         // root, and the same order as the distances).
@@ -671,10 +699,10 @@ impl<'a> IndexedPolyline<'a> {
             if dx * dx + dy * dy > margin2(best) {
                 best
             } else {
-                best.min(segment_distance(a, b))
+                best.min(segment_distance(a, b, best))
             }
         };
-        let mut best = f64::INFINITY;
+        let mut best = bound;
         let mut stack = [(0usize, 0.0f64); STACK];
         stack[0] = (0, root.box_distance2(lo, hi));
         let mut len = 1;

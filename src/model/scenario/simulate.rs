@@ -130,6 +130,37 @@ impl Box2 {
             .fold(f64::INFINITY, f64::min)
     }
 
+    /// The least of `bound` and [`Box2::polyline_distance`], with the segments that
+    /// [`Box2::segment_distance_below`] shows to lie beyond the best so far not measured
+    /// (the argument of [`IndexedPolyline::min_segment_distance_below`] for the same value).
+    fn polyline_distance_below(&self, points: &[Vec2], bound: f64) -> f64 {
+        points.windows(2).fold(bound, |best, w| {
+            best.min(self.segment_distance_below(w[0], w[1], best))
+        })
+    }
+
+    /// [`Box2::segment_distance`] when it may be below `best`; otherwise `best`. The test
+    /// is the distance from the rectangle to the segment's bounding box in the rectangle's
+    /// own frame (a lower bound of the distance, and a tight one for a segment alongside a
+    /// side of a rotated rectangle, where the world-axis boxes of the edge's tree are
+    /// loose), with a margin of 1e-6·(1 + best) m against its rounding.
+    fn segment_distance_below(&self, a: Vec2, b: Vec2, best: f64) -> f64 {
+        let (ax, ay) = self.local(a);
+        let (bx, by) = self.local(b);
+        let dx = (ax.min(bx) - self.half.0)
+            .max(-self.half.0 - ax.max(bx))
+            .max(0.0);
+        let dy = (ay.min(by) - self.half.1)
+            .max(-self.half.1 - ay.max(by))
+            .max(0.0);
+        let m = best + 1e-6 * (1.0 + best);
+        if dx * dx + dy * dy > m * m {
+            best
+        } else {
+            self.segment_distance(a, b)
+        }
+    }
+
     /// Projection radius on the unit direction `n`.
     fn radius_along(&self, n: Vec2) -> f64 {
         self.half.0 * self.ux.dot(&n).abs() + self.half.1 * self.uy.dot(&n).abs()
@@ -241,18 +272,52 @@ impl<'a> CollisionWorld<'a> {
 
     /// Distances from the ego to each obstacle, then each edge, into `out`.
     fn distances(&self, kin: &Kinematics, obstacles: &[ObstacleState], out: &mut Vec<f64>) {
+        self.distances_below(kin, obstacles, &[], out);
+    }
+
+    /// [`CollisionWorld::distances`] for a run that needs each distance only when it is
+    /// below the object's minimum clearance so far, `bounds[i]` (missing or not positive:
+    /// unbounded). `out[i]` is the exact distance when that is below a positive bound, and
+    /// otherwise a number at least the bound (so positive): the minimum clearances, their
+    /// times and the collision test (a distance ≤ 0) come out exactly as from the exact
+    /// distances, while an object farther than its closest approach so far costs a lower
+    /// bound (an obstacle: the centres' distance less the two circumradii) or a descent of
+    /// the edge's tree that skips every box beyond the bound.
+    fn distances_below(
+        &self,
+        kin: &Kinematics,
+        obstacles: &[ObstacleState],
+        bounds: &[f64],
+        out: &mut Vec<f64>,
+    ) {
         out.clear();
+        let bound = |i: usize| match bounds.get(i) {
+            Some(b) if *b > 0.0 => *b,
+            _ => f64::INFINITY,
+        };
         let ego = Box2::new(kin.position, kin.yaw, self.ego);
-        for (half, o) in self.obstacles.iter().zip(obstacles) {
-            out.push(ego.box_distance(&Box2::new(o.position, o.yaw, *half)));
+        let ego_radius = self.ego.0.hypot(self.ego.1);
+        for (i, (half, o)) in self.obstacles.iter().zip(obstacles).enumerate() {
+            let b = bound(i);
+            let apart = (o.position - kin.position).norm() - ego_radius - half.0.hypot(half.1);
+            // The margin keeps the bound's rounding from hiding a distance just below `b`.
+            out.push(if apart >= b + 1e-6 * (1.0 + b) {
+                apart
+            } else {
+                ego.box_distance(&Box2::new(o.position, o.yaw, *half))
+            });
         }
-        for e in &self.edges {
+        let n = self.obstacles.len();
+        for (i, e) in self.edges.iter().enumerate() {
+            let b = bound(n + i);
             out.push(match e {
-                EdgeShape::Short(points) => ego.polyline_distance(points),
+                EdgeShape::Short(points) => ego.polyline_distance_below(points, b),
                 EdgeShape::Long(indexed) => {
                     let (lo, hi) = ego.bounds();
                     indexed
-                        .min_segment_distance(lo, hi, |a, b| ego.segment_distance(a, b))
+                        .min_segment_distance_below(lo, hi, b, |a, b, best| {
+                            ego.segment_distance_below(a, b, best)
+                        })
                         .unwrap_or_else(|| ego.polyline_distance(indexed.points()))
                 }
             });
@@ -910,7 +975,7 @@ pub fn run_with<P: Plant + ?Sized>(
                 maxima.slip_angle = maxima.slip_angle.max(tire.slip_angle.abs());
             }
             update_obstacles(spec, &mut snap.obstacles, t_after, &kin, cached(k, j + 1));
-            world.distances(&kin, &snap.obstacles, &mut distances);
+            world.distances_below(&kin, &snap.obstacles, &min_clearance, &mut distances);
             for ((m, when), d) in min_clearance
                 .iter_mut()
                 .zip(&mut min_clearance_time)
@@ -1132,6 +1197,81 @@ mod tests {
                 .distance;
             prop_assert!((tree - reference).abs() < 1e-9, "tree {tree} parry {reference}");
             prop_assert_eq!(tree, ego.polyline_distance(&points));
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// The bounded distances of a run's collision checks: exact wherever an object is
+        /// nearer than its bound, otherwise at least the bound (and positive), for a short
+        /// edge, a long one (the tree) and an obstacle, with bounds above, below and at the
+        /// exact distances, and none (infinite, zero, negative) meaning unbounded.
+        #[test]
+        fn bounded_distances_are_exact_below_their_bounds(
+            turns in proptest::collection::vec(-0.6..0.6f64, 20..200),
+            step in 0.5..6.0f64,
+            (x, y, yaw) in (-20.0..150.0f64, -30.0..30.0f64, -3.2..3.2f64),
+            (ox, oy, oyaw) in (-20.0..150.0f64, -30.0..30.0f64, -3.2..3.2f64),
+            scales in proptest::collection::vec(0.0..2.0f64, 3),
+            offsets in proptest::collection::vec(-2.0..2.0f64, 3),
+        ) {
+            let mut heading = 0.0f64;
+            let mut p = Vec2::new(-10.0, 2.0);
+            let mut long = vec![p];
+            for t in turns {
+                heading += t;
+                p += Vec2::new(heading.cos(), heading.sin()) * step;
+                long.push(p);
+            }
+            let short: Vec<Vec2> = long.iter().take(8).map(|q| q + Vec2::new(3.0, -4.0)).collect();
+            let world = CollisionWorld {
+                ego: (2.2, 0.85),
+                obstacles: vec![(2.3, 0.9)],
+                edges: vec![EdgeShape::Short(&short), EdgeShape::Long(IndexedPolyline::new(&long))],
+            };
+            let kin = Kinematics {
+                position: Vec2::new(x, y),
+                yaw,
+                velocity: Vec2::zeros(),
+                acceleration: Vec2::zeros(),
+                yaw_rate: 0.0,
+                yaw_acceleration: 0.0,
+            };
+            let obstacle = ObstacleState {
+                id: "o".into(),
+                position: Vec2::new(ox, oy),
+                yaw: oyaw,
+                velocity: Vec2::zeros(),
+                acceleration: Vec2::zeros(),
+                yaw_rate: 0.0,
+                yaw_acceleration: 0.0,
+                length: 4.6,
+                width: 1.8,
+            };
+            let obstacles = [obstacle];
+            let mut exact = Vec::new();
+            world.distances(&kin, &obstacles, &mut exact);
+            prop_assert_eq!(exact.len(), 3);
+            let mut bounds: Vec<f64> = exact
+                .iter()
+                .zip(scales.iter().zip(&offsets))
+                .map(|(d, (s, o))| d * s + o)
+                .collect();
+            for extra in [exact.clone(), vec![f64::INFINITY; 3], vec![0.0, -1.0, f64::NAN]] {
+                bounds.extend(extra);
+            }
+            for b in bounds.chunks(3) {
+                let mut below = Vec::new();
+                world.distances_below(&kin, &obstacles, b, &mut below);
+                for ((d, v), b) in exact.iter().zip(&below).zip(b) {
+                    if *b > 0.0 && *d >= *b {
+                        prop_assert!(*v >= *b, "bound {b}: {v} for {d}");
+                    } else {
+                        prop_assert_eq!(*v, *d, "bound {}", b);
+                    }
+                }
+            }
         }
     }
 
