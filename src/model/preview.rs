@@ -54,14 +54,25 @@ fn arc_factors(r: f64, t: f64) -> (f64, f64) {
 /// The body point `point_body` after `preview_time` seconds of the constant-twist motion of
 /// `body`, in the current body frame (module doc): c(T_p) + Rot(r·T_p)·q, m.
 pub fn predicted_body_point(body: &BodyState, point_body: Vec2, preview_time: f64) -> Vec2 {
+    let [p] = predicted_body_points(body, [point_body], preview_time);
+    p
+}
+
+/// [`predicted_body_point`] of several body points of the same motion, its trigonometry
+/// (c(T_p) and Rot(φ)) taken once for all of them; each point bit for bit the one
+/// [`predicted_body_point`] gives.
+pub fn predicted_body_points<const N: usize>(
+    body: &BodyState,
+    points_body: [Vec2; N],
+    preview_time: f64,
+) -> [Vec2; N] {
     let (s, k) = arc_factors(body.r, preview_time);
     let centre = Vec2::new(body.u * s - body.v * k, body.u * k + body.v * s);
     let (sin_phi, cos_phi) = (body.r * preview_time).sin_cos();
-    let rotated = Vec2::new(
-        point_body.x * cos_phi - point_body.y * sin_phi,
-        point_body.x * sin_phi + point_body.y * cos_phi,
-    );
-    centre + rotated
+    points_body.map(|q| {
+        let rotated = Vec2::new(q.x * cos_phi - q.y * sin_phi, q.x * sin_phi + q.y * cos_phi);
+        centre + rotated
+    })
 }
 
 #[cfg(test)]

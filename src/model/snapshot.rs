@@ -426,28 +426,40 @@ fn perpendicular_candidate(
     Some(Candidate::new(p, foot.point, kin))
 }
 
-/// The road-edge preview candidates of a driver with preview time `preview_time` > 0
-/// ([`super::preview`]): the two front vertices carried T_p ahead along the ego's predicted
-/// circular path (constant body velocity and yaw rate), each treated as a point fixed to the
-/// ego's body at that offset — velocity and acceleration of eq. 19 there, the lever arm of
-/// eq. 33 there (in [`evaluate_candidate`], from the world point) — with the sliding
-/// perpendicular foot of [`perpendicular_candidate`]. `[None, None]` for T_p ≤ 0 (or not
-/// finite): the §2 driver, unchanged.
-fn preview_candidates(
-    edge: &IndexedPolyline<'_>,
-    ego: &EgoKinematics,
-    preview_time: f64,
-) -> [Option<Candidate>; 2] {
+/// The road-edge preview points of a driver with preview time `preview_time` > 0
+/// ([`super::preview`]), world frame: the two front vertices (right, then left) carried T_p
+/// ahead along the ego's predicted circular path (constant body velocity and yaw rate).
+/// `None` for T_p ≤ 0 (or not finite): the §2 driver, unchanged. They depend on the ego
+/// alone, so an evaluation finds them once for all its road edges.
+fn preview_points(ego: &EgoKinematics, preview_time: f64) -> Option<[Vec2; 2]> {
     if !(preview_time.is_finite() && preview_time > 0.0) {
-        return [None, None];
+        return None;
     }
     let r = &ego.rectangle;
     let (a, b) = (r.half_length, r.half_width);
-    [Vec2::new(a, -b), Vec2::new(a, b)].map(|q| {
-        let q_p = preview::predicted_body_point(&ego.body, q, preview_time);
-        let p = r.centre + world_from_body(q_p, r.yaw);
-        perpendicular_candidate(edge, ego, p).map(|c| c.labelled(EdgeCandidate::Preview))
-    })
+    let q_p = preview::predicted_body_points(
+        &ego.body,
+        [Vec2::new(a, -b), Vec2::new(a, b)],
+        preview_time,
+    );
+    Some(q_p.map(|q| r.centre + world_from_body(q, r.yaw)))
+}
+
+/// The road-edge preview candidates on one edge of the points of [`preview_points`], each
+/// treated as a point fixed to the ego's body at its offset — velocity and acceleration of
+/// eq. 19 there, the lever arm of eq. 33 there (in [`evaluate_candidate`], from the world
+/// point) — with the sliding perpendicular foot of [`perpendicular_candidate`].
+/// `[None, None]` without preview points.
+fn preview_candidates(
+    edge: &IndexedPolyline<'_>,
+    ego: &EgoKinematics,
+    preview: Option<[Vec2; 2]>,
+) -> [Option<Candidate>; 2] {
+    let Some(points) = preview else {
+        return [None, None];
+    };
+    points
+        .map(|p| perpendicular_candidate(edge, ego, p).map(|c| c.labelled(EdgeCandidate::Preview)))
 }
 
 /// The paper's literal road-edge candidate of one ego point (§2.2): the ray from P along the
@@ -480,11 +492,12 @@ pub fn evaluate_road_edge(
     driver: &DriverParameters,
 ) -> ObjectEvaluation {
     let indexed = IndexedPolyline::new(&edge.points);
-    evaluate_indexed_road_edge(ego, ego_state, edge, &indexed, method, driver)
+    let preview = preview_points(ego, driver.preview_time);
+    evaluate_indexed_road_edge(ego, ego_state, edge, &indexed, method, driver, preview)
 }
 
 /// [`evaluate_road_edge`] with the edge's polyline already indexed (`indexed` must index
-/// `edge.points`).
+/// `edge.points`) and the driver's [`preview_points`] already found.
 fn evaluate_indexed_road_edge(
     ego: &EgoKinematics,
     ego_state: &EgoState,
@@ -492,6 +505,7 @@ fn evaluate_indexed_road_edge(
     indexed: &IndexedPolyline<'_>,
     method: RoadEdgeMethod,
     driver: &DriverParameters,
+    preview: Option<[Vec2; 2]>,
 ) -> ObjectEvaluation {
     let points = edge.points.as_slice();
     // The edge's own finiteness was found once, when it was indexed.
@@ -518,7 +532,7 @@ fn evaluate_indexed_road_edge(
         *slot = candidate(p).map(|c| c.labelled(EdgeCandidate::Vertex));
     }
     if method == RoadEdgeMethod::Perpendicular {
-        let [a, b] = preview_candidates(indexed, ego, driver.preview_time);
+        let [a, b] = preview_candidates(indexed, ego, preview);
         cands[4] = a;
         cands[5] = b;
     }
@@ -618,6 +632,13 @@ pub fn evaluate_with_edges(snapshot: &Snapshot, edges: &PreparedEdges<'_>) -> Ev
     for o in &snapshot.obstacles {
         objects.push(evaluate_obstacle(&ego, ego_state, o, driver));
     }
+    // Only the perpendicular method has preview candidates.
+    let preview =
+        if edges.edges.is_empty() || snapshot.road_edge_method != RoadEdgeMethod::Perpendicular {
+            None
+        } else {
+            preview_points(&ego, driver.preview_time)
+        };
     for (e, indexed) in edges.edges.iter().zip(&edges.indexes) {
         objects.push(evaluate_indexed_road_edge(
             &ego,
@@ -626,6 +647,7 @@ pub fn evaluate_with_edges(snapshot: &Snapshot, edges: &PreparedEdges<'_>) -> Ev
             indexed,
             snapshot.road_edge_method,
             driver,
+            preview,
         ));
     }
     for o in &mut objects {
