@@ -1165,6 +1165,19 @@ mod tests {
         }
     }
 
+    /// A winding road edge from (-10, 2): one segment of length `step` per heading change.
+    fn winding_polyline(turns: &[f64], step: f64) -> Vec<Vec2> {
+        let mut heading = 0.0f64;
+        let mut p = Vec2::new(-10.0, 2.0);
+        let mut points = vec![p];
+        for t in turns {
+            heading += t;
+            p += Vec2::new(heading.cos(), heading.sin()) * step;
+            points.push(p);
+        }
+        points
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(300))]
 
@@ -1176,14 +1189,7 @@ mod tests {
             step in 0.5..6.0f64,
             (x, y, yaw) in (-20.0..200.0f64, -30.0..30.0f64, -3.2..3.2f64),
         ) {
-            let mut heading = 0.0f64;
-            let mut p = Vec2::new(-10.0, 2.0);
-            let mut points = vec![p];
-            for t in turns {
-                heading += t;
-                p += Vec2::new(heading.cos(), heading.sin()) * step;
-                points.push(p);
-            }
+            let points = winding_polyline(&turns, step);
             let ego = Box2::new(Vec2::new(x, y), yaw, (2.2, 0.85));
             let indexed = IndexedPolyline::new(&points);
             let (lo, hi) = ego.bounds();
@@ -1198,10 +1204,6 @@ mod tests {
             prop_assert!((tree - reference).abs() < 1e-9, "tree {tree} parry {reference}");
             prop_assert_eq!(tree, ego.polyline_distance(&points));
         }
-    }
-
-    proptest! {
-        #![proptest_config(ProptestConfig::with_cases(300))]
 
         /// The bounded distances of a run's collision checks: exact wherever an object is
         /// nearer than its bound, otherwise at least the bound (and positive), for a short
@@ -1216,14 +1218,7 @@ mod tests {
             scales in proptest::collection::vec(0.0..2.0f64, 3),
             offsets in proptest::collection::vec(-2.0..2.0f64, 3),
         ) {
-            let mut heading = 0.0f64;
-            let mut p = Vec2::new(-10.0, 2.0);
-            let mut long = vec![p];
-            for t in turns {
-                heading += t;
-                p += Vec2::new(heading.cos(), heading.sin()) * step;
-                long.push(p);
-            }
+            let long = winding_polyline(&turns, step);
             let short: Vec<Vec2> = long.iter().take(8).map(|q| q + Vec2::new(3.0, -4.0)).collect();
             let world = CollisionWorld {
                 ego: (2.2, 0.85),
