@@ -176,15 +176,23 @@ macro_rules! finish_result {
     };
 }
 
+/// A completion's result stored for the run `finished` marks (`$10` summary, `$11` trace,
+/// `$12` rows), between [`finish_claim!`] and [`count_finished!`].
+macro_rules! store_result {
+    () => {
+        ", stored AS ( \
+           INSERT INTO run_results (job_seq, run_index, summary, trace, trace_rows) \
+           SELECT job_seq, run_index, $10, $11, $12 FROM finished), "
+    };
+}
+
 /// A completion in one durable statement: the run marked, its result stored (`$10`
 /// summary, `$11` trace, `$12` rows) and counted; returns 1 when the claim held, else 0
 /// and nothing changed.
 const COMPLETE: &str = concat!(
     "WITH ",
     finish_claim!(),
-    ", stored AS ( \
-       INSERT INTO run_results (job_seq, run_index, summary, trace, trace_rows) \
-       SELECT job_seq, run_index, $10, $11, $12 FROM finished), ",
+    store_result!(),
     count_finished!(),
     finish_result!()
 );
@@ -210,9 +218,7 @@ const COMPLETE: &str = concat!(
 const COMPLETE_AND_CLAIM: &str = concat!(
     "WITH ",
     finish_claim!(),
-    ", stored AS ( \
-       INSERT INTO run_results (job_seq, run_index, summary, trace, trace_rows) \
-       SELECT job_seq, run_index, $10, $11, $12 FROM finished), ",
+    store_result!(),
     count_finished!(),
     ", ",
     claim_next!(
@@ -226,6 +232,29 @@ const COMPLETE_AND_CLAIM: &str = concat!(
        SELECT c.job_seq, c.run_index, c.attempt, c.work, j.id \
        FROM claimed c JOIN jobs j ON j.seq = c.job_seq) AS n ON true"
 );
+
+/// [`COMPLETE`] or [`COMPLETE_AND_CLAIM`] with a succeeded run's parameters `$1`–`$12` bound
+/// (the latter's `$13` is the caller's).
+fn completion(
+    sql: &'static str,
+    claim: &ClaimedRun,
+    output: RunOutput,
+    now: i64,
+) -> sqlx::query::Query<'static, Postgres, sqlx::postgres::PgArguments> {
+    sqlx::query(sql)
+        .bind(claim.job_key)
+        .bind(i64::from(claim.index))
+        .bind(claim.attempt)
+        .bind("succeeded")
+        .bind(now)
+        .bind(None::<String>)
+        .bind(1_i64)
+        .bind(0_i64)
+        .bind(None::<String>)
+        .bind(output.summary)
+        .bind(output.trace_gz)
+        .bind(i64::try_from(output.trace_rows).unwrap_or(i64::MAX))
+}
 
 /// A failure in one durable statement, as [`COMPLETE`] without a result.
 const FAIL: &str = concat!(
@@ -419,19 +448,7 @@ impl JobQueue for PgJobQueue {
         output: RunOutput,
     ) -> QueueFuture<'a, bool> {
         Box::pin(async move {
-            let row = sqlx::query(COMPLETE)
-                .bind(claim.job_key)
-                .bind(i64::from(claim.index))
-                .bind(claim.attempt)
-                .bind("succeeded")
-                .bind(now_ms())
-                .bind(None::<String>)
-                .bind(1_i64)
-                .bind(0_i64)
-                .bind(None::<String>)
-                .bind(output.summary)
-                .bind(output.trace_gz)
-                .bind(i64::try_from(output.trace_rows).unwrap_or(i64::MAX))
+            let row = completion(COMPLETE, claim, output, now_ms())
                 .fetch_one(&self.pool)
                 .await?;
             self.finished(claim, &row).await
@@ -445,19 +462,7 @@ impl JobQueue for PgJobQueue {
     ) -> QueueFuture<'a, (bool, Option<ClaimedRun>)> {
         Box::pin(async move {
             let now = now_ms();
-            let row = sqlx::query(COMPLETE_AND_CLAIM)
-                .bind(claim.job_key)
-                .bind(i64::from(claim.index))
-                .bind(claim.attempt)
-                .bind("succeeded")
-                .bind(now)
-                .bind(None::<String>)
-                .bind(1_i64)
-                .bind(0_i64)
-                .bind(None::<String>)
-                .bind(output.summary)
-                .bind(output.trace_gz)
-                .bind(i64::try_from(output.trace_rows).unwrap_or(i64::MAX))
+            let row = completion(COMPLETE_AND_CLAIM, claim, output, now)
                 .bind(now.saturating_add(self.lease_ms()))
                 .fetch_one(&self.pool)
                 .await?;
