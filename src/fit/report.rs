@@ -124,7 +124,9 @@ pub struct LogSummary {
     /// Where the accelerations the snapshots saw came from.
     #[serde(default)]
     pub accelerations: Option<AccelerationSourceDto>,
-    /// The differentiator's half-window, rows each side (with `differentiated`).
+    /// The differentiator's window, rows before the point in a typical driver step (with
+    /// `differentiated`): the rows of the step held before the point, or the two rows before
+    /// it for a log at the driver's rate.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub half_window_rows: Option<usize>,
 }
@@ -257,7 +259,7 @@ pub enum AccelerationSourceDto {
     /// The log's `ax`, `ay`, `yaw_acceleration`.
     Logged,
     /// Differentiated from the log's `vx`, `vy`, `yaw_rate` at its own rate (a local
-    /// quadratic over `half_window_rows` rows each side).
+    /// quadratic over the rows of each driver step, `half_window_rows` before the point).
     Differentiated,
     /// The bicycle model's (eqs. 20–21): no columns, and too few rows to differentiate.
     BicycleModel,

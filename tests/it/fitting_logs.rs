@@ -136,6 +136,59 @@ fn a_noisy_100_hz_measured_log_without_accelerations_stays_within_the_seed_band(
 }
 
 #[test]
+fn a_100_hz_log_of_a_previewing_driver_fits_within_the_noise_free_bands() {
+    // Table 4's driver 2 with its preview at 60 km/h, logged at 100 Hz with the measured
+    // angle and no noise, with and without the acceleration columns. Before the fit read the
+    // accelerations at the end of the step held before each driver step (interpolating the
+    // logged ones across it, differentiating over 0.04 s whatever the step), K_sen came out
+    // +14% and −18%.
+    use tdsteer::model::fitting::FitOptions;
+    use tdsteer::model::scenario::export::{LogExport, export_log};
+    use tdsteer::model::scenario::replay::fit_scenario_logs_with;
+    let i = 1;
+    let (c, trace) = case(i);
+    let env = recovery::environment(c);
+    for (accelerations, source) in [
+        (true, AccelerationSource::Logged),
+        (false, AccelerationSource::Differentiated),
+    ] {
+        let how = LogExport {
+            timing: SteeringTiming::Measured,
+            accelerations,
+            ..LogExport::at(100.0)
+        };
+        let log = export_log(trace, &how).expect("an exported trace is a valid log");
+        let f = fit_scenario_logs_with(vec![(log, &env)], &FitOptions::default(), false)
+            .expect("the log fits");
+        assert_eq!(f.preparation[0].accelerations, source);
+        let label = format!("{} at 100 Hz, {source:?}", c.name);
+        assert_recovered(&label, &f.result.parameters, &c.driver, K_SEN_BAND);
+        let tp = f.result.parameters.preview_time;
+        assert!(
+            (tp - c.driver.preview_time).abs() <= 0.05,
+            "{label}: T_p {tp}"
+        );
+    }
+}
+
+#[test]
+fn noisy_100_hz_logs_of_the_previewing_drivers_stay_within_the_seed_band() {
+    // Seed 1 of Table 4's drivers 2 and 3 at 60 km/h with their preview (the five-seed RMS is
+    // the bench's): driver 3's collapsed to K_sen 0.016 before the accelerations were read
+    // from the held step.
+    for i in [1, 2] {
+        let f = fit(i, Variant::Noisy100Hz(1), TimingChoice::Auto);
+        let (k, td, _) = recovery::errors(&f.result.parameters, &case(i).0.driver);
+        assert!(
+            k.abs() <= 0.15 && td.abs() <= 0.1,
+            "{}: {:?}",
+            case(i).0.name,
+            f.result.parameters
+        );
+    }
+}
+
+#[test]
 fn a_preview_a_noisy_log_cannot_tell_from_none_is_fitted_as_none() {
     // (1.05, 0.25 1/s, 110°/s) drives without preview. On its noisy 100 Hz log of seed 5 the
     // T_p profile's minimum lies at about 0.1 s, and there TD_min came out 0.22 1/s high;
@@ -208,11 +261,11 @@ fn the_example_log_fits_back_to_its_driver() {
 
 /// The 24 Hz logs without accelerations, diagnosed: each case fitted under each timing
 /// (the choice `auto` makes aside), and the differentiated accelerations against the
-/// plant's at the driver's grid (RMS over the rows), at 24 and 100 Hz. Prints only.
+/// plant's at the driver's grid (RMS over the rows), at 24 and 100 Hz, beside the logged
+/// accelerations as the fit reads them. Prints only.
 #[test]
 #[ignore = "diagnosis: cargo test --release --test it fitting_logs::diagnose_24hz -- --ignored --nocapture"]
 fn diagnose_24hz() {
-    use tdsteer::model::fitting::prepare::differentiated_acceleration;
     use tdsteer::model::scenario::export::{LogExport, export_log};
     for i in 0..5 {
         let (c, trace) = case(i);
@@ -239,30 +292,51 @@ fn diagnose_24hz() {
                 Err(e) => println!("{} {timing:?}: {e}", c.name),
             }
         }
+        // The plant's accelerations at the driver's grid: the complete 24 Hz log's rows.
+        let plant = export_log(trace, &LogExport::at(1.0 / ts))
+            .expect("a log")
+            .resample(ts);
         for rate_hz in [1.0 / ts, 100.0] {
             let with = export_log(trace, &LogExport::at(rate_hz)).expect("a log");
-            let grid = with.grid(ts);
-            let logged = with.resample(ts);
-            let half = tdsteer::model::scenario::replay::log_preparation(&with, true)
+            let without = export_log(
+                trace,
+                &LogExport {
+                    accelerations: false,
+                    ..LogExport::at(rate_hz)
+                },
+            )
+            .expect("a log");
+            let half = tdsteer::model::scenario::replay::log_preparation(&without, true, ts)
                 .half_window_rows
-                .unwrap_or(1);
-            let mut sq = [0.0f64; 3];
-            let mut norm = [0.0f64; 3];
-            for (k, &tk) in grid.iter().enumerate().skip(3) {
-                let d = differentiated_acceleration(&with, half, tk).expect("derivative");
-                let a = logged.acceleration(k).expect("logged accelerations");
-                for j in 0..3 {
-                    sq[j] += (d[j] - a[j]).powi(2);
-                    norm[j] += a[j].powi(2);
+                .unwrap_or(2);
+            for (label, read) in [
+                (
+                    "logged",
+                    with.resample_for_fit(ts, SteeringTiming::Commanded, false),
+                ),
+                (
+                    "differentiated",
+                    without.resample_for_fit(ts, SteeringTiming::Commanded, true),
+                ),
+            ] {
+                let mut sq = [0.0f64; 3];
+                let mut norm = [0.0f64; 3];
+                for k in 3..read.len().min(plant.len()) {
+                    let d = read.acceleration(k).expect("accelerations");
+                    let a = plant.acceleration(k).expect("logged accelerations");
+                    for j in 0..3 {
+                        sq[j] += (d[j] - a[j]).powi(2);
+                        norm[j] += a[j].powi(2);
+                    }
                 }
+                println!(
+                    "{} {rate_hz:.0} Hz {label} (window rows before {half}) vs plant, relative RMS ax {:.4} ay {:.4} yaw_acc {:.4}",
+                    c.name,
+                    (sq[0] / norm[0]).sqrt(),
+                    (sq[1] / norm[1]).sqrt(),
+                    (sq[2] / norm[2]).sqrt()
+                );
             }
-            println!(
-                "{} {rate_hz:.0} Hz (half {half}): differentiated vs plant, relative RMS ax {:.3} ay {:.3} yaw_acc {:.3}",
-                c.name,
-                (sq[0] / norm[0]).sqrt(),
-                (sq[1] / norm[1]).sqrt(),
-                (sq[2] / norm[2]).sqrt()
-            );
         }
     }
 }

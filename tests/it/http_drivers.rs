@@ -688,7 +688,8 @@ async fn a_fit_reports_its_reading_and_refuses_unknown_timings_and_coarse_logs()
     let (status, fit) = post_fit(&app, &id, &log).await;
     assert_eq!(status, StatusCode::CREATED, "{fit}");
     assert_eq!(fit["logs"][0]["accelerations"], "differentiated");
-    assert_eq!(fit["logs"][0]["half_window_rows"], 1);
+    // At the driver's rate: the three rows ending at each step, two before it.
+    assert_eq!(fit["logs"][0]["half_window_rows"], 2);
     assert_eq!(fit["steering_timing"]["requested"], "commanded");
     assert_eq!(fit["steering_timing"]["used"], "commanded");
     assert_eq!(fit["vehicle"]["steering_ratio"], 16.0);

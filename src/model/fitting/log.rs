@@ -590,19 +590,21 @@ impl Log {
     }
 
     /// The log on the driver's grid t₀ + k·T_s as the fit reads it (see
-    /// [`super::prepare`]): the states interpolated linearly, the angle in effect at each
-    /// grid point read as `timing` says, and the accelerations the log's own where it has
-    /// them, else (with `differentiate`) the local-polynomial derivative of its velocities
-    /// and yaw rate at its own rate over `half` rows each side
+    /// [`super::prepare`]): the positions, velocities and yaw interpolated linearly, the
+    /// angle in effect at each grid point read as `timing` says, and the accelerations at
+    /// the end of the driver step held before each grid point: the log's own where it has
+    /// them ([`super::prepare::held_value`], linear interpolation for a log at the driver's
+    /// rate), else (with `differentiate`) the local-polynomial derivative of its velocities
+    /// and yaw rate over the same step's rows
     /// ([`super::prepare::differentiated_acceleration`]); none where the log is too short
     /// for it (the bicycle model's then).
     pub fn resample_for_fit(
         &self,
         sample_time: f64,
         timing: super::prepare::SteeringTiming,
-        differentiate: Option<usize>,
+        differentiate: bool,
     ) -> Log {
-        use super::prepare::differentiated_acceleration;
+        use super::prepare::{differentiated_acceleration, held_value};
         let mut out = self.resample_shifted(sample_time, false);
         let m = out.len();
         if m == 0 {
@@ -610,16 +612,24 @@ impl Log {
         }
         let grid = out.columns[Column::T.index()].clone();
         out.columns[Column::SteeringWheelAngle.index()] = self.grid_angles(&grid, timing);
-        if self.accelerations.is_none()
-            && let Some(half) = differentiate
-        {
+        let t = self.times();
+        if let (Some(src), Some(dst)) = (&self.accelerations, &mut out.accelerations) {
+            for (k, w) in grid.windows(2).enumerate() {
+                for (s, d) in src.iter().zip(dst.iter_mut()) {
+                    if let Some(v) = held_value(t, s, w[0], w[1]) {
+                        d[k + 1] = v;
+                    }
+                }
+            }
+        } else if differentiate {
             let mut cols = [
                 Vec::with_capacity(m),
                 Vec::with_capacity(m),
                 Vec::with_capacity(m),
             ];
-            for &tk in &grid {
-                let a = differentiated_acceleration(self, half, tk).unwrap_or([f64::NAN; 3]);
+            for (k, &tk) in grid.iter().enumerate() {
+                let from = k.checked_sub(1).map(|j| grid[j]);
+                let a = differentiated_acceleration(self, from, tk).unwrap_or([f64::NAN; 3]);
                 for (c, v) in cols.iter_mut().zip(a) {
                     c.push(v);
                 }
@@ -1116,6 +1126,51 @@ mod tests {
         let u = unwrap(&[3.0, -3.0, -2.9]);
         assert!((u[1] - (-3.0 + std::f64::consts::TAU)).abs() < 1e-12);
         assert!((u[2] - (-2.9 + std::f64::consts::TAU)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_fit_reads_logged_accelerations_at_the_end_of_the_held_step() {
+        // 100 Hz rows whose ax is a line on each driver step with a new slope at each
+        // step (continuous, bent at t_k, as a plant's under a held angle): at grid point k
+        // the fit reads the value the step held before ends on, which interpolating
+        // across t_k (the row after it is under the next slope) misses.
+        let ts = 1.0 / 24.0;
+        let slope = |k: usize| if k % 2 == 0 { 1.0 } else { -3.0 };
+        let ax = |t: f64| {
+            let k = (t / ts).floor() as usize;
+            (0..k).map(|j| slope(j) * ts).sum::<f64>() + slope(k) * (t - k as f64 * ts)
+        };
+        let log = Log::from_samples_with_accelerations((0..60).map(|i| {
+            let t = 0.01 * i as f64;
+            let sample = LogSample {
+                t,
+                x: 10.0 * t,
+                y: 0.0,
+                yaw: 0.0,
+                vx: 10.0,
+                vy: 0.0,
+                yaw_rate: 0.0,
+                steering_wheel_angle: 0.0,
+            };
+            (sample, [ax(t), 0.0, 0.0])
+        }))
+        .expect("valid");
+        let fit = log.resample_for_fit(ts, super::super::prepare::SteeringTiming::Measured, false);
+        let plain = log.resample(ts);
+        for k in 1..13 {
+            let end_of_held = (0..k).map(|j| slope(j) * ts).sum::<f64>();
+            let a = fit.acceleration(k).expect("logged")[0];
+            assert!(
+                (a - end_of_held).abs() < 1e-9,
+                "k {k}: {a} vs {end_of_held}"
+            );
+            let lin = plain.acceleration(k).expect("logged")[0];
+            if k % 6 != 0 {
+                // Off the rows (t_k a multiple of 0.25 s lies on one), interpolation bends.
+                assert!((lin - end_of_held).abs() > 1e-4, "k {k}: {lin}");
+            }
+        }
+        assert_eq!(fit.acceleration(0), plain.acceleration(0));
     }
 
     #[test]

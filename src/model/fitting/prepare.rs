@@ -1,7 +1,7 @@
 //! From a log at its own rate to the driver's grid t₀ + k·T_s: which steering angle a row
 //! holds ([`SteeringTiming`]), the accelerations a log without `ax`, `ay`,
-//! `yaw_acceleration` implies ([`local_derivative`]), and the checks on a log's clock
-//! ([`check_clock`]).
+//! `yaw_acceleration` implies ([`differentiated_acceleration`]), the logged accelerations
+//! at the driver's steps ([`held_value`]), and the checks on a log's clock ([`check_clock`]).
 //!
 //! # What the fit needs at grid point k
 //! The state at t_k (linear interpolation of the rows about t_k; yaw unwrapped) and the
@@ -51,96 +51,223 @@ pub enum AccelerationSource {
     /// The log's `ax`, `ay`, `yaw_acceleration` columns.
     Logged,
     /// The local-polynomial derivative of the logged `vx`, `vy`, `yaw_rate`
-    /// ([`local_derivative`]).
+    /// ([`differentiated_acceleration`]).
     Differentiated,
     /// The bicycle model's (eqs. 20–21): the log has neither the columns nor enough rows
     /// for the differentiator.
     BicycleModel,
 }
 
-/// Rows before the point in the local-polynomial differentiator: at least
-/// [`MIN_HALF_WINDOW_ROWS`], and as many as cover [`HALF_WINDOW`] at the log's step (the
-/// window is backward: see [`differentiated_acceleration`]).
-pub const HALF_WINDOW: f64 = 0.04;
-/// The fewest rows on each side of a point (a quadratic through three rows: the central
-/// difference).
-pub const MIN_HALF_WINDOW_ROWS: usize = 1;
-
-/// The differentiator's half-window in rows for a log whose typical step is `step` s.
-pub fn half_window_rows(step: f64) -> usize {
-    if !(step > 0.0 && step.is_finite()) {
-        return MIN_HALF_WINDOW_ROWS;
+/// The rows of the differentiator's window before the point, in a log whose typical step is
+/// `step` s for a driver at sample time `ts`: the rows of one held piece (see
+/// [`held_piece`]) after its first, at least [`MIN_WINDOW_ROWS`] − 1.
+pub fn window_rows_before(step: f64, ts: f64) -> usize {
+    if !(step > 0.0 && step.is_finite() && ts > 0.0 && ts.is_finite()) {
+        return MIN_WINDOW_ROWS - 1;
     }
-    ((HALF_WINDOW / step).round() as usize).max(MIN_HALF_WINDOW_ROWS)
+    ((ts / step).round() as usize).max(MIN_WINDOW_ROWS - 1)
 }
 
-/// The first derivative at time `at` of the least-squares quadratic through the rows
-/// `times[a..b]`, `values[a..b]` (a Savitzky–Golay filter of order 2 on the actual,
-/// possibly irregular, times); `None` with fewer than 3 rows or a degenerate window.
+/// The fewest rows of a local quadratic (three: the one-sided difference).
+pub const MIN_WINDOW_ROWS: usize = 3;
+
+/// The rows of the held piece `[from, at]` (the driver step that ends at grid time `at`,
+/// begun at the previous grid time `from`), as a range of row indices: the rows with
+/// `from` ≤ t ≤ `at`, to a relative tolerance for grid times that round.
 ///
-/// // Why a quadratic: the derivative of a least-squares line over a symmetric window equals
-/// // the quadratic's at its centre, but near the ends of a log the window is one-sided and
-/// // the line's slope lags the curvature; the quadratic is exact there for signals up to
-/// // second order. Times are taken relative to `at` and scaled by the window's span so the
-/// // 3×3 normal equations stay well conditioned at 1 kHz.
-pub fn local_derivative(times: &[f64], values: &[f64], at: f64) -> Option<f64> {
+/// // Why the piece: the steering is held over (t_{k−1}, t_k) and changes at t_k, so the
+/// // motion is smooth on the closed piece [t_{k−1}, t_k] (one-sided at its ends) and bends
+/// // at both ends: the tires take up each new angle within a few hundredths of a second
+/// // (the 14-DOF's relaxation length), so the accelerations turn at every driver step.
+/// // The driver at t_k saw the motion at the end of this piece; a row after t_k is under the
+/// // next command, a row before t_{k−1} under the one before. A 100 Hz log has four or five
+/// // rows in a piece of 1/24 s, a 24 Hz log only its two ends.
+pub fn held_piece(times: &[f64], from: f64, at: f64) -> std::ops::Range<usize> {
+    let tol = 1e-9 * at.abs().max(1.0);
+    let start = times.partition_point(|&x| x < from - tol);
+    let end = times.partition_point(|&x| x <= at + tol);
+    start..end.max(start)
+}
+
+/// The least-squares polynomial with `N` coefficients (degree `N` − 1) through the rows
+/// `times`, `values` (a Savitzky–Golay filter on the actual, possibly irregular, times), as
+/// its value and first derivative at time `at`; `None` with fewer than `N` rows or a
+/// degenerate window. Times are taken relative to `at` and scaled by the window's span so
+/// the normal equations stay well conditioned at 1 kHz.
+fn local_polynomial<const N: usize>(times: &[f64], values: &[f64], at: f64) -> Option<[f64; 2]> {
     let n = times.len().min(values.len());
-    if n < 3 {
+    if n < N || N < 2 {
         return None;
     }
     let scale = (times[n - 1] - times[0]).max(f64::MIN_POSITIVE);
-    // Σ uᵖ for p = 0..4 and Σ uᵖ·v for p = 0..2, u = (t − at)/scale.
-    let mut s = [0.0f64; 5];
-    let mut r = [0.0f64; 3];
+    let mut m = [[0.0f64; N]; N];
+    let mut rhs = [0.0f64; N];
     for (t, v) in times[..n].iter().zip(&values[..n]) {
         let u = (t - at) / scale;
+        let mut powers = [0.0f64; N];
         let mut p = 1.0;
-        for (i, si) in s.iter_mut().enumerate() {
-            *si += p;
-            if i < 3 {
-                r[i] += p * v;
-            }
+        for slot in &mut powers {
+            *slot = p;
             p *= u;
         }
+        for i in 0..N {
+            rhs[i] += powers[i] * v;
+            for j in 0..N {
+                m[i][j] += powers[i] * powers[j];
+            }
+        }
     }
-    let m = nalgebra::Matrix3::new(s[0], s[1], s[2], s[1], s[2], s[3], s[2], s[3], s[4]);
-    let rhs = nalgebra::Vector3::new(r[0], r[1], r[2]);
-    let c = m.lu().solve(&rhs)?;
-    let d = c[1] / scale;
-    d.is_finite().then_some(d)
+    let c = solve_small(m, rhs)?;
+    let out = [c[0], c[1] / scale];
+    out.iter().all(|v| v.is_finite()).then_some(out)
 }
 
-/// The accelerations `[ax, ay, yaw_acceleration]` at time `at` from the log's own motion:
-/// [`local_derivative`] of `vx`, `vy`, `yaw_rate` over the rows from `half` rows before `at`
-/// up to the row at `at` (at least three rows; forward at the log's start, where there is
-/// no past). `None` when the log has fewer than `half` + 1 rows or three.
+/// `m`·x = `rhs` by Gaussian elimination with partial pivoting (the normal equations of
+/// [`local_polynomial`], N ≤ 4); `None` when `m` is singular to working precision.
+fn solve_small<const N: usize>(mut m: [[f64; N]; N], mut rhs: [f64; N]) -> Option<[f64; N]> {
+    let norm = m.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+    for col in 0..N {
+        let pivot = (col..N).max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs()))?;
+        let size = m[pivot][col].abs();
+        if size.is_nan() || size <= 1e-13 * norm {
+            return None;
+        }
+        m.swap(col, pivot);
+        rhs.swap(col, pivot);
+        let top = m[col];
+        for row in col + 1..N {
+            let f = m[row][col] / top[col];
+            for (x, p) in m[row][col..].iter_mut().zip(&top[col..]) {
+                *x -= f * p;
+            }
+            rhs[row] -= f * rhs[col];
+        }
+    }
+    let mut x = [0.0f64; N];
+    for row in (0..N).rev() {
+        let tail: f64 = (row + 1..N).map(|k| m[row][k] * x[k]).sum();
+        x[row] = (rhs[row] - tail) / m[row][row];
+    }
+    Some(x)
+}
+
+/// The least-squares quadratic through the rows (at least three), as its value and first
+/// derivative at `at` ([`local_polynomial`]).
 ///
-/// // Why backward: between driver steps the steering is held and the motion is smooth; at
-/// // t_k the command changes and the acceleration with it. The driver at t_k saw the motion
-/// // under the angle held before (a plant's acceleration at t_k⁻, what a trace logs), and a
-/// // window ending at t_k fits that smooth piece; a centred one straddles the change and
-/// // averages both sides (measured: K_sen −5% for Table 4's driver 3 at 100 Hz centred).
-pub fn differentiated_acceleration(log: &Log, half: usize, at: f64) -> Option<[f64; 3]> {
-    let n = log.len();
-    let len = (half + 1).max(3);
-    if n < len {
+/// // Why at least a quadratic: the derivative of a least-squares line over a symmetric
+/// // window equals the quadratic's at its centre, but the windows here are one-sided (a
+/// // held piece ends at the point) and the line's slope lags the curvature; the quadratic is
+/// // exact there for signals up to second order.
+pub fn local_quadratic(times: &[f64], values: &[f64], at: f64) -> Option<[f64; 2]> {
+    local_polynomial::<3>(times, values, at)
+}
+
+/// The least-squares cubic through the rows (at least four), as its value and first
+/// derivative at `at` ([`local_polynomial`]).
+pub fn local_cubic(times: &[f64], values: &[f64], at: f64) -> Option<[f64; 2]> {
+    local_polynomial::<4>(times, values, at)
+}
+
+/// The differentiator's slope at `at` of the rows of one window: the least-squares cubic's
+/// with four rows or more, the quadratic's with three.
+///
+/// // Why a cubic on a held piece: within the piece the motion follows the tires' fast
+/// // response to the angle taken up at its start, whose curvature a quadratic over the whole
+/// // piece lags at the piece's end. Measured (Table 4's drivers at 60 km/h with their
+/// // preview, relative RMS of the yaw acceleration against the plant's at t_k): the
+/// // quadratic over the piece 1.2–1.5% at 100 Hz and at 1 kHz, the cubic 1.0% and 0.2%; K_sen
+/// // of the noise-free 100 Hz logs without accelerations −9% to +14% with the quadratic,
+/// // within 0.6% with the cubic.
+pub fn local_slope(times: &[f64], values: &[f64], at: f64) -> Option<f64> {
+    if times.len().min(values.len()) >= 4 {
+        local_cubic(times, values, at)
+    } else {
+        local_quadratic(times, values, at)
+    }
+    .map(|c| c[1])
+}
+
+/// The first derivative at `at` of [`local_quadratic`].
+pub fn local_derivative(times: &[f64], values: &[f64], at: f64) -> Option<f64> {
+    local_quadratic(times, values, at).map(|c| c[1])
+}
+
+/// The rows the differentiator fits for grid time `at`: the held piece begun at `from`
+/// ([`held_piece`]) when it has at least three rows; otherwise the three rows ending at the
+/// last row at or before `at` (a log at the driver's rate, whose piece holds only its two
+/// ends: the window then spans a steering change, which the fit warns of), forward at the
+/// log's start, where there is no past (`from` `None`). `None` for a log under three rows.
+pub fn differentiator_window(
+    times: &[f64],
+    from: Option<f64>,
+    at: f64,
+) -> Option<std::ops::Range<usize>> {
+    let n = times.len();
+    if n < MIN_WINDOW_ROWS {
         return None;
     }
-    let t = log.times();
-    // The last row at or before `at` (a relative tolerance for grid times that round),
-    // then `len` rows ending there.
+    if let Some(from) = from {
+        let piece = held_piece(times, from, at);
+        if piece.len() >= MIN_WINDOW_ROWS {
+            return Some(piece);
+        }
+    }
     let tol = 1e-9 * at.abs().max(1.0);
-    let end = t.partition_point(|&x| x <= at + tol).max(len);
-    let start = end - len;
-    let window = &t[start..end];
+    let end = times
+        .partition_point(|&x| x <= at + tol)
+        .max(MIN_WINDOW_ROWS);
+    Some(end - MIN_WINDOW_ROWS..end)
+}
+
+/// The accelerations `[ax, ay, yaw_acceleration]` at grid time `at` from the log's own
+/// motion: [`local_slope`] of `vx`, `vy`, `yaw_rate` over the [`differentiator_window`] of
+/// the driver step begun at `from` (`None` at the grid's first point). `None` when the log
+/// has fewer than three rows.
+///
+/// // Why the held piece, measured (docs/fidelity.md, issue 13; the five drivers of the
+/// // recovery cases at 100 Hz, relative RMS of the yaw acceleration against the plant's at
+/// // t_k): the window of the rows within 0.04 s up to t_k used before reached back across
+/// // t_{k−1} whenever the last row fell short of t_k, 8–15% off; the quadratic over the
+/// // piece's rows 1.2–5.2%, the cubic 1.0–2.1%. A centred window straddles t_k and averages
+/// // both commands (K_sen −5% for driver 3 at 100 Hz).
+pub fn differentiated_acceleration(log: &Log, from: Option<f64>, at: f64) -> Option<[f64; 3]> {
+    let t = log.times();
+    let window = differentiator_window(t, from, at)?;
     let mut out = [0.0; 3];
     for (slot, column) in out
         .iter_mut()
         .zip([Column::Vx, Column::Vy, Column::YawRate])
     {
-        *slot = local_derivative(window, &log.column(column)[start..end], at)?;
+        *slot = local_slope(&t[window.clone()], &log.column(column)[window.clone()], at)?;
     }
     Some(out)
+}
+
+/// A logged acceleration channel `values` at grid time `at`, read from the held piece begun
+/// at `from` ([`held_piece`]): the line through the piece's last two rows, at `at` (the
+/// row's own value when one lies at `at`; otherwise extrapolated by less than one row's
+/// step). `None` when the piece has under two rows (a jittered log at the driver's rate):
+/// the caller then interpolates between the rows about `at`.
+///
+/// // Why not the linear interpolation the positions and velocities get: those are smooth
+/// // through t_k (their derivatives are continuous), the accelerations only continuous, and
+/// // they turn at t_k as the tires take up the new angle; a row after t_k carries the next
+/// // command's response into the value the driver saw. Why the last two rows and not a
+/// // quadratic over the piece: within a piece the accelerations follow the tires' fast
+/// // response to the new angle, which a quadratic over the whole piece does not follow.
+/// // Measured (Table 4's drivers at 60 km/h with their preview, relative RMS of the yaw
+/// // acceleration against the plant's at t_k): at 100 Hz linear interpolation 15–17%, the
+/// // piece's quadratic 3.7–4.0%, this line 0.3%; at 1 kHz 1.9–2.1%, 5.1–5.4% and under 0.1%.
+pub fn held_value(times: &[f64], values: &[f64], from: f64, at: f64) -> Option<f64> {
+    let piece = held_piece(times, from, at);
+    if piece.len() < 2 {
+        return None;
+    }
+    let (i, j) = (piece.end - 2, piece.end - 1);
+    let (ta, tb) = (times[i], times[j]);
+    let w = if tb > ta { (at - tb) / (tb - ta) } else { 0.0 };
+    let v = values[j] + w * (values[j] - values[i]);
+    v.is_finite().then_some(v)
 }
 
 /// Fastest log rate the fit is documented for, Hz (faster logs are accepted).
@@ -225,6 +352,28 @@ mod tests {
     }
 
     #[test]
+    fn the_local_cubic_is_exact_on_cubics_and_the_slope_takes_it_from_four_rows() {
+        let times: Vec<f64> = (0..6)
+            .map(|i| 0.01 * i as f64 + 0.0009 * ((i * 3 % 4) as f64 - 1.5))
+            .collect();
+        let f = |t: f64| 1.0 + 0.5 * t - 20.0 * t * t + 900.0 * t * t * t;
+        let df = |t: f64| 0.5 - 40.0 * t + 2700.0 * t * t;
+        let values: Vec<f64> = times.iter().map(|&t| f(t)).collect();
+        let at = times[5];
+        let c = local_cubic(&times, &values, at).expect("enough rows");
+        assert!(
+            (c[0] - f(at)).abs() < 1e-10 && (c[1] - df(at)).abs() < 1e-7,
+            "{c:?}"
+        );
+        let s = local_slope(&times[2..], &values[2..], at).expect("four rows");
+        assert!((s - df(at)).abs() < 1e-7, "{s}");
+        // Three rows: the quadratic, which a cubic term bends.
+        let q = local_slope(&times[3..], &values[3..], at).expect("three rows");
+        assert!((q - df(at)).abs() > 1e-4, "{q}");
+        assert!(local_cubic(&times[..3], &values[..3], at).is_none());
+    }
+
+    #[test]
     fn the_local_derivative_of_a_smooth_signal_has_the_filters_closed_form_bias() {
         // sin(3t) at 100 Hz, ±4 rows: on a symmetric grid u_i = i·h the least-squares slope
         // is f' + f'''·(Σu⁴/Σu²)/6 + O(h⁴) (the Taylor series' odd terms projected on u), so
@@ -261,19 +410,111 @@ mod tests {
 
     #[test]
     fn differentiated_accelerations_recover_the_motion_and_need_enough_rows() {
+        let ts = 1.0 / 24.0;
         let times: Vec<f64> = (0..40).map(|i| 0.01 * i as f64).collect();
         let l = log(&times, |_| 0.0);
-        let a = differentiated_acceleration(&l, 4, 0.2).expect("long enough");
+        let a = differentiated_acceleration(&l, Some(0.2 - ts), 0.2).expect("long enough");
         assert!((a[0] - 0.5).abs() < 1e-9 && (a[1] - 0.08).abs() < 1e-9);
         assert!((a[2] - 0.1).abs() < 1e-9);
         // The first row: a one-sided window, still exact on these quadratics.
-        let a = differentiated_acceleration(&l, 4, 0.0).expect("long enough");
+        let a = differentiated_acceleration(&l, None, 0.0).expect("long enough");
         assert!((a[1] - 0.0).abs() < 1e-9);
-        let short = log(&times[..4], |_| 0.0);
-        assert!(differentiated_acceleration(&short, 4, 0.02).is_none());
-        assert_eq!(half_window_rows(0.01), 4);
-        assert_eq!(half_window_rows(1.0 / 24.0), 1);
-        assert_eq!(half_window_rows(0.001), 40);
+        let short = log(&times[..2], |_| 0.0);
+        assert!(differentiated_acceleration(&short, None, 0.01).is_none());
+        assert_eq!(window_rows_before(0.01, ts), 4);
+        assert_eq!(window_rows_before(ts, ts), 2);
+        assert_eq!(window_rows_before(0.001, ts), 42);
+    }
+
+    /// A signal smooth on each driver step and bent at the steps (the accelerations under a
+    /// held angle that changes at every t_k): quadratic in t on each piece, with a
+    /// different quadratic on every piece, continuous at the steps.
+    fn bent_at_steps(t: f64, ts: f64) -> f64 {
+        let k = (t / ts).floor();
+        let u = t - k * ts;
+        // Continuous: each piece starts where the previous one ended.
+        let start: f64 = (0..k as usize).map(|j| piece(j as f64, ts)).sum();
+        start + (1.0 + k) * u - 30.0 * (k % 3.0 - 1.0) * u * u
+    }
+
+    /// Continuous, a line on each driver step with a different slope on each.
+    fn line_at_steps(t: f64, ts: f64) -> f64 {
+        let k = (t / ts).floor();
+        let start: f64 = (0..k as usize)
+            .map(|j| (1.0 + 3.0 * (j % 2) as f64) * ts)
+            .sum();
+        start + (1.0 + 3.0 * (k % 2.0)) * (t - k * ts)
+    }
+
+    fn piece(k: f64, ts: f64) -> f64 {
+        (1.0 + k) * ts - 30.0 * (k % 3.0 - 1.0) * ts * ts
+    }
+
+    #[test]
+    fn the_held_piece_is_the_rows_of_the_step_that_ends_at_the_point() {
+        let ts = 1.0 / 24.0;
+        // 100 Hz with jitter: rows of [t_{k−1}, t_k] only, the ends included.
+        let times: Vec<f64> = (0..30)
+            .map(|i| 0.01 * i as f64 + 0.0007 * ((i * 3 % 5) as f64 - 2.0))
+            .collect();
+        let (from, at) = (4.0 * ts, 5.0 * ts);
+        let piece = held_piece(&times, from, at);
+        assert!(piece.len() >= 3, "{piece:?}");
+        assert!(times[piece.clone()].iter().all(|&t| t >= from && t <= at));
+        assert!(times[piece.start - 1] < from && times[piece.end] > at);
+        // A row exactly at both ends is in.
+        let on: Vec<f64> = (0..11).map(|i| i as f64 * ts / 5.0).collect();
+        assert_eq!(held_piece(&on, on[5], on[10]), 5..11);
+    }
+
+    #[test]
+    fn accelerations_are_read_from_the_held_piece_exactly_where_the_signal_bends_at_the_steps() {
+        let ts = 1.0 / 24.0;
+        let times: Vec<f64> = (0..60)
+            .map(|i| 0.01 * i as f64 + 0.0008 * ((i * 7 % 5) as f64 - 2.0))
+            .map(|t: f64| t.max(0.0))
+            .collect();
+        let values: Vec<f64> = times.iter().map(|&t| bent_at_steps(t, ts)).collect();
+        for k in 1..12 {
+            let (from, at) = ((k - 1) as f64 * ts, k as f64 * ts);
+            // The value at t_k of the piece held before, from its last two rows: within a
+            // row step's extrapolation of the quadratic of step k − 1 (60·h² ≈ 6e-3 for
+            // h = 0.01 s), far closer than rows after t_k (the next piece) would bring it.
+            let v = held_value(&times, &values, from, at).expect("rows in the piece");
+            let expected = bent_at_steps(at - 1e-12, ts);
+            assert!((v - expected).abs() < 7e-3, "k {k}: {v} vs {expected}");
+            let lines: Vec<f64> = times.iter().map(|&t| line_at_steps(t, ts)).collect();
+            let v = held_value(&times, &lines, from, at).expect("rows in the piece");
+            let expected = line_at_steps(at - 1e-12, ts);
+            assert!((v - expected).abs() < 1e-9, "k {k}: {v} vs {expected}");
+            // The derivative from the same rows: the piece's slope at its end.
+            let w = differentiator_window(&times, Some(from), at).expect("a window");
+            let d = local_slope(&times[w.clone()], &values[w], at).expect("rows");
+            let kk = (k - 1) as f64;
+            let slope = (1.0 + kk) - 60.0 * (kk % 3.0 - 1.0) * ts;
+            assert!((d - slope).abs() < 1e-7, "k {k}: {d} vs {slope}");
+        }
+        // The linear interpolation across t_k is not exact on the lines (what the held
+        // piece mends): at t_4 the rows about it lie in two pieces.
+        let lines: Vec<f64> = times.iter().map(|&t| line_at_steps(t, ts)).collect();
+        let at = 4.0 * ts;
+        let j = times.partition_point(|&t| t <= at);
+        let w = (at - times[j - 1]) / (times[j] - times[j - 1]);
+        let lin = lines[j - 1] + w * (lines[j] - lines[j - 1]);
+        assert!((lin - line_at_steps(at - 1e-12, ts)).abs() > 1e-4);
+        // A log at the driver's rate has only the piece's ends: no value from the piece,
+        // and the differentiator takes the three rows ending at the point.
+        let at_rate: Vec<f64> = (0..10).map(|i| i as f64 * ts).collect();
+        let v: Vec<f64> = at_rate.iter().map(|&t| bent_at_steps(t, ts)).collect();
+        assert!(
+            (held_value(&at_rate, &v, 3.0 * ts, 4.0 * ts).expect("two rows") - v[4]).abs() < 1e-12
+        );
+        assert!(held_value(&at_rate[..4], &v[..4], 3.5 * ts, 4.0 * ts).is_none());
+        assert_eq!(
+            differentiator_window(&at_rate, Some(3.0 * ts), 4.0 * ts),
+            Some(2..5)
+        );
+        assert_eq!(differentiator_window(&at_rate, None, 0.0), Some(0..3));
     }
 
     #[test]

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use super::simulate::{build_plant, run_keeping};
 use super::spec::{ResolvedScenario, ScenarioError};
 use super::trajectory::Trajectory;
-use crate::model::fitting::prepare::{half_window_rows, typical_step};
+use crate::model::fitting::prepare::{self, typical_step, window_rows_before};
 use crate::model::fitting::{
     self, AccelerationSource, ClosedLoopReplay, Environment, FitError, FitOptions, FitResult, Log,
     LogSample, PaperModel, SteeringTiming, TimingChoice,
@@ -232,7 +232,8 @@ pub struct LogPreparation {
     pub step: f64,
     /// Where the snapshots' accelerations came from.
     pub accelerations: AccelerationSource,
-    /// The differentiator's half-window, rows each side, when it was used.
+    /// The differentiator's window, rows before the point in a typical driver step (the
+    /// step's rows after its first), when it was used.
     pub half_window_rows: Option<usize>,
 }
 
@@ -278,14 +279,17 @@ pub struct ScenarioFit {
 /// One closed-loop replay's steering-wheel angles, or why it failed.
 type Replayed = Result<Vec<f64>, FitError>;
 
-/// How `log` is read for the fit: its step, and the accelerations' source.
-pub fn log_preparation(log: &Log, differentiate: bool) -> LogPreparation {
+/// How `log` is read for the fit by a driver at sample time `ts`: its step, and the
+/// accelerations' source.
+pub fn log_preparation(log: &Log, differentiate: bool, ts: f64) -> LogPreparation {
     let step = typical_step(log);
-    let half = half_window_rows(step);
     let (accelerations, half_window_rows) = if log.has_accelerations() {
         (AccelerationSource::Logged, None)
-    } else if differentiate && log.len() > half.max(2) {
-        (AccelerationSource::Differentiated, Some(half))
+    } else if differentiate && log.len() >= prepare::MIN_WINDOW_ROWS {
+        (
+            AccelerationSource::Differentiated,
+            Some(window_rows_before(step, ts)),
+        )
     } else {
         (AccelerationSource::BicycleModel, None)
     };
@@ -331,7 +335,7 @@ pub fn fit_scenario_logs_with(
         .collect();
     let preparation: Vec<LogPreparation> = pairs
         .iter()
-        .map(|(l, _)| log_preparation(l, options.differentiate_accelerations))
+        .map(|(l, env)| log_preparation(l, options.differentiate_accelerations, env.sample_time()))
         .collect();
     // A log with rows inside every driver step reads the same angles under both timings
     // (they differ only at the steps' instants): one fit then serves both.
@@ -372,9 +376,10 @@ pub fn fit_scenario_logs_with(
         let clock = std::time::Instant::now();
         let estimated =
             fitting::estimate_parameters_with(&pairs, options, &PaperModel, |log, ts| {
-                let half =
-                    log_preparation(log, options.differentiate_accelerations).half_window_rows;
-                log.resample_for_fit(ts, timing, half)
+                let differentiate = log_preparation(log, options.differentiate_accelerations, ts)
+                    .accelerations
+                    == AccelerationSource::Differentiated;
+                log.resample_for_fit(ts, timing, differentiate)
             });
         estimate_s += clock.elapsed().as_secs_f64();
         let outcome = estimated.and_then(|e| {
