@@ -484,10 +484,10 @@ fn report_of(
     }
     if let Some(minimum) = r.preview.zero_within_interval_of {
         warnings.push(format!(
-            "the preview time's profile has its minimum at {minimum:.3} s, but T_p = 0 lies \
-             within its 1σ interval (half-width {:.3} s): the logs cannot tell a preview from \
-             none, so the fit takes 0 (the paper's §2 driver) and fits K_sen, TD_min and the \
-             rate at it",
+            "the preview time's profile has its minimum at {minimum:.3} s (1σ half-width \
+             {:.3} s), but the logs do not reject T_p = 0 at the 5% level (likelihood ratio): \
+             they cannot tell a preview from none, so the fit takes 0 (the paper's §2 driver) \
+             and fits K_sen, TD_min and the rate at it",
             r.preview.uncertainty.unwrap_or(f64::NAN)
         ));
     }

@@ -190,24 +190,27 @@ fn noisy_100_hz_logs_of_the_previewing_drivers_stay_within_the_seed_band() {
 
 #[test]
 fn a_preview_a_noisy_log_cannot_tell_from_none_is_fitted_as_none() {
-    // (1.05, 0.25 1/s, 110°/s) drives without preview. On its noisy 100 Hz log of seed 5 the
-    // T_p profile's minimum lies at about 0.1 s, and there TD_min came out 0.22 1/s high;
-    // T_p = 0 lies within the minimum's 1σ level, so the fit takes 0 and says so.
+    // (1.05, 0.25 1/s, 110°/s) drives without preview. On its noisy 100 Hz logs of seeds 4
+    // and 5 the T_p profile's minimum lies at about 0.1 s, and there TD_min came out 0.31 and
+    // 0.22 1/s high; the logs do not reject T_p = 0 at the 5% level, so the fit takes 0 and
+    // says so. (Seed 4's zero lay outside the minimum's 1σ level, the test used before.)
     let i = 3;
-    let f = fit(i, Variant::Noisy100Hz(5), TimingChoice::Auto);
-    let preview = &f.result.preview;
-    let minimum = preview
-        .zero_within_interval_of
-        .expect("the profile's minimum above 0");
-    assert!(minimum > 0.0, "{preview:?}");
-    assert_eq!(preview.preview_time, Some(0.0));
-    assert_eq!(f.result.parameters.preview_time, 0.0);
-    let (k, td, _) = recovery::errors(&f.result.parameters, &case(i).0.driver);
-    assert!(
-        k.abs() <= 0.05 && td.abs() <= 0.02,
-        "{:?}",
-        f.result.parameters
-    );
+    for seed in [4, 5] {
+        let f = fit(i, Variant::Noisy100Hz(seed), TimingChoice::Auto);
+        let preview = &f.result.preview;
+        let minimum = preview
+            .zero_within_interval_of
+            .unwrap_or_else(|| panic!("seed {seed}: the profile's minimum above 0"));
+        assert!(minimum > 0.0, "seed {seed}: {preview:?}");
+        assert_eq!(preview.preview_time, Some(0.0));
+        assert_eq!(f.result.parameters.preview_time, 0.0);
+        let (k, td, _) = recovery::errors(&f.result.parameters, &case(i).0.driver);
+        assert!(
+            k.abs() <= 0.05 && td.abs() <= 0.02,
+            "seed {seed}: {:?}",
+            f.result.parameters
+        );
+    }
     // A driver with a preview keeps it: Table 4's driver 1, complete log, T_p 1.25 s.
     let f = fit(0, Variant::Complete, TimingChoice::Auto);
     assert_eq!(f.result.preview.zero_within_interval_of, None);

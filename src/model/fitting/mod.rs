@@ -231,6 +231,11 @@ pub struct SampleCounts {
     pub used: usize,
 }
 
+/// χ²₁ at 0.95: the likelihood-ratio statistic above which the logs reject zero preview
+/// against the profile's minimum (one parameter, T_p, nested at 0), so that a preview is
+/// fitted only where the logs show one at the 5% level.
+pub const ZERO_PREVIEW_CHI2: f64 = 3.841_458_820_694_124;
+
 /// The result of [`fit`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FitResult {
@@ -274,8 +279,9 @@ pub struct PreviewFit {
     /// Samples the profile's fit used at its minimum.
     #[serde(default)]
     pub profile_samples_used: usize,
-    /// The profile's own minimum, s, when it lay above 0 but T_p = 0 was within its 1σ
-    /// interval and 0 was taken (the logs cannot tell a preview from none).
+    /// The profile's own minimum, s, when it lay above 0 but the logs did not reject T_p = 0
+    /// (the likelihood-ratio test at the 5% level, [`ZERO_PREVIEW_CHI2`]) and 0 was taken
+    /// (the logs cannot tell a preview from none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub zero_within_interval_of: Option<f64>,
 }
@@ -618,12 +624,16 @@ pub(crate) fn estimate_parameters_with(
                     options.preview.grid_step,
                     options.preview.tolerance * 0.5,
                 );
-                // Zero preview is the nested, simpler driver (§2's): when its residual lies
-                // within the minimum's 1σ level, the logs cannot tell the minimum's T_p from
-                // 0, and 0 is taken. On noisy logs of drivers without preview the profile's
-                // minimum wandered to 0.1 s and TD_min followed it by +0.2-0.3 1/s.
+                // Zero preview is the nested, simpler driver (§2's), and a preview is taken
+                // only where the logs reject it: the likelihood-ratio test of one parameter
+                // at the 5% level, c(0)² ≤ c_min²·(1 + χ²₁(0.95)/(n − p)), rejects 0 when
+                // its residual lies above that level (the 1σ level above is the same test at
+                // 32%, the interval's). On noisy logs of drivers without preview the
+                // profile's minimum wandered to 0.1 s and TD_min followed it by
+                // +0.2-0.3 1/s; the 1σ level let a minimum at 0.125 s stand (docs/fidelity.md).
+                let zero_level = m.cost * (1.0 + ZERO_PREVIEW_CHI2 / dof).sqrt();
                 let zero_fits = m.preview_time > 0.0
-                    && evaluate(0.0).is_some_and(|(c, _)| c.is_finite() && c <= level);
+                    && evaluate(0.0).is_some_and(|(c, _)| c.is_finite() && c <= zero_level);
                 PreviewFit {
                     preview_time: Some(if zero_fits { 0.0 } else { m.preview_time }),
                     // Scaled to the whole log below when the profile was strided.
