@@ -604,7 +604,7 @@ impl Log {
         timing: super::prepare::SteeringTiming,
         differentiate: bool,
     ) -> Log {
-        use super::prepare::{differentiated_acceleration, held_value};
+        use super::prepare::{HeldPieces, differentiated_on_piece, held_value_on_piece};
         let mut out = self.resample_shifted(sample_time, false);
         let m = out.len();
         if m == 0 {
@@ -613,10 +613,12 @@ impl Log {
         let grid = out.columns[Column::T.index()].clone();
         out.columns[Column::SteeringWheelAngle.index()] = self.grid_angles(&grid, timing);
         let t = self.times();
+        let mut pieces = HeldPieces::default();
         if let (Some(src), Some(dst)) = (&self.accelerations, &mut out.accelerations) {
             for (k, w) in grid.windows(2).enumerate() {
+                let piece = pieces.piece(t, w[0], w[1]);
                 for (s, d) in src.iter().zip(dst.iter_mut()) {
-                    if let Some(v) = held_value(t, s, w[0], w[1]) {
+                    if let Some(v) = held_value_on_piece(t, s, piece.clone(), w[1]) {
                         d[k + 1] = v;
                     }
                 }
@@ -628,8 +630,9 @@ impl Log {
                 Vec::with_capacity(m),
             ];
             for (k, &tk) in grid.iter().enumerate() {
-                let from = k.checked_sub(1).map(|j| grid[j]);
-                let a = differentiated_acceleration(self, from, tk).unwrap_or([f64::NAN; 3]);
+                let from = if k == 0 { tk } else { grid[k - 1] };
+                let piece = pieces.piece(t, from, tk);
+                let a = differentiated_on_piece(self, piece, k == 0, tk).unwrap_or([f64::NAN; 3]);
                 for (c, v) in cols.iter_mut().zip(a) {
                     c.push(v);
                 }

@@ -83,10 +83,38 @@ pub const MIN_WINDOW_ROWS: usize = 3;
 /// // next command, a row before t_{k−1} under the one before. A 100 Hz log has four or five
 /// // rows in a piece of 1/24 s, a 24 Hz log only its two ends.
 pub fn held_piece(times: &[f64], from: f64, at: f64) -> std::ops::Range<usize> {
-    let tol = 1e-9 * at.abs().max(1.0);
-    let start = times.partition_point(|&x| x < from - tol);
-    let end = times.partition_point(|&x| x <= at + tol);
-    start..end.max(start)
+    HeldPieces::default().piece(times, from, at)
+}
+
+/// The tolerance on a grid time `x`, s, when deciding whether a row lies at it (grid times
+/// are sums of T_s and round).
+fn tolerance(x: f64) -> f64 {
+    1e-9 * x.abs().max(1.0)
+}
+
+/// [`held_piece`] for a sequence of pieces whose `from` and `at` do not decrease (the
+/// driver's grid, step after step): each row is passed over once, so a log's grid costs
+/// O(rows + grid) instead of a binary search per point.
+#[derive(Debug, Clone, Default)]
+pub struct HeldPieces {
+    start: usize,
+    end: usize,
+}
+
+impl HeldPieces {
+    /// The rows of `[from, at]`, as [`held_piece`] finds them.
+    pub fn piece(&mut self, times: &[f64], from: f64, at: f64) -> std::ops::Range<usize> {
+        let lo = from - tolerance(from);
+        while self.start < times.len() && times[self.start] < lo {
+            self.start += 1;
+        }
+        let hi = at + tolerance(at);
+        self.end = self.end.max(self.start);
+        while self.end < times.len() && times[self.end] <= hi {
+            self.end += 1;
+        }
+        self.start..self.end
+    }
 }
 
 /// The least-squares polynomial with `N` coefficients (degree `N` − 1) through the rows
@@ -202,20 +230,24 @@ pub fn differentiator_window(
     from: Option<f64>,
     at: f64,
 ) -> Option<std::ops::Range<usize>> {
-    let n = times.len();
-    if n < MIN_WINDOW_ROWS {
+    let piece = held_piece(times, from.unwrap_or(at), at);
+    window_of_piece(piece, times.len(), from.is_none())
+}
+
+/// [`differentiator_window`] from the held piece already found (for the grid's first point,
+/// `first`, any range ending at the rows at or before it).
+fn window_of_piece(
+    piece: std::ops::Range<usize>,
+    rows: usize,
+    first: bool,
+) -> Option<std::ops::Range<usize>> {
+    if rows < MIN_WINDOW_ROWS {
         return None;
     }
-    if let Some(from) = from {
-        let piece = held_piece(times, from, at);
-        if piece.len() >= MIN_WINDOW_ROWS {
-            return Some(piece);
-        }
+    if !first && piece.len() >= MIN_WINDOW_ROWS {
+        return Some(piece);
     }
-    let tol = 1e-9 * at.abs().max(1.0);
-    let end = times
-        .partition_point(|&x| x <= at + tol)
-        .max(MIN_WINDOW_ROWS);
+    let end = piece.end.max(MIN_WINDOW_ROWS);
     Some(end - MIN_WINDOW_ROWS..end)
 }
 
@@ -231,8 +263,20 @@ pub fn differentiator_window(
 /// // piece's rows 1.2–5.2%, the cubic 1.0–2.1%. A centred window straddles t_k and averages
 /// // both commands (K_sen −5% for driver 3 at 100 Hz).
 pub fn differentiated_acceleration(log: &Log, from: Option<f64>, at: f64) -> Option<[f64; 3]> {
+    let piece = held_piece(log.times(), from.unwrap_or(at), at);
+    differentiated_on_piece(log, piece, from.is_none(), at)
+}
+
+/// [`differentiated_acceleration`] from the held piece already found ([`HeldPieces`]);
+/// `first` for the grid's first point.
+pub fn differentiated_on_piece(
+    log: &Log,
+    piece: std::ops::Range<usize>,
+    first: bool,
+    at: f64,
+) -> Option<[f64; 3]> {
     let t = log.times();
-    let window = differentiator_window(t, from, at)?;
+    let window = window_of_piece(piece, t.len(), first)?;
     let mut out = [0.0; 3];
     for (slot, column) in out
         .iter_mut()
@@ -259,7 +303,16 @@ pub fn differentiated_acceleration(log: &Log, from: Option<f64>, at: f64) -> Opt
 /// // acceleration against the plant's at t_k): at 100 Hz linear interpolation 15–17%, the
 /// // piece's quadratic 3.7–4.0%, this line 0.3%; at 1 kHz 1.9–2.1%, 5.1–5.4% and under 0.1%.
 pub fn held_value(times: &[f64], values: &[f64], from: f64, at: f64) -> Option<f64> {
-    let piece = held_piece(times, from, at);
+    held_value_on_piece(times, values, held_piece(times, from, at), at)
+}
+
+/// [`held_value`] from the held piece already found ([`HeldPieces`]).
+pub fn held_value_on_piece(
+    times: &[f64],
+    values: &[f64],
+    piece: std::ops::Range<usize>,
+    at: f64,
+) -> Option<f64> {
     if piece.len() < 2 {
         return None;
     }
@@ -462,6 +515,15 @@ mod tests {
         assert!(piece.len() >= 3, "{piece:?}");
         assert!(times[piece.clone()].iter().all(|&t| t >= from && t <= at));
         assert!(times[piece.start - 1] < from && times[piece.end] > at);
+        // The walk over a grid finds the same pieces.
+        let grid: Vec<f64> = (0..7).map(|k| k as f64 * ts).collect();
+        let mut walk = HeldPieces::default();
+        for w in grid.windows(2) {
+            assert_eq!(
+                walk.piece(&times, w[0], w[1]),
+                held_piece(&times, w[0], w[1])
+            );
+        }
         // A row exactly at both ends is in.
         let on: Vec<f64> = (0..11).map(|i| i as f64 * ts / 5.0).collect();
         assert_eq!(held_piece(&on, on[5], on[10]), 5..11);
