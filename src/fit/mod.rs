@@ -430,9 +430,10 @@ fn report_of(
                 s.rows
             ));
         }
-        // Under two rows a driver step, the differentiator's window spans a steering
-        // command: docs/fidelity.md measured the yaw acceleration 21-42 % off the plant's
-        // on 24 Hz logs, and K_sen up to 20 % high with TD_min up to 0.08 1/s low.
+        // Under two rows a driver step, a held step has too few rows for the
+        // differentiator, whose window then spans a steering command: docs/fidelity.md
+        // measured the yaw acceleration 21-42 % off the plant's on 24 Hz logs, K_sen 12-21 %
+        // off (either way) and TD_min up to 0.12 1/s low.
         let sample_time = envs.get(i).map(|e| e.sample_time());
         if s.accelerations == Some(AccelerationSourceDto::Differentiated)
             && let (Some(step), Some(ts)) = (s.step, sample_time)
@@ -441,9 +442,10 @@ fn report_of(
             warnings.push(format!(
                 "log {i}: no ax, ay, yaw_acceleration columns, and at {:.0} Hz ({:.1} rows a \
                  driver step of {:.4} s) the derivative of the logged motion spans steering \
-                 commands: on such logs the differentiated yaw acceleration was 21-42% off and \
-                 K_sen up to 20% high, TD_min up to 0.08 1/s low (docs/fidelity.md); log the \
-                 accelerations, or log at twice the driver's rate or more, for a sharper fit",
+                 commands: on such logs the differentiated yaw acceleration was 21-42% off, \
+                 K_sen 12-21% off (either way) and TD_min up to 0.12 1/s low \
+                 (docs/fidelity.md); log the accelerations, or log at twice the driver's rate \
+                 or more (100 Hz logs fitted within 1.4%), for a sharper fit",
                 1.0 / step,
                 ts / step,
                 ts
