@@ -203,8 +203,8 @@ pub fn local_cubic(times: &[f64], values: &[f64], at: f64) -> Option<[f64; 2]> {
 /// // response to the angle taken up at its start, whose curvature a quadratic over the whole
 /// // piece lags at the piece's end. Measured (Table 4's drivers at 60 km/h with their
 /// // preview, relative RMS of the yaw acceleration against the plant's at t_k): the
-/// // quadratic over the piece 1.2–1.5% at 100 Hz and at 1 kHz, the cubic 1.0% and 0.2%; K_sen
-/// // of the noise-free 100 Hz logs without accelerations −9% to +14% with the quadratic,
+/// // quadratic over the piece 1.3–1.5% at 100 Hz and at 1 kHz, the cubic 1.0% and 0.2%; K_sen
+/// // of the noise-free 100 Hz logs without accelerations −10% to −1% with the quadratic,
 /// // within 0.6% with the cubic.
 pub fn local_slope(times: &[f64], values: &[f64], at: f64) -> Option<f64> {
     if times.len().min(values.len()) >= 4 {
@@ -260,7 +260,7 @@ fn window_of_piece(
 /// // recovery cases at 100 Hz, relative RMS of the yaw acceleration against the plant's at
 /// // t_k): the window of the rows within 0.04 s up to t_k used before reached back across
 /// // t_{k−1} whenever the last row fell short of t_k, 8–15% off; the quadratic over the
-/// // piece's rows 1.2–5.2%, the cubic 1.0–2.1%. A centred window straddles t_k and averages
+/// // piece's rows 1.3–5.2%, the cubic 1.0–2.1%. A centred window straddles t_k and averages
 /// // both commands (K_sen −5% for driver 3 at 100 Hz).
 pub fn differentiated_acceleration(log: &Log, from: Option<f64>, at: f64) -> Option<[f64; 3]> {
     let piece = held_piece(log.times(), from.unwrap_or(at), at);
@@ -564,8 +564,9 @@ mod tests {
         let w = (at - times[j - 1]) / (times[j] - times[j - 1]);
         let lin = lines[j - 1] + w * (lines[j] - lines[j - 1]);
         assert!((lin - line_at_steps(at - 1e-12, ts)).abs() > 1e-4);
-        // A log at the driver's rate has only the piece's ends: no value from the piece,
-        // and the differentiator takes the three rows ending at the point.
+        // A log at the driver's rate has only the piece's ends: the line through them gives
+        // the row at t_k itself, a piece of one row none (the caller interpolates), and the
+        // differentiator takes the three rows ending at the point.
         let at_rate: Vec<f64> = (0..10).map(|i| i as f64 * ts).collect();
         let v: Vec<f64> = at_rate.iter().map(|&t| bent_at_steps(t, ts)).collect();
         assert!(
