@@ -604,7 +604,7 @@ impl Log {
         timing: super::prepare::SteeringTiming,
         differentiate: bool,
     ) -> Log {
-        use super::prepare::{HeldPieces, differentiated_on_piece, held_value_on_piece};
+        use super::prepare::{HeldPieces, differentiated_acceleration, held_value};
         let mut out = self.resample_shifted(sample_time, false);
         let m = out.len();
         if m == 0 {
@@ -618,7 +618,7 @@ impl Log {
             for (k, w) in grid.windows(2).enumerate() {
                 let piece = pieces.piece(t, w[0], w[1]);
                 for (s, d) in src.iter().zip(dst.iter_mut()) {
-                    if let Some(v) = held_value_on_piece(t, s, piece.clone(), w[1]) {
+                    if let Some(v) = held_value(t, s, piece.clone(), w[1]) {
                         d[k + 1] = v;
                     }
                 }
@@ -632,7 +632,8 @@ impl Log {
             for (k, &tk) in grid.iter().enumerate() {
                 let from = if k == 0 { tk } else { grid[k - 1] };
                 let piece = pieces.piece(t, from, tk);
-                let a = differentiated_on_piece(self, piece, k == 0, tk).unwrap_or([f64::NAN; 3]);
+                let a =
+                    differentiated_acceleration(self, piece, k == 0, tk).unwrap_or([f64::NAN; 3]);
                 for (c, v) in cols.iter_mut().zip(a) {
                     c.push(v);
                 }

@@ -215,28 +215,14 @@ pub fn local_slope(times: &[f64], values: &[f64], at: f64) -> Option<f64> {
     .map(|c| c[1])
 }
 
-/// The first derivative at `at` of [`local_quadratic`].
-pub fn local_derivative(times: &[f64], values: &[f64], at: f64) -> Option<f64> {
-    local_quadratic(times, values, at).map(|c| c[1])
-}
-
-/// The rows the differentiator fits for grid time `at`: the held piece begun at `from`
-/// ([`held_piece`]) when it has at least three rows; otherwise the three rows ending at the
-/// last row at or before `at` (a log at the driver's rate, whose piece holds only its two
-/// ends: the window then spans a steering change, which the fit warns of), forward at the
-/// log's start, where there is no past (`from` `None`). `None` for a log under three rows.
+/// The rows the differentiator fits for grid time `at`, from `piece`, the rows of the held
+/// piece that ends at `at` ([`held_piece`], [`HeldPieces`]; for the grid's first point,
+/// `first`, any range ending at the rows at or before `at`): the piece when it has at least
+/// three rows; otherwise the three rows ending at its end (a log at the driver's rate, whose
+/// piece holds only its two ends: the window then spans a steering change, which the fit
+/// warns of), forward at the log's start, where there is no past. `None` for a log of under
+/// three `rows`.
 pub fn differentiator_window(
-    times: &[f64],
-    from: Option<f64>,
-    at: f64,
-) -> Option<std::ops::Range<usize>> {
-    let piece = held_piece(times, from.unwrap_or(at), at);
-    window_of_piece(piece, times.len(), from.is_none())
-}
-
-/// [`differentiator_window`] from the held piece already found (for the grid's first point,
-/// `first`, any range ending at the rows at or before it).
-fn window_of_piece(
     piece: std::ops::Range<usize>,
     rows: usize,
     first: bool,
@@ -253,8 +239,8 @@ fn window_of_piece(
 
 /// The accelerations `[ax, ay, yaw_acceleration]` at grid time `at` from the log's own
 /// motion: [`local_slope`] of `vx`, `vy`, `yaw_rate` over the [`differentiator_window`] of
-/// the driver step begun at `from` (`None` at the grid's first point). `None` when the log
-/// has fewer than three rows.
+/// `piece`, the held piece that ends at `at` (`first` at the grid's first point). `None`
+/// when the log has fewer than three rows.
 ///
 /// // Why the held piece, measured (docs/fidelity.md, issue 13; the five drivers of the
 /// // recovery cases at 100 Hz, relative RMS of the yaw acceleration against the plant's at
@@ -262,21 +248,14 @@ fn window_of_piece(
 /// // t_{k−1} whenever the last row fell short of t_k, 8–15% off; the quadratic over the
 /// // piece's rows 1.3–5.2%, the cubic 1.0–2.1%. A centred window straddles t_k and averages
 /// // both commands (K_sen −5% for driver 3 at 100 Hz).
-pub fn differentiated_acceleration(log: &Log, from: Option<f64>, at: f64) -> Option<[f64; 3]> {
-    let piece = held_piece(log.times(), from.unwrap_or(at), at);
-    differentiated_on_piece(log, piece, from.is_none(), at)
-}
-
-/// [`differentiated_acceleration`] from the held piece already found ([`HeldPieces`]);
-/// `first` for the grid's first point.
-pub fn differentiated_on_piece(
+pub fn differentiated_acceleration(
     log: &Log,
     piece: std::ops::Range<usize>,
     first: bool,
     at: f64,
 ) -> Option<[f64; 3]> {
     let t = log.times();
-    let window = window_of_piece(piece, t.len(), first)?;
+    let window = differentiator_window(piece, t.len(), first)?;
     let mut out = [0.0; 3];
     for (slot, column) in out
         .iter_mut()
@@ -287,11 +266,12 @@ pub fn differentiated_on_piece(
     Some(out)
 }
 
-/// A logged acceleration channel `values` at grid time `at`, read from the held piece begun
-/// at `from` ([`held_piece`]): the line through the piece's last two rows, at `at` (the
-/// row's own value when one lies at `at`; otherwise extrapolated by less than one row's
-/// step). `None` when the piece has under two rows (a jittered log at the driver's rate):
-/// the caller then interpolates between the rows about `at`.
+/// A logged acceleration channel `values` at grid time `at`, read from `piece`, the rows of
+/// the held piece that ends at `at` ([`held_piece`], [`HeldPieces`]): the line through the
+/// piece's last two rows, at `at` (the row's own value when one lies at `at`; otherwise
+/// extrapolated by less than one row's step). `None` when the piece has under two rows (a
+/// jittered log at the driver's rate): the caller then interpolates between the rows about
+/// `at`.
 ///
 /// // Why not the linear interpolation the positions and velocities get: those are smooth
 /// // through t_k (their derivatives are continuous), the accelerations only continuous, and
@@ -302,12 +282,7 @@ pub fn differentiated_on_piece(
 /// // Measured (Table 4's drivers at 60 km/h with their preview, relative RMS of the yaw
 /// // acceleration against the plant's at t_k): at 100 Hz linear interpolation 15–17%, the
 /// // piece's quadratic 3.7–4.0%, this line 0.3%; at 1 kHz 1.9–2.1%, 5.1–5.4% and under 0.1%.
-pub fn held_value(times: &[f64], values: &[f64], from: f64, at: f64) -> Option<f64> {
-    held_value_on_piece(times, values, held_piece(times, from, at), at)
-}
-
-/// [`held_value`] from the held piece already found ([`HeldPieces`]).
-pub fn held_value_on_piece(
+pub fn held_value(
     times: &[f64],
     values: &[f64],
     piece: std::ops::Range<usize>,
@@ -398,10 +373,10 @@ mod tests {
         let f = |t: f64| 3.0 - 2.0 * t + 40.0 * t * t;
         let values: Vec<f64> = times.iter().map(|&t| f(t)).collect();
         for at in [times[0], times[4], times[8], 0.037] {
-            let d = local_derivative(&times, &values, at).expect("enough rows");
+            let d = local_quadratic(&times, &values, at).expect("enough rows")[1];
             assert!((d - (-2.0 + 80.0 * at)).abs() < 1e-9, "at {at}: {d}");
         }
-        assert!(local_derivative(&times[..2], &values[..2], 0.0).is_none());
+        assert!(local_quadratic(&times[..2], &values[..2], 0.0).is_none());
     }
 
     #[test]
@@ -435,7 +410,7 @@ mod tests {
         let times: Vec<f64> = (0..9).map(|i| 1.0 + h * i as f64).collect();
         let values: Vec<f64> = times.iter().map(|t| (3.0 * t).sin()).collect();
         let t = times[4];
-        let d = local_derivative(&times, &values, t).expect("enough rows");
+        let d = local_quadratic(&times, &values, t).expect("enough rows")[1];
         let (s2, s4): (f64, f64) = (-4..=4)
             .map(|i| (i as f64 * h).powi(2))
             .fold((0.0, 0.0), |(a, b), u2| (a + u2, b + u2 * u2));
@@ -466,14 +441,16 @@ mod tests {
         let ts = 1.0 / 24.0;
         let times: Vec<f64> = (0..40).map(|i| 0.01 * i as f64).collect();
         let l = log(&times, |_| 0.0);
-        let a = differentiated_acceleration(&l, Some(0.2 - ts), 0.2).expect("long enough");
+        let piece = held_piece(l.times(), 0.2 - ts, 0.2);
+        let a = differentiated_acceleration(&l, piece, false, 0.2).expect("long enough");
         assert!((a[0] - 0.5).abs() < 1e-9 && (a[1] - 0.08).abs() < 1e-9);
         assert!((a[2] - 0.1).abs() < 1e-9);
         // The first row: a one-sided window, still exact on these quadratics.
-        let a = differentiated_acceleration(&l, None, 0.0).expect("long enough");
+        let a = differentiated_acceleration(&l, held_piece(l.times(), 0.0, 0.0), true, 0.0)
+            .expect("long enough");
         assert!((a[1] - 0.0).abs() < 1e-9);
         let short = log(&times[..2], |_| 0.0);
-        assert!(differentiated_acceleration(&short, None, 0.01).is_none());
+        assert!(differentiated_acceleration(&short, 0..2, true, 0.01).is_none());
         assert_eq!(window_rows_before(0.01, ts), 4);
         assert_eq!(window_rows_before(ts, ts), 2);
         assert_eq!(window_rows_before(0.001, ts), 42);
@@ -542,15 +519,16 @@ mod tests {
             // The value at t_k of the piece held before, from its last two rows: within a
             // row step's extrapolation of the quadratic of step k − 1 (60·h² ≈ 6e-3 for
             // h = 0.01 s), far closer than rows after t_k (the next piece) would bring it.
-            let v = held_value(&times, &values, from, at).expect("rows in the piece");
+            let piece = held_piece(&times, from, at);
+            let v = held_value(&times, &values, piece.clone(), at).expect("rows in the piece");
             let expected = bent_at_steps(at - 1e-12, ts);
             assert!((v - expected).abs() < 7e-3, "k {k}: {v} vs {expected}");
             let lines: Vec<f64> = times.iter().map(|&t| line_at_steps(t, ts)).collect();
-            let v = held_value(&times, &lines, from, at).expect("rows in the piece");
+            let v = held_value(&times, &lines, piece.clone(), at).expect("rows in the piece");
             let expected = line_at_steps(at - 1e-12, ts);
             assert!((v - expected).abs() < 1e-9, "k {k}: {v} vs {expected}");
             // The derivative from the same rows: the piece's slope at its end.
-            let w = differentiator_window(&times, Some(from), at).expect("a window");
+            let w = differentiator_window(piece, times.len(), false).expect("a window");
             let d = local_slope(&times[w.clone()], &values[w], at).expect("rows");
             let kk = (k - 1) as f64;
             let slope = (1.0 + kk) - 60.0 * (kk % 3.0 - 1.0) * ts;
@@ -569,15 +547,22 @@ mod tests {
         // differentiator takes the three rows ending at the point.
         let at_rate: Vec<f64> = (0..10).map(|i| i as f64 * ts).collect();
         let v: Vec<f64> = at_rate.iter().map(|&t| bent_at_steps(t, ts)).collect();
+        let piece = held_piece(&at_rate, 3.0 * ts, 4.0 * ts);
         assert!(
-            (held_value(&at_rate, &v, 3.0 * ts, 4.0 * ts).expect("two rows") - v[4]).abs() < 1e-12
+            (held_value(&at_rate, &v, piece.clone(), 4.0 * ts).expect("two rows") - v[4]).abs()
+                < 1e-12
         );
-        assert!(held_value(&at_rate[..4], &v[..4], 3.5 * ts, 4.0 * ts).is_none());
+        let short = held_piece(&at_rate[..4], 3.5 * ts, 4.0 * ts);
+        assert!(held_value(&at_rate[..4], &v[..4], short, 4.0 * ts).is_none());
         assert_eq!(
-            differentiator_window(&at_rate, Some(3.0 * ts), 4.0 * ts),
+            differentiator_window(piece, at_rate.len(), false),
             Some(2..5)
         );
-        assert_eq!(differentiator_window(&at_rate, None, 0.0), Some(0..3));
+        let first = held_piece(&at_rate, 0.0, 0.0);
+        assert_eq!(
+            differentiator_window(first, at_rate.len(), true),
+            Some(0..3)
+        );
     }
 
     #[test]
