@@ -9,6 +9,7 @@ use utoipa::openapi::OpenApi;
 
 use super::paging::{DriverToken, JobToken, PageToken, RunToken};
 use super::store::Cursor;
+use crate::fit::MAX_LOGS;
 use crate::model::scenario::spec::MAX_SPEED_KMH;
 
 /// The security scheme's name in the document.
@@ -63,6 +64,7 @@ fn type_specs(doc: &mut Value) {
                    "description": "Default value."});
     }
     type_batches(schemas);
+    type_fits(doc);
     let run = &mut doc["paths"]["/v1/scenarios/run"]["post"]["requestBody"]["content"]["application/json"]
         ["schema"];
     if run.is_object() {
@@ -103,6 +105,88 @@ fn type_batches(schemas: &mut Value) {
                 part("sweep", json!({"type": "object"})),
                 part("max_speed", json!({"type": "object"})),
             ]}],
+        });
+    }
+}
+
+/// The fewest rows of a one-log fit body: the estimator needs three usable driver steps, so
+/// four grid points, and three rows, each step at most 1.1·T_s (the accepted jitter), span
+/// at most 2.2·T_s: three grid points.
+pub const MIN_ONE_LOG_ROWS: usize = 4;
+
+/// What `POST /v1/drivers/{id}/fits` reads, as the parser of [`crate::fit::stream`] takes it:
+/// one log (`environment` and `samples`, both required) or pooled logs (`logs`, 1 to
+/// [`MAX_LOGS`]), `steering_timing` and `options` beside either and never `null`; each
+/// environment a scenario spec; and the multipart form's parts, `environment` as a JSON
+/// spec. The handler's types hold these as optional JSON values so that it can name each
+/// missing or wrong field itself; the document says what it accepts.
+fn type_fits(doc: &mut Value) {
+    let spec = |description: &Value| {
+        json!({"$ref": format!("#/components/schemas/{}", super::spec_schema::SPEC),
+            "description": description})
+    };
+    let timing = json!({"$ref": "#/components/schemas/SteeringTimingRequest",
+        "description": "Which angle the rows hold; default `auto`."});
+    let schemas = &mut doc["components"]["schemas"];
+    let Some(request) = schemas["FitRequestDto"]["properties"].as_object().cloned() else {
+        return;
+    };
+    let options = json!({"type": "object", "description": request["options"]["description"]});
+    let log = &mut schemas["LogDto"]["properties"];
+    if log.is_object() {
+        log["environment"] = spec(&log["environment"]["description"]);
+        log["samples"]["minItems"] = json!(1);
+    }
+    let mut samples = request["samples"].clone();
+    let environment = log["environment"]["description"].clone();
+    if let Some(s) = samples.as_object_mut() {
+        s.insert("type".into(), json!("array"));
+        s.insert("minItems".into(), json!(MIN_ONE_LOG_ROWS));
+    }
+    schemas["FitOneLogRequest"] = json!({
+        "type": "object",
+        "title": "FitOneLogRequest",
+        "description": "One log: the environment the driver faced and the rows.",
+        "required": ["environment", "samples"],
+        "properties": {
+            "environment": spec(&environment),
+            "samples": samples,
+            "steering_timing": timing.clone(),
+            "options": options.clone(),
+        }
+    });
+    schemas["FitPooledRequest"] = json!({
+        "type": "object",
+        "title": "FitPooledRequest",
+        "description": "Several logs of one driver, pooled into one fit.",
+        "required": ["logs"],
+        "properties": {
+            "logs": {"type": "array", "minItems": 1, "maxItems": MAX_LOGS,
+                "items": {"$ref": "#/components/schemas/LogDto"},
+                "description": request["logs"]["description"]},
+            "steering_timing": timing.clone(),
+            "options": options,
+        }
+    });
+    let description = schemas["FitRequestDto"]["description"].clone();
+    schemas["FitRequestDto"] = json!({
+        "description": description,
+        "oneOf": [
+            {"$ref": "#/components/schemas/FitOneLogRequest"},
+            {"$ref": "#/components/schemas/FitPooledRequest"},
+        ]
+    });
+    let form = &mut doc["paths"]["/v1/drivers/{id}/fits"]["post"]["requestBody"]["content"]["multipart/form-data"];
+    if form["schema"]["properties"].is_object() {
+        let parts = &mut form["schema"]["properties"];
+        parts["environment"] = spec(&parts["environment"]["description"]);
+        parts["samples"]["contentMediaType"] = json!("text/csv");
+        parts["steering_timing"] = timing;
+        // (`headers` because utoipa's reader requires the key; it is not written out.)
+        form["encoding"] = json!({
+            "environment": {"contentType": "application/json", "headers": {}},
+            "samples": {"contentType": "text/csv", "headers": {}},
+            "steering_timing": {"contentType": "text/plain", "headers": {}},
         });
     }
 }
@@ -339,6 +423,38 @@ mod tests {
         assert_eq!(
             param("/v1/jobs", "post", "view")["enum"],
             json!(["full", "summary"])
+        );
+        // The fit's bodies: one log or pooled logs, each environment a spec, the form's parts
+        // typed and encoded.
+        let one_of = &schemas["FitRequestDto"]["oneOf"];
+        assert_eq!(
+            one_of,
+            &json!([{"$ref": "#/components/schemas/FitOneLogRequest"},
+                {"$ref": "#/components/schemas/FitPooledRequest"}])
+        );
+        assert_eq!(
+            schemas["FitOneLogRequest"]["required"],
+            json!(["environment", "samples"])
+        );
+        assert_eq!(schemas["FitPooledRequest"]["required"], json!(["logs"]));
+        assert_eq!(
+            schemas["FitPooledRequest"]["properties"]["logs"]["maxItems"],
+            json!(crate::fit::MAX_LOGS)
+        );
+        for schema in [&schemas["FitOneLogRequest"], &schemas["LogDto"]] {
+            assert_eq!(
+                schema["properties"]["environment"]["$ref"],
+                json!("#/components/schemas/ScenarioSpec")
+            );
+        }
+        let form = &doc["paths"]["/v1/drivers/{id}/fits"]["post"]["requestBody"]["content"]["multipart/form-data"];
+        assert_eq!(
+            form["schema"]["properties"]["environment"]["$ref"],
+            json!("#/components/schemas/ScenarioSpec")
+        );
+        assert_eq!(
+            form["encoding"]["environment"]["contentType"],
+            json!("application/json")
         );
     }
 }

@@ -297,7 +297,10 @@ pub fn request_examples() -> Vec<BodyExample> {
             content_type: "multipart/form-data",
             name: "multipart_csv",
             summary: "Multipart: `environment` (a spec) and `samples` (CSV), as in examples/",
-            value: json!({"environment": FIT_ENVIRONMENT, "samples": FIT_SAMPLES}),
+            value: json!({
+                "environment": parse("fit-environment.json", FIT_ENVIRONMENT),
+                "samples": FIT_SAMPLES
+            }),
         },
     ]);
     out
@@ -419,7 +422,7 @@ fn multipart_schema() -> RefOr<Schema> {
             .schema_type(Type::Object)
             .property(
                 "environment",
-                text("The scenario spec the driver faced (JSON text, as for `scenario run`)"),
+                text("The scenario spec the driver faced (JSON, as for `scenario run`)"),
             )
             .property(
                 "samples",

@@ -34,18 +34,23 @@ fn same_shape(example: &Value, actual: &Value, at: &str) -> Result<(), String> {
     }
 }
 
-/// A multipart form of the example's parts: `samples` as a CSV file, the others as text.
+/// A multipart form of the example's parts as the document encodes them: `samples` as a
+/// CSV file, an object (the environment) as JSON, the others as text.
 fn form(parts: &Value) -> Form {
     let mut form = Form::new();
-    for (name, text) in parts.as_object().expect("multipart parts") {
-        let text = text.as_str().expect("a part's text").to_owned();
+    for (name, value) in parts.as_object().expect("multipart parts") {
         let part = if name == "samples" {
+            let text = value.as_str().expect("the CSV's text").to_owned();
             Part::text(text)
                 .file_name("samples.csv")
                 .mime_str("text/csv")
                 .expect("a media type")
+        } else if value.is_object() {
+            Part::text(value.to_string())
+                .mime_str("application/json")
+                .expect("a media type")
         } else {
-            Part::text(text)
+            Part::text(value.as_str().expect("a part's text").to_owned())
         };
         form = form.part(name.clone(), part);
     }
