@@ -4,16 +4,29 @@ Run as `python -W error .ci/contract_client.py BASE_URL WRITE_KEY` with the pack
 openapi-python-client generated from openapi/openapi.json on PYTHONPATH. It builds a custom
 scenario with the client's typed models only (no hand-written JSON), validates it, submits a
 job of it and of the tight-gap built-in, waits for the job to end, and reads its runs, a run's
-plot and the validation summary of a sweep. Any answer that the client cannot parse into its
-model, or any run that did not succeed, exits non-zero.
+plot and the validation summary of a sweep; then it fits a driver profile from the committed
+example log (examples/fit-samples.csv), once as JSON rows and once as a multipart CSV, both
+built from the typed models. Any answer that the client cannot parse into its model, any run
+that did not succeed, or two fits of one log that disagree, exits non-zero.
 """
 
+import csv
+import io
 import sys
 import time
+from pathlib import Path
 
 from tdsteer_client import AuthenticatedClient
+from tdsteer_client.api.drivers import create_driver, create_fit
 from tdsteer_client.api.jobs import get_job, get_plot, list_runs, submit
 from tdsteer_client.models import (
+    CreateDriver,
+    CreateFitFilesBody,
+    DriverResponse,
+    FitOneLogRequest,
+    FitReport,
+    LogSampleDto,
+    SteeringTimingRequest,
     BuiltinTightGapSpec,
     BuiltinTightGapSpecBuiltin,
     CustomScenarioSpec,
@@ -32,6 +45,9 @@ from tdsteer_client.models import (
     SweepRequestVary,
     Validated,
 )
+from tdsteer_client.types import File
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
 def fail(message):
@@ -119,6 +135,34 @@ def run(client):
     if not isinstance(svg, bytes) or b"<svg" not in svg:
         fail(f"run 0's trajectory plot: {str(plot)[:200]!r}")
     print(f"contract_client: job {job.id} ran {len(runs.items)} runs through the generated client")
+    fit(client)
+
+
+def fit(client):
+    """The example log fitted as JSON rows and as a multipart CSV: the same parameters."""
+    profile = create_driver.sync(client=client, body=CreateDriver(name="contract client"))
+    profile = expect(profile, DriverResponse, "creating a driver profile")
+    # examples/fit-environment.json: the tight gap of 0.6 m over 50 m at 60 km/h.
+    environment = BuiltinTightGapSpec(
+        builtin=BuiltinTightGapSpecBuiltin.TIGHT_GAP, gap=0.6, dx=50.0, speed_kmh=60.0
+    )
+    text = (EXAMPLES / "fit-samples.csv").read_text()
+    rows = [LogSampleDto(**{k: float(v) for k, v in row.items()}) for row in csv.DictReader(io.StringIO(text))]
+    as_json = create_fit.sync(
+        profile.id,
+        client=client,
+        body=FitOneLogRequest(environment=environment, samples=rows, steering_timing=SteeringTimingRequest.AUTO),
+    )
+    as_json = expect(as_json, FitReport, "a fit of JSON rows")
+    form = CreateFitFilesBody(
+        environment=environment,
+        samples=File(payload=io.BytesIO(text.encode()), file_name="log.csv", mime_type="text/csv"),
+    )
+    as_csv = expect(create_fit.sync(profile.id, client=client, body=form), FitReport, "a fit of a CSV")
+    a, b = as_json.parameters.sensitivity_gain, as_csv.parameters.sensitivity_gain
+    if not (a > 0 and abs(a - b) <= 1e-9 * abs(a)):
+        fail(f"the example log fitted K_sen {a} as JSON and {b} as CSV")
+    print(f"contract_client: the example log fitted K_sen {a:.4f} as JSON rows and as CSV ({as_json.status.value})")
 
 
 if __name__ == "__main__":
