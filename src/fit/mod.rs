@@ -16,7 +16,7 @@ use serde::Deserialize;
 use serde_json::Value;
 use serde_json::value::RawValue;
 
-use crate::model::fitting::prepare::check_clock;
+use crate::model::fitting::prepare::{CLOCK_DISAGREEMENT_WARNING, check_clock};
 use crate::model::fitting::{
     Environment, FitError, FitOptions, FitStatus, Log, LogError, TimingChoice,
 };
@@ -344,6 +344,7 @@ pub fn fit_logs(logs: Vec<ParsedLog>, options: &FitOptions) -> Result<FittedLogs
             step: None,
             accelerations: None,
             half_window_rows: None,
+            clock_disagreement: None,
         })
         .collect();
     let (meta, pairs): (Vec<(String, String, ScenarioEnvironment)>, Vec<Log>) = logs
@@ -365,6 +366,7 @@ pub fn fit_logs(logs: Vec<ParsedLog>, options: &FitOptions) -> Result<FittedLogs
         s.step = Some(p.step);
         s.accelerations = Some(p.accelerations.into());
         s.half_window_rows = p.half_window_rows;
+        s.clock_disagreement = p.clock_disagreement;
     }
     let envs: Vec<&ScenarioEnvironment> = meta.iter().map(|(_, _, e)| e).collect();
     let report = report_of(&fitted, &envs, options, summaries);
@@ -449,6 +451,27 @@ fn report_of(
                 1.0 / step,
                 ts / step,
                 ts
+            ));
+        }
+    }
+    for (i, s) in summaries.iter().enumerate() {
+        // Stamps that moved while the values kept the nominal clock: docs/fidelity.md
+        // measured the built-in turn's K_sen (100 Hz, no acceleration columns) up to 3.9%
+        // off at a disagreement of 0.41% of the step and up to 15% off at 0.82%.
+        if let (Some(d), Some(step)) = (s.clock_disagreement, s.step)
+            && step > 0.0
+            && d > CLOCK_DISAGREEMENT_WARNING * step
+        {
+            warnings.push(format!(
+                "log {i}: the stamps disagree with the logged motion by {:.3} ms RMS ({:.2}% \
+                 of the log's step; each pair of rows' stamped step against the time its \
+                 displacement takes at its mean velocity): stamps written on arrival, or \
+                 noisy positions or velocities; the accelerations differentiated from the \
+                 velocities then carry the error (at 100 Hz, stamps off by 1% of the step \
+                 moved K_sen by up to 15%, docs/fidelity.md); log ax, ay and \
+                 yaw_acceleration for a sharper fit",
+                1e3 * d,
+                100.0 * d / step
             ));
         }
     }

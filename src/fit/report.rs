@@ -129,6 +129,12 @@ pub struct LogSummary {
     /// it for a log at the driver's rate.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub half_window_rows: Option<usize>,
+    /// With `differentiated`: how far the stamps disagree with the log's own motion, s RMS
+    /// (each pair of rows' stamped step against the time its displacement takes at its mean
+    /// velocity). Stamps written on arrival, or noisy positions or velocities, raise it; the
+    /// fit warns above 0.25% of the log's step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clock_disagreement: Option<f64>,
 }
 
 /// The result of a fit, as stored and returned (and printed by `tdsteer fit`, without the

@@ -668,6 +668,69 @@ async fn malformed_query_strings_and_path_parameters_are_422_problems() {
     }
 }
 
+/// The committed 100 Hz example log (examples/fit/), as JSON rows, with each stamp after the
+/// first moved by `moved(i)` s while the values keep the nominal clock.
+fn example_100hz_log(moved: impl Fn(usize) -> f64) -> Value {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let text = std::fs::read_to_string(format!("{root}/examples/fit/log.csv")).expect("the log");
+    let environment: Value = serde_json::from_str(
+        &std::fs::read_to_string(format!("{root}/examples/fit/environment.json"))
+            .expect("the environment"),
+    )
+    .expect("JSON");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    let samples: Vec<Value> = lines
+        .enumerate()
+        .map(|(i, line)| {
+            let mut row = serde_json::Map::new();
+            for (name, cell) in header.iter().zip(line.split(',')) {
+                let mut v: f64 = cell.parse().expect("a number");
+                if *name == "t" && i > 0 {
+                    v += moved(i);
+                }
+                row.insert((*name).to_owned(), json!(v));
+            }
+            Value::Object(row)
+        })
+        .collect();
+    json!({"environment": environment, "samples": samples})
+}
+
+/// A log whose stamps moved while its values kept the nominal clock (a logger stamping rows
+/// on arrival) is told so: the stamps' disagreement with the logged motion is reported, and
+/// over 0.25% of the step the fit warns; the log as written is not warned about.
+#[tokio::test]
+async fn a_fit_warns_when_the_stamps_disagree_with_the_motion() {
+    let Some(app) = spawn().await else { return };
+    let id = create(&app, "stamps").await;
+    let clock_warning = |fit: &Value| {
+        fit["warnings"]
+            .as_array()
+            .expect("warnings")
+            .iter()
+            .any(|w| w.as_str().is_some_and(|w| w.contains("stamps disagree")))
+    };
+    let (status, fit) = post_fit(&app, &id, &example_100hz_log(|_| 0.0)).await;
+    assert_eq!(status, StatusCode::CREATED, "{fit}");
+    assert_eq!(fit["logs"][0]["accelerations"], "differentiated");
+    let agreed = fit["logs"][0]["clock_disagreement"]
+        .as_f64()
+        .expect("a disagreement");
+    assert!(agreed < 1e-5, "{agreed}");
+    assert!(!clock_warning(&fit), "{}", fit["warnings"]);
+    // Stamps moved by ±5% of the 10 ms step, alternately: the difference of two moves is
+    // 10% of the step at every pair of rows.
+    let moved = |i: usize| if i % 2 == 0 { 0.0005 } else { -0.0005 };
+    let (status, fit) = post_fit(&app, &id, &example_100hz_log(moved)).await;
+    assert_eq!(status, StatusCode::CREATED, "{fit}");
+    let found = fit["logs"][0]["clock_disagreement"]
+        .as_f64()
+        .expect("a disagreement");
+    assert!((found / 0.001 - 1.0).abs() < 0.05, "{found}");
+    assert!(clock_warning(&fit), "{}", fit["warnings"]);
+}
+
 /// Issue 13 over HTTP: the result says how the log was read (steering timing with both
 /// residuals, the acceleration source, the vehicle and the warning that none was stated);
 /// an unknown `steering_timing` and a log coarser than T_s are 422s naming the field or

@@ -360,6 +360,49 @@ pub fn typical_step(log: &Log) -> f64 {
     steps[mid]
 }
 
+/// Slowest mean speed, m/s, of a pair of rows that [`clock_disagreement`] reads (below it a
+/// position's last digit is a large part of the step's displacement).
+pub const CLOCK_CHECK_MIN_SPEED: f64 = 2.0;
+
+/// The [`clock_disagreement`] above which a fit that differentiates the velocities warns, as
+/// a fraction of the log's step. Measured on the 100 Hz example log (examples/fit/, K_sen
+/// 0.9197 as written; three seeds; docs/fidelity.md): stamps moved by a uniform ±0.25% of
+/// the step (a disagreement of 0.20%) moved K_sen by +1.1% to +1.8%, ±0.5% (0.41%) by −1.4%
+/// to +3.9%, ±1% (0.82%) by −15% to −0.3%.
+pub const CLOCK_DISAGREEMENT_WARNING: f64 = 0.0025;
+
+/// How far a log's stamps disagree with its own motion, s RMS: for each pair of rows, the
+/// stamped step against the time the centre of mass takes over the pair's displacement at
+/// the pair's mean velocity, (Δp·v̄)/|v̄|² (the trapezoid rule, exact for a velocity linear
+/// in time; at 24 Hz and 20 m/s³ of jerk it is off by about 9 µs). Over the pairs faster
+/// than [`CLOCK_CHECK_MIN_SPEED`]; `None` with fewer than ten.
+///
+/// // Why: the differentiator reads the velocities against the stamps, so a logger that
+/// // stamps its rows on arrival (values on the nominal clock, stamps off by δt) gives value
+/// // errors a·δt that the held piece's end-point slope weighs by up to 380 s⁻¹ at 100 Hz;
+/// // irregular sampling with true stamps does no harm. Noisy positions raise the figure too
+/// // (σ_p·√2/|v|), and noisy velocities harm the differentiator the same way.
+pub fn clock_disagreement(log: &Log) -> Option<f64> {
+    let t = log.times();
+    let (x, y) = (log.column(Column::X), log.column(Column::Y));
+    let (vx, vy) = (log.column(Column::Vx), log.column(Column::Vy));
+    let (mut sum, mut count) = (0.0f64, 0usize);
+    for i in 1..t.len() {
+        let (mx, my) = (0.5 * (vx[i - 1] + vx[i]), 0.5 * (vy[i - 1] + vy[i]));
+        let speed2 = mx * mx + my * my;
+        if speed2 < CLOCK_CHECK_MIN_SPEED * CLOCK_CHECK_MIN_SPEED {
+            continue;
+        }
+        let implied = ((x[i] - x[i - 1]) * mx + (y[i] - y[i - 1]) * my) / speed2;
+        let d = (t[i] - t[i - 1]) - implied;
+        if d.is_finite() {
+            sum += d * d;
+            count += 1;
+        }
+    }
+    (count >= 10).then(|| (sum / count as f64).sqrt())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -434,6 +477,69 @@ mod tests {
             steering_wheel_angle: angle(t),
         }))
         .expect("valid")
+    }
+
+    /// A circle at 14 m/s sampled at 100 Hz: exact rows agree with their stamps; rows whose
+    /// stamps alone moved by a uniform ±5% of the step disagree by the RMS of the
+    /// difference of two such moves, 5%·√(2/3) of the step; rows sampled at irregular
+    /// stamps agree again; a log standing still tells nothing.
+    #[test]
+    fn the_clock_disagreement_finds_stamps_that_moved_without_their_values() {
+        let (speed, radius, step) = (14.0, 40.0, 0.01);
+        let row = |t: f64, stamp: f64| {
+            let a = speed * t / radius;
+            LogSample {
+                t: stamp,
+                x: radius * a.sin(),
+                y: radius * (1.0 - a.cos()),
+                yaw: a,
+                vx: speed * a.cos(),
+                vy: speed * a.sin(),
+                yaw_rate: speed / radius,
+                steering_wheel_angle: 0.0,
+            }
+        };
+        let mut state = 3u64;
+        let mut uniform = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            2.0 * ((state >> 11) as f64 / (1u64 << 53) as f64) - 1.0
+        };
+        let n = 2000;
+        let moves: Vec<f64> = (0..n)
+            .map(|i| if i == 0 { 0.0 } else { 0.05 * step * uniform() })
+            .collect();
+        let exact = Log::from_samples((0..n).map(|i| {
+            let t = i as f64 * step;
+            row(t, t)
+        }))
+        .expect("valid");
+        let d = clock_disagreement(&exact).expect("moving");
+        assert!(d < 1e-4 * step, "exact rows: {d}");
+        let stamped = Log::from_samples((0..n).map(|i| {
+            let t = i as f64 * step;
+            row(t, t + moves[i])
+        }))
+        .expect("valid");
+        let d = clock_disagreement(&stamped).expect("moving");
+        let expected = 0.05 * step * (2.0f64 / 3.0).sqrt();
+        assert!((d / expected - 1.0).abs() < 0.05, "{d} against {expected}");
+        assert!(d > CLOCK_DISAGREEMENT_WARNING * step);
+        let sampled = Log::from_samples((0..n).map(|i| {
+            let t = i as f64 * step + moves[i];
+            row(t, t)
+        }))
+        .expect("valid");
+        let d = clock_disagreement(&sampled).expect("moving");
+        assert!(d < 1e-4 * step, "irregular sampling: {d}");
+        let parked = Log::from_samples((0..n).map(|i| LogSample {
+            vx: 0.5,
+            x: 0.5 * i as f64 * step,
+            ..row(0.0, i as f64 * step)
+        }))
+        .expect("valid");
+        assert_eq!(clock_disagreement(&parked), None);
     }
 
     #[test]

@@ -235,6 +235,9 @@ pub struct LogPreparation {
     /// The differentiator's window, rows before the point in a typical driver step (the
     /// step's rows after its first), when it was used.
     pub half_window_rows: Option<usize>,
+    /// How far the stamps disagree with the log's motion, s RMS
+    /// ([`prepare::clock_disagreement`]), when the accelerations were differentiated.
+    pub clock_disagreement: Option<f64>,
 }
 
 /// One steering timing tried.
@@ -279,8 +282,9 @@ pub struct ScenarioFit {
 /// One closed-loop replay's steering-wheel angles, or why it failed.
 type Replayed = Result<Vec<f64>, FitError>;
 
-/// How `log` is read for the fit by a driver at sample time `ts`: its step, and the
-/// accelerations' source.
+/// How `log` is read for the fit by a driver at sample time `ts`: its step, the
+/// accelerations' source, and with differentiated accelerations how far its stamps disagree
+/// with its motion.
 pub fn log_preparation(log: &Log, differentiate: bool, ts: f64) -> LogPreparation {
     let step = typical_step(log);
     let (accelerations, half_window_rows) = if log.has_accelerations() {
@@ -293,10 +297,14 @@ pub fn log_preparation(log: &Log, differentiate: bool, ts: f64) -> LogPreparatio
     } else {
         (AccelerationSource::BicycleModel, None)
     };
+    let clock_disagreement = (accelerations == AccelerationSource::Differentiated)
+        .then(|| prepare::clock_disagreement(log))
+        .flatten();
     LogPreparation {
         step,
         accelerations,
         half_window_rows,
+        clock_disagreement,
     }
 }
 
