@@ -269,6 +269,7 @@ fn the_example_log_fits_back_to_its_driver() {
 #[test]
 #[ignore = "diagnosis: cargo test --release --test it fitting_logs::diagnose_24hz -- --ignored --nocapture"]
 fn diagnose_24hz() {
+    use tdsteer::model::fitting::Log;
     use tdsteer::model::scenario::export::{LogExport, export_log};
     for i in 0..5 {
         let (c, trace) = case(i);
@@ -312,6 +313,22 @@ fn diagnose_24hz() {
             let half = tdsteer::model::scenario::replay::log_preparation(&without, true, ts)
                 .half_window_rows
                 .unwrap_or(2);
+            // The same rows with their stamps moved by up to 5% of the log's step (values
+            // kept at the nominal clock, as a logger stamping on arrival writes them).
+            let step = 1.0 / rate_hz;
+            let mut state = 7u64;
+            let stamped = Log::from_samples((0..without.len()).map(|i| {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let u = (state >> 11) as f64 / (1u64 << 53) as f64;
+                let mut s = without.sample(i);
+                if i > 0 {
+                    s.t += (2.0 * u - 1.0) * 0.05 * step;
+                }
+                s
+            }))
+            .expect("a log");
             for (label, read) in [
                 (
                     "logged",
@@ -320,6 +337,10 @@ fn diagnose_24hz() {
                 (
                     "differentiated",
                     without.resample_for_fit(ts, SteeringTiming::Commanded, true),
+                ),
+                (
+                    "differentiated, stamps off 5%",
+                    stamped.resample_for_fit(ts, SteeringTiming::Commanded, true),
                 ),
             ] {
                 let mut sq = [0.0f64; 3];
