@@ -374,8 +374,8 @@ pub const CLOCK_DISAGREEMENT_WARNING: f64 = 0.0025;
 /// How far a log's stamps disagree with its own motion, s RMS: for each pair of rows, the
 /// stamped step against the time the centre of mass takes over the pair's displacement at
 /// the pair's mean velocity, (Δp·v̄)/|v̄|² (the trapezoid rule, exact for a velocity linear
-/// in time; at 24 Hz and 20 m/s³ of jerk it is off by about 9 µs). Over the pairs faster
-/// than [`CLOCK_CHECK_MIN_SPEED`]; `None` with fewer than ten.
+/// in time; at 24 Hz, 14 m/s and 20 m/s³ of jerk it is off by about 9 µs). Over the pairs
+/// faster than [`CLOCK_CHECK_MIN_SPEED`]; `None` with fewer than ten.
 ///
 /// // Why: the differentiator reads the velocities against the stamps, so a logger that
 /// // stamps its rows on arrival (values on the nominal clock, stamps off by δt) gives value
