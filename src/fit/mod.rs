@@ -453,8 +453,6 @@ fn report_of(
                 ts
             ));
         }
-    }
-    for (i, s) in summaries.iter().enumerate() {
         // Stamps that moved while the values kept the nominal clock: docs/fidelity.md
         // measured the built-in turn's K_sen (100 Hz, no acceleration columns) up to 3.9%
         // off at a disagreement of 0.41% of the step and up to 15% off at 0.82%.

@@ -316,12 +316,9 @@ fn diagnose_24hz() {
             // The same rows with their stamps moved by up to 5% of the log's step (values
             // kept at the nominal clock, as a logger stamping on arrival writes them).
             let step = 1.0 / rate_hz;
-            let mut state = 7u64;
+            let mut draws = tdsteer::model::fitting::synthetic::Gaussian::new(7);
             let stamped = Log::from_samples((0..without.len()).map(|i| {
-                state = state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                let u = (state >> 11) as f64 / (1u64 << 53) as f64;
+                let u = draws.uniform();
                 let mut s = without.sample(i);
                 if i > 0 {
                     s.t += (2.0 * u - 1.0) * 0.05 * step;

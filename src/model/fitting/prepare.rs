@@ -499,13 +499,8 @@ mod tests {
                 steering_wheel_angle: 0.0,
             }
         };
-        let mut state = 3u64;
-        let mut uniform = move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            2.0 * ((state >> 11) as f64 / (1u64 << 53) as f64) - 1.0
-        };
+        let mut draws = crate::model::fitting::synthetic::Gaussian::new(3);
+        let mut uniform = move || 2.0 * draws.uniform() - 1.0;
         let n = 2000;
         let moves: Vec<f64> = (0..n)
             .map(|i| if i == 0 { 0.0 } else { 0.05 * step * uniform() })

@@ -282,21 +282,26 @@ pub struct ScenarioFit {
 /// One closed-loop replay's steering-wheel angles, or why it failed.
 type Replayed = Result<Vec<f64>, FitError>;
 
+/// Where the fit takes `log`'s accelerations from: its columns; else, when `differentiate`
+/// and it has rows enough, its velocities differentiated; else the bicycle model.
+pub fn acceleration_source(log: &Log, differentiate: bool) -> AccelerationSource {
+    if log.has_accelerations() {
+        AccelerationSource::Logged
+    } else if differentiate && log.len() >= prepare::MIN_WINDOW_ROWS {
+        AccelerationSource::Differentiated
+    } else {
+        AccelerationSource::BicycleModel
+    }
+}
+
 /// How `log` is read for the fit by a driver at sample time `ts`: its step, the
 /// accelerations' source, and with differentiated accelerations how far its stamps disagree
 /// with its motion.
 pub fn log_preparation(log: &Log, differentiate: bool, ts: f64) -> LogPreparation {
     let step = typical_step(log);
-    let (accelerations, half_window_rows) = if log.has_accelerations() {
-        (AccelerationSource::Logged, None)
-    } else if differentiate && log.len() >= prepare::MIN_WINDOW_ROWS {
-        (
-            AccelerationSource::Differentiated,
-            Some(window_rows_before(step, ts)),
-        )
-    } else {
-        (AccelerationSource::BicycleModel, None)
-    };
+    let accelerations = acceleration_source(log, differentiate);
+    let half_window_rows =
+        (accelerations == AccelerationSource::Differentiated).then(|| window_rows_before(step, ts));
     let clock_disagreement = (accelerations == AccelerationSource::Differentiated)
         .then(|| prepare::clock_disagreement(log))
         .flatten();
@@ -384,8 +389,7 @@ pub fn fit_scenario_logs_with(
         let clock = std::time::Instant::now();
         let estimated =
             fitting::estimate_parameters_with(&pairs, options, &PaperModel, |log, ts| {
-                let differentiate = log_preparation(log, options.differentiate_accelerations, ts)
-                    .accelerations
+                let differentiate = acceleration_source(log, options.differentiate_accelerations)
                     == AccelerationSource::Differentiated;
                 log.resample_for_fit(ts, timing, differentiate)
             });
