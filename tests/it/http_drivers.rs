@@ -369,6 +369,24 @@ async fn a_json_fit_recovers_the_driver_and_becomes_the_profile() {
     assert_eq!(unknown.0, StatusCode::NOT_FOUND);
 }
 
+/// A spreadsheet in a decimal-comma locale saves the same log with semicolons between the
+/// columns and commas in the numbers: the same samples, so the same fit, digit for digit.
+#[tokio::test]
+async fn a_semicolon_csv_with_decimal_commas_fits_as_the_comma_one() {
+    let Some(app) = spawn().await else { return };
+    let id = create(&app, "Semikolon").await;
+    let csv = trace().trace.to_csv();
+    let localised = csv.replace(',', ";").replace('.', ",");
+    assert_ne!(csv, localised);
+    let (status, plain) = post_multipart(&app, &id, environment().to_string(), csv).await;
+    assert_eq!(status, StatusCode::CREATED, "{plain}");
+    let (status, fit) = post_multipart(&app, &id, environment().to_string(), localised).await;
+    assert_eq!(status, StatusCode::CREATED, "{fit}");
+    assert_near_truth(&fit["parameters"]);
+    assert_eq!(fit["parameters"], plain["parameters"]);
+    assert_eq!(fit["logs"][0]["rows"], plain["logs"][0]["rows"]);
+}
+
 #[tokio::test]
 async fn a_multipart_csv_fit_matches_the_json_one() {
     let Some(app) = spawn().await else { return };

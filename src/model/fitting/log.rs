@@ -13,7 +13,7 @@
 //! saw the plant's acceleration, not the bicycle model's.
 
 use std::fmt;
-use std::io::Read;
+use std::io::{BufRead, Read};
 
 use serde::de::{self, DeserializeSeed, IgnoredAny, MapAccess, SeqAccess, Visitor};
 use serde::{Deserialize, Serialize};
@@ -425,15 +425,29 @@ impl Log {
     /// Parse a CSV log with a header row naming at least the eight columns (others are
     /// ignored), streaming from `reader`: one reused record, no allocation per row beyond the
     /// columns' growth. More than `max_rows` data rows is an error.
+    ///
+    /// The separator is read from the header line ([`CsvDialect::of_header`]): a comma, or a
+    /// semicolon or a tab as spreadsheets in locales with a decimal comma write them, in
+    /// which case a number may be written with a decimal comma (`0,25`).
     pub fn from_csv<R: Read>(reader: R, max_rows: usize) -> Result<Self, LogError> {
+        let mut reader = std::io::BufReader::new(reader);
+        let mut header_line = Vec::new();
+        reader
+            .by_ref()
+            .take(MAX_CSV_HEADER_BYTES)
+            .read_until(b'\n', &mut header_line)
+            .map_err(|e| LogError::whole(format!("cannot read the CSV header: {e}")))?;
+        let dialect = CsvDialect::of_header(&header_line);
         let mut csv = csv::ReaderBuilder::new()
             .has_headers(true)
+            .delimiter(dialect.delimiter)
             .trim(csv::Trim::All)
-            .from_reader(reader);
+            .from_reader(std::io::Cursor::new(header_line).chain(reader));
         let headers = csv
             .byte_headers()
             .map_err(|e| LogError::whole(format!("cannot read the CSV header: {e}")))?
             .clone();
+        let parse_cell = |cell: &[u8]| parse_cell(cell, dialect.decimal_comma);
         let mut index = [usize::MAX; 8];
         for (i, name) in headers.iter().enumerate() {
             if let Some(c) = Column::from_name(name)
@@ -444,11 +458,17 @@ impl Log {
         }
         for column in Column::ALL {
             if index[column.index()] == usize::MAX {
+                let message = if headers.len() <= 1 {
+                    "missing column in the CSV header (it reads as a single column: columns \
+                     are separated by commas, semicolons or tabs)"
+                } else {
+                    "missing column in the CSV header"
+                };
                 return Err(LogError {
                     row: None,
                     column: Some(column.name().to_owned()),
                     pointer: None,
-                    message: "missing column in the CSV header".to_owned(),
+                    message: message.to_owned(),
                 });
             }
         }
@@ -782,8 +802,61 @@ pub(crate) fn unwrap(angles: &[f64]) -> Vec<f64> {
     out
 }
 
-fn parse_cell(cell: &[u8]) -> Option<f64> {
-    std::str::from_utf8(cell).ok()?.trim().parse::<f64>().ok()
+/// A CSV cell as a number; with `decimal_comma`, a cell with one comma and no point is read
+/// with the comma as the decimal separator (`-0,25`).
+fn parse_cell(cell: &[u8], decimal_comma: bool) -> Option<f64> {
+    let text = std::str::from_utf8(cell).ok()?.trim();
+    match text.parse::<f64>() {
+        Ok(v) => Some(v),
+        Err(_) if decimal_comma && !text.contains('.') && text.matches(',').count() == 1 => {
+            text.replacen(',', ".", 1).parse::<f64>().ok()
+        }
+        Err(_) => None,
+    }
+}
+
+/// Longest CSV header line read when looking for its separator, bytes.
+const MAX_CSV_HEADER_BYTES: u64 = 64 * 1024;
+
+/// How a CSV log separates its columns, read from its header line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct CsvDialect {
+    delimiter: u8,
+    /// Numbers may be written with a decimal comma (any separator but the comma).
+    decimal_comma: bool,
+}
+
+impl CsvDialect {
+    /// The separator among comma, semicolon and tab under which the header names the most
+    /// of the log's columns (the eight required and the three optional accelerations); the
+    /// comma on a tie, so a header that names none reads as before, and its error names the
+    /// first missing column.
+    fn of_header(line: &[u8]) -> Self {
+        let line = line.strip_prefix(b"\xef\xbb\xbf").unwrap_or(line);
+        let known = |delimiter: u8| {
+            line.split(|b| *b == delimiter)
+                .map(|name| {
+                    let name = name.trim_ascii();
+                    let name = name.strip_prefix(b"\"").unwrap_or(name);
+                    name.strip_suffix(b"\"").unwrap_or(name)
+                })
+                .filter(|name| {
+                    Column::from_name(name).is_some() || acceleration_index(name).is_some()
+                })
+                .count()
+        };
+        let delimiter = [b';', b'\t']
+            .into_iter()
+            .fold((b',', known(b',')), |best, d| {
+                let n = known(d);
+                if n > best.1 { (d, n) } else { best }
+            })
+            .0;
+        Self {
+            delimiter,
+            decimal_comma: delimiter != b',',
+        }
+    }
 }
 
 // ---- JSON: a DeserializeSeed chain that writes straight into the columns. Errors found while
@@ -1242,6 +1315,43 @@ mod tests {
         assert_eq!(log.steering_wheel_angles(), &[0.5, 0.6]);
         assert_eq!(log.sample(1).t, 0.1);
         assert_eq!(log.sample(0).yaw_rate, 6.0);
+    }
+
+    /// The same two rows written by a spreadsheet of a decimal-comma locale: semicolons (or
+    /// tabs) between the columns, decimal commas, quoted names, a byte-order mark and CRLF.
+    #[test]
+    fn csv_reads_semicolons_tabs_and_decimal_commas() {
+        let comma = format!("{HEADER}0,1.5,2,0.1,5,0,0.01,-0.25\n0.04,2.1,2,0.1,5,0,0.01,0.5\n");
+        let expected = Log::from_csv(comma.as_bytes(), 10).expect("the comma log");
+        let semicolon = "\u{feff}\"t\";\"x\";\"y\";\"yaw\";\"vx\";\"vy\";\"yaw_rate\";\"steering_wheel_angle\"\r\n\
+                         0;1,5;2;0,1;5;0;0,01;-0,25\r\n0,04;2,1;2;0,1;5;0;0,01;0,5\r\n";
+        assert_eq!(
+            Log::from_csv(semicolon.as_bytes(), 10),
+            Ok(expected.clone())
+        );
+        let tab = "t\tx\ty\tyaw\tvx\tvy\tyaw_rate\tsteering_wheel_angle\n\
+                   0\t1.5\t2\t0.1\t5\t0\t0.01\t-0.25\n0.04\t2,1\t2\t0.1\t5\t0\t0.01\t0.5\n";
+        assert_eq!(Log::from_csv(tab.as_bytes(), 10), Ok(expected));
+        // A number with a point and a comma is no number in either convention.
+        let mixed = "t;x;y;yaw;vx;vy;yaw_rate;steering_wheel_angle\n0;1.234,5;2;0;5;0;0;0\n";
+        let e = Log::from_csv(mixed.as_bytes(), 10).expect_err("a thousands separator");
+        assert_eq!((e.row, e.column.as_deref()), (Some(1), Some("x")));
+        // With commas between the columns a decimal comma is two cells, never one number.
+        assert!(!CsvDialect::of_header(HEADER.as_bytes()).decimal_comma);
+    }
+
+    #[test]
+    fn csv_header_of_one_column_says_how_columns_are_separated() {
+        let e = Log::from_csv(
+            "t|x|y|yaw|vx|vy|yaw_rate|steering_wheel_angle\n0|0|0|0|0|0|0|0\n".as_bytes(),
+            10,
+        )
+        .expect_err("an unknown separator");
+        assert_eq!(e.column.as_deref(), Some("t"));
+        assert!(e.message.contains("single column"), "{}", e.message);
+        let e = Log::from_csv("t,x,y\n0,0,0\n".as_bytes(), 10).expect_err("missing columns");
+        assert_eq!(e.column.as_deref(), Some("yaw"));
+        assert!(!e.message.contains("single column"), "{}", e.message);
     }
 
     #[test]
