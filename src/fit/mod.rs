@@ -16,7 +16,7 @@ use serde::Deserialize;
 use serde_json::Value;
 use serde_json::value::RawValue;
 
-use crate::model::fitting::prepare::{CLOCK_DISAGREEMENT_WARNING, check_clock};
+use crate::model::fitting::prepare::{CLOCK_DISAGREEMENT_WARNING, check_clock, column_consistency};
 use crate::model::fitting::{
     Environment, FitError, FitOptions, FitStatus, Log, LogError, TimingChoice,
 };
@@ -335,6 +335,19 @@ pub fn fit_logs(logs: Vec<ParsedLog>, options: &FitOptions) -> Result<FittedLogs
     if !clock.is_empty() {
         return Err(FitInputError::Fields(clock));
     }
+    // Columns that disagree with one another (a unit or a frame other than the documented
+    // ones) make the fit meaningless however well it converges: said with the figures.
+    let disagreements: Vec<String> = logs
+        .iter()
+        .enumerate()
+        .flat_map(|(i, l)| {
+            let v = l.environment.bicycle_parameters();
+            column_consistency(&l.log, v.steering_ratio, v.cg_to_front + v.cg_to_rear)
+                .disagreements()
+                .into_iter()
+                .map(move |d| format!("log {i}: {d}"))
+        })
+        .collect();
     let mut summaries: Vec<LogSummary> = logs
         .iter()
         .map(|l| LogSummary {
@@ -369,7 +382,11 @@ pub fn fit_logs(logs: Vec<ParsedLog>, options: &FitOptions) -> Result<FittedLogs
         s.clock_disagreement = p.clock_disagreement;
     }
     let envs: Vec<&ScenarioEnvironment> = meta.iter().map(|(_, _, e)| e).collect();
-    let report = report_of(&fitted, &envs, options, summaries);
+    let mut report = report_of(&fitted, &envs, options, summaries);
+    if !disagreements.is_empty() {
+        report.explanations.extend(disagreements);
+        report.status = FitStatusDto::Implausible;
+    }
     let logs = meta
         .into_iter()
         .zip(fitted.logs)

@@ -566,6 +566,12 @@ async fn an_implausible_fit_is_reported_and_leaves_the_profile_alone() {
     assert!(fit["parameters"]["sensitivity_gain"].as_f64().expect("K") <= 0.0);
     let why = fit["explanations"][0].as_str().expect("an explanation");
     assert!(why.contains("K_sen"), "{why}");
+    // The log says so itself: its steering turns against its yaw rate.
+    let explanations = fit["explanations"].to_string();
+    assert!(
+        explanations.contains("the steering disagrees with the yaw rate"),
+        "{explanations}"
+    );
     let profile: Value = app
         .get(&format!("/v1/drivers/{id}"))
         .await
@@ -576,6 +582,58 @@ async fn an_implausible_fit_is_reported_and_leaves_the_profile_alone() {
     assert_eq!(profile["current_fit"], good["id"]);
     assert_eq!(profile["fits"].as_array().map(Vec::len), Some(2));
     assert_eq!(profile["fits"][0]["status"], json!("implausible"));
+}
+
+/// The commonest mistakes of a log written by hand: speeds in km/h (the fit is stored but
+/// implausible, saying which columns disagree and by how much) and the steering wheel in
+/// degrees (refused, naming the row and the column).
+#[tokio::test]
+async fn a_log_in_other_units_is_told_apart_from_a_driver() {
+    let Some(app) = spawn().await else { return };
+    let id = create(&app, "Units").await;
+    let mut kmh = samples(1.0);
+    for s in &mut kmh {
+        for c in ["vx", "vy"] {
+            let v = s[c].as_f64().expect("a velocity");
+            s[c] = json!(v * 3.6);
+        }
+    }
+    let (status, fit) = post_fit(
+        &app,
+        &id,
+        &json!({"environment": environment(), "samples": kmh}),
+    )
+    .await;
+    assert_eq!(status, StatusCode::CREATED, "{fit}");
+    assert_eq!(fit["status"], json!("implausible"));
+    let explanations = fit["explanations"].to_string();
+    assert!(
+        explanations.contains("log 0: the velocities disagree with the positions")
+            && explanations.contains("0.278 times"),
+        "{explanations}"
+    );
+    let mut degrees = samples(1.0);
+    for s in &mut degrees {
+        let v = s["steering_wheel_angle"].as_f64().expect("an angle");
+        s["steering_wheel_angle"] = json!(v.to_degrees());
+    }
+    let (status, p) = post_fit(
+        &app,
+        &id,
+        &json!({"environment": environment(), "samples": degrees}),
+    )
+    .await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{p}");
+    let (pointer, detail) = first_error(&p);
+    assert!(
+        pointer.starts_with("/samples/") && pointer.ends_with("/steering_wheel_angle"),
+        "{pointer}"
+    );
+    assert!(detail.contains("three turns"), "{detail}");
+    // The good log still fits plausibly beside them.
+    let (status, good) = post_fit(&app, &id, &json_log()).await;
+    assert_eq!(status, StatusCode::CREATED, "{good}");
+    assert_eq!(good["status"], json!("plausible"), "{good}");
 }
 
 #[tokio::test]

@@ -345,6 +345,20 @@ impl Log {
                 ));
             }
         }
+        let wheel = v[Column::SteeringWheelAngle.index()];
+        if wheel.abs() > MAX_STEERING_WHEEL_ANGLE {
+            return Err(cell_error(
+                origin,
+                row,
+                Column::SteeringWheelAngle,
+                format!(
+                    "{wheel} rad is more than three turns of the steering wheel from centre \
+                     ({MAX_STEERING_WHEEL_ANGLE:.2} rad), beyond any car's lock: the column is \
+                     in radians (as degrees it would be {:.4} rad)",
+                    wheel.to_radians()
+                ),
+            ));
+        }
         if let Some(&previous) = self.columns[0].last()
             && v[0] <= previous
         {
@@ -814,6 +828,12 @@ fn parse_cell(cell: &[u8], decimal_comma: bool) -> Option<f64> {
         Err(_) => None,
     }
 }
+
+/// Largest |steering_wheel_angle| a log may hold, rad: three turns of the wheel from centre
+/// (1080°). Passenger cars lock at one and a half to two turns, trucks at about three; a
+/// larger value is a column in degrees (or another unit), which the fit would read as a
+/// driver steering 57 times as much.
+pub const MAX_STEERING_WHEEL_ANGLE: f64 = 6.0 * std::f64::consts::PI;
 
 /// Longest CSV header line read when looking for its separator, bytes.
 const MAX_CSV_HEADER_BYTES: u64 = 64 * 1024;
@@ -1338,6 +1358,20 @@ mod tests {
         assert_eq!((e.row, e.column.as_deref()), (Some(1), Some("x")));
         // With commas between the columns a decimal comma is two cells, never one number.
         assert!(!CsvDialect::of_header(HEADER.as_bytes()).decimal_comma);
+    }
+
+    #[test]
+    fn a_steering_wheel_beyond_three_turns_is_refused_naming_row_and_column() {
+        let at = |angle: f64| format!("{HEADER}0,0,0,0,5,0,0,0\n0.04,0.2,0,0,5,0,0,{angle}\n");
+        assert!(Log::from_csv(at(MAX_STEERING_WHEEL_ANGLE).as_bytes(), 10).is_ok());
+        assert!(Log::from_csv(at(-MAX_STEERING_WHEEL_ANGLE).as_bytes(), 10).is_ok());
+        // 90 (degrees, a quarter turn) read as radians.
+        let e = Log::from_csv(at(-90.0).as_bytes(), 10).expect_err("degrees");
+        assert_eq!(
+            (e.row, e.column.as_deref()),
+            (Some(2), Some("steering_wheel_angle"))
+        );
+        assert!(e.message.contains("radians"), "{}", e.message);
     }
 
     #[test]

@@ -403,6 +403,172 @@ pub fn clock_disagreement(log: &Log) -> Option<f64> {
     (count >= 10).then(|| (sum / count as f64).sqrt())
 }
 
+/// How a log's columns agree with one another, each `None` where the log cannot tell
+/// ([`column_consistency`]). A log whose columns are the ones documented (SI units, the world
+/// frame) gives 1, 1 and a few hundredths of a radian.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ColumnConsistency {
+    /// The time the centre of mass takes over the log's displacements at its logged
+    /// velocities, over the stamped time: Σ(Δp·v̄)/|v̄|² / ΣΔt over the pairs of rows
+    /// faster than [`CLOCK_CHECK_MIN_SPEED`] (at least ten). 1/3.6 for velocities in km/h;
+    /// below 1 also for velocities in the body frame on a curve.
+    pub velocity_scale: Option<f64>,
+    /// The yaw's change over the integral of the yaw rate: Σ wrap(Δψ) / Σ r̄·Δt over the whole
+    /// log, when the yaw rate turns the car by at least [`YAW_CHECK_MIN_TURN`]. 57.3 for a
+    /// yaw in degrees beside a yaw rate in rad/s.
+    pub yaw_rate_scale: Option<f64>,
+    /// The mean angle between the yaw and the direction of travel (the sideslip), rad, over
+    /// the pairs faster than [`CLOCK_CHECK_MIN_SPEED`] (at least ten): a yaw in degrees,
+    /// measured from another axis or clockwise, or velocities in the body frame give tenths
+    /// of a radian or more.
+    pub heading_offset: Option<f64>,
+    /// The logged yaw rate against the kinematic one of the logged steering, u·δ_sw/(n·L)
+    /// (n the steering ratio, L the wheelbase): the least-squares slope through 0 over the
+    /// pairs faster than [`CLOCK_CHECK_MIN_SPEED`] whose kinematic yaw rate exceeds
+    /// [`STEERING_CHECK_MIN_RATE`] (at least ten). An understeering car gives a little under
+    /// 1 (its steady-state 1/(1 + K·u²), less in transients); 0.0175 for an angle in degrees,
+    /// about n for the road-wheel angle, negative for clockwise-positive steering.
+    pub steering_yaw_gain: Option<f64>,
+}
+
+/// Least kinematic yaw rate, rad/s, of a pair of rows that
+/// [`ColumnConsistency::steering_yaw_gain`] reads.
+pub const STEERING_CHECK_MIN_RATE: f64 = 0.02;
+
+/// The range of [`ColumnConsistency::steering_yaw_gain`] a fit accepts without saying the
+/// steering disagrees with the yaw rate: a tenth to three times the kinematic yaw rate (a
+/// wrong steering ratio in the environment moves it by the ratio of the ratios).
+pub const STEERING_YAW_GAIN_RANGE: (f64, f64) = (0.1, 3.0);
+
+/// Least turn, rad, over which [`ColumnConsistency::yaw_rate_scale`] is read (the yaw's
+/// last digits are then a small part of the change).
+pub const YAW_CHECK_MIN_TURN: f64 = 0.2;
+
+/// How far [`ColumnConsistency`]'s two scales may lie from 1 before a fit says the columns
+/// disagree (a tenth: the trapezoid rule and logged rounding stay within a few thousandths).
+pub const COLUMN_SCALE_TOLERANCE: f64 = 0.1;
+
+/// Largest [`ColumnConsistency::heading_offset`] a fit accepts without saying the yaw and
+/// the direction of travel disagree, rad (17°: a car's mean sideslip stays within a few
+/// degrees, a drift's within about fifteen).
+pub const MAX_HEADING_OFFSET: f64 = 0.3;
+
+/// The angle in (−π, π] equal to `a` modulo 2π.
+fn wrap_angle(a: f64) -> f64 {
+    let w = (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    if w == -std::f64::consts::PI {
+        std::f64::consts::PI
+    } else {
+        w
+    }
+}
+
+/// Check a log's columns against each other ([`ColumnConsistency`]): the velocities against
+/// the positions, the yaw rate against the yaw, the yaw against the direction of travel.
+/// Each comparison sums over the log before dividing, so noise in the positions or the yaw
+/// telescopes out instead of biasing the figure. `steering_ratio` and `wheelbase` are the
+/// logged car's (the environment's vehicle), for the steering against the yaw rate.
+pub fn column_consistency(log: &Log, steering_ratio: f64, wheelbase: f64) -> ColumnConsistency {
+    let t = log.times();
+    let (x, y) = (log.column(Column::X), log.column(Column::Y));
+    let (vx, vy) = (log.column(Column::Vx), log.column(Column::Vy));
+    let (yaw, rate) = (log.column(Column::Yaw), log.column(Column::YawRate));
+    let (mut implied, mut stamped, mut offset, mut moving) = (0.0f64, 0.0f64, 0.0f64, 0usize);
+    let (mut turned, mut integrated) = (0.0f64, 0.0f64);
+    let wheel = log.steering_wheel_angles();
+    let per_wheel = 1.0 / (steering_ratio * wheelbase);
+    let (mut rate_kin, mut kin2, mut steered) = (0.0f64, 0.0f64, 0usize);
+    for i in 1..t.len() {
+        let dt = t[i] - t[i - 1];
+        turned += wrap_angle(yaw[i] - yaw[i - 1]);
+        integrated += 0.5 * (rate[i - 1] + rate[i]) * dt;
+        let (mx, my) = (0.5 * (vx[i - 1] + vx[i]), 0.5 * (vy[i - 1] + vy[i]));
+        let speed2 = mx * mx + my * my;
+        if speed2 < CLOCK_CHECK_MIN_SPEED * CLOCK_CHECK_MIN_SPEED {
+            continue;
+        }
+        implied += ((x[i] - x[i - 1]) * mx + (y[i] - y[i - 1]) * my) / speed2;
+        stamped += dt;
+        let mean_yaw = yaw[i - 1] + 0.5 * wrap_angle(yaw[i] - yaw[i - 1]);
+        offset += wrap_angle(my.atan2(mx) - mean_yaw).abs();
+        moving += 1;
+        let kinematic = speed2.sqrt() * 0.5 * (wheel[i - 1] + wheel[i]) * per_wheel;
+        if kinematic.abs() > STEERING_CHECK_MIN_RATE {
+            rate_kin += 0.5 * (rate[i - 1] + rate[i]) * kinematic;
+            kin2 += kinematic * kinematic;
+            steered += 1;
+        }
+    }
+    let finite = |v: f64| v.is_finite().then_some(v);
+    ColumnConsistency {
+        velocity_scale: (moving >= 10 && stamped > 0.0)
+            .then(|| implied / stamped)
+            .and_then(finite),
+        yaw_rate_scale: (integrated.abs() >= YAW_CHECK_MIN_TURN)
+            .then(|| turned / integrated)
+            .and_then(finite),
+        heading_offset: (moving >= 10)
+            .then(|| offset / moving as f64)
+            .and_then(finite),
+        steering_yaw_gain: (steered >= 10 && kin2 > 0.0)
+            .then(|| rate_kin / kin2)
+            .and_then(finite),
+    }
+}
+
+impl ColumnConsistency {
+    /// What disagrees, one sentence each, empty when nothing does (the thresholds
+    /// [`COLUMN_SCALE_TOLERANCE`] and [`MAX_HEADING_OFFSET`]).
+    pub fn disagreements(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        if let Some(s) = self.velocity_scale
+            && (s - 1.0).abs() > COLUMN_SCALE_TOLERANCE
+        {
+            out.push(format!(
+                "the velocities disagree with the positions: at the logged vx, vy the centre \
+                 of mass would take {s:.3} times the stamped time over the logged \
+                 displacements (1 when vx, vy are the rate of change of x, y in m/s; 0.278 \
+                 for velocities in km/h, 0.447 in mph; below 1 also for velocities in the \
+                 car's frame on a curve)"
+            ));
+        }
+        if let Some(s) = self.yaw_rate_scale
+            && (s - 1.0).abs() > COLUMN_SCALE_TOLERANCE
+        {
+            out.push(format!(
+                "the yaw rate disagrees with the yaw: the yaw changes {s:.3} times the \
+                 integral of yaw_rate (1 when both are in radians; 57.3 for a yaw in degrees \
+                 beside a yaw rate in rad/s, 0.0175 the other way, negative for opposite \
+                 senses of rotation)"
+            ));
+        }
+        if let Some(o) = self.heading_offset
+            && o > MAX_HEADING_OFFSET
+        {
+            out.push(format!(
+                "the yaw disagrees with the direction of travel: they differ by {o:.3} rad \
+                 ({:.0}°) on average while moving, where a car's sideslip is a few degrees \
+                 (yaw in radians, counter-clockwise from the world's x axis; vx, vy in the \
+                 world frame)",
+                o.to_degrees()
+            ));
+        }
+        let (lo, hi) = STEERING_YAW_GAIN_RANGE;
+        if let Some(g) = self.steering_yaw_gain
+            && !(lo..=hi).contains(&g)
+        {
+            out.push(format!(
+                "the steering disagrees with the yaw rate: the logged yaw rate is {g:.3} times \
+                 the kinematic one of the logged steering-wheel angle, speed × angle / \
+                 (steering ratio × wheelbase) of the environment's vehicle (a little under 1 \
+                 for a car; 0.0175 for an angle in degrees, about the steering ratio for the \
+                 road-wheel angle, negative for steering positive clockwise)"
+            ));
+        }
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -483,6 +649,93 @@ mod tests {
     /// stamps alone moved by a uniform ±5% of the step disagree by the RMS of the
     /// difference of two such moves, 5%·√(2/3) of the step; rows sampled at irregular
     /// stamps agree again; a log standing still tells nothing.
+    /// A car on a circle at the kinematic steering angle, logged as documented, then with
+    /// one column in another unit or frame at a time: each check finds its own mistake and
+    /// only it (the yaw in degrees breaks two, since it is compared twice).
+    #[test]
+    fn the_column_checks_find_units_and_frames_other_than_the_documented_ones() {
+        let (speed, radius, ratio, wheelbase) = (14.0, 40.0, 16.0, 2.6);
+        let row = |t: f64| {
+            let a = speed * t / radius;
+            LogSample {
+                t,
+                x: radius * a.sin(),
+                y: radius * (1.0 - a.cos()),
+                yaw: a,
+                vx: speed * a.cos(),
+                vy: speed * a.sin(),
+                yaw_rate: speed / radius,
+                steering_wheel_angle: ratio * wheelbase / radius,
+            }
+        };
+        let check = |edit: &dyn Fn(&mut LogSample)| {
+            let log = Log::from_samples((0..400).map(|i| {
+                let mut r = row(0.01 * i as f64);
+                edit(&mut r);
+                r
+            }))
+            .expect("valid");
+            let c = column_consistency(&log, ratio, wheelbase);
+            (c, c.disagreements().len())
+        };
+        let near = |a: Option<f64>, b: f64| a.is_some_and(|a| (a - b).abs() < 1e-3 * b.abs());
+        let (c, n) = check(&|_| {});
+        assert!(near(c.velocity_scale, 1.0), "{c:?}");
+        assert!(near(c.yaw_rate_scale, 1.0), "{c:?}");
+        assert!(c.heading_offset.is_some_and(|o| o < 1e-3), "{c:?}");
+        assert!(near(c.steering_yaw_gain, 1.0), "{c:?}");
+        assert_eq!(n, 0);
+        let (c, n) = check(&|r| {
+            r.vx *= 3.6;
+            r.vy *= 3.6;
+        });
+        assert!(near(c.velocity_scale, 1.0 / 3.6), "{c:?}");
+        // The kinematic yaw rate grows with the speed as well, within the gain's range.
+        assert!(near(c.steering_yaw_gain, 1.0 / 3.6), "{c:?}");
+        assert_eq!(n, 1);
+        let (c, n) = check(&|r| r.yaw_rate = r.yaw_rate.to_degrees());
+        assert!(near(c.yaw_rate_scale, 1.0f64.to_radians()), "{c:?}");
+        assert!(near(c.steering_yaw_gain, 1.0f64.to_degrees()), "{c:?}");
+        assert_eq!(n, 2);
+        let (c, n) = check(&|r| r.yaw = r.yaw.to_degrees());
+        assert!(near(c.yaw_rate_scale, 1.0f64.to_degrees()), "{c:?}");
+        assert!(
+            c.heading_offset.is_some_and(|o| o > MAX_HEADING_OFFSET),
+            "{c:?}"
+        );
+        assert_eq!(n, 2);
+        let (c, n) = check(&|r| r.steering_wheel_angle = -r.steering_wheel_angle);
+        assert!(near(c.steering_yaw_gain, -1.0), "{c:?}");
+        assert_eq!(n, 1);
+        let (c, n) = check(&|r| r.steering_wheel_angle /= ratio);
+        assert!(near(c.steering_yaw_gain, ratio), "{c:?}");
+        assert_eq!(n, 1);
+        // Velocities in the car's frame: (u, 0) however the car is heading.
+        let (c, n) = check(&|r| {
+            r.vx = speed;
+            r.vy = 0.0;
+        });
+        assert!(c.velocity_scale.is_some_and(|s| s < 0.9), "{c:?}");
+        assert!(
+            c.heading_offset.is_some_and(|o| o > MAX_HEADING_OFFSET),
+            "{c:?}"
+        );
+        assert_eq!(n, 2);
+        // A parked car tells nothing.
+        let parked = Log::from_samples((0..400).map(|i| LogSample {
+            vx: 0.0,
+            vy: 0.0,
+            yaw_rate: 0.0,
+            ..row(0.01 * i as f64)
+        }))
+        .expect("valid");
+        let c = column_consistency(&parked, ratio, wheelbase);
+        assert_eq!(
+            (c.velocity_scale, c.heading_offset, c.steering_yaw_gain),
+            (None, None, None)
+        );
+    }
+
     #[test]
     fn the_clock_disagreement_finds_stamps_that_moved_without_their_values() {
         let (speed, radius, step) = (14.0, 40.0, 0.01);
