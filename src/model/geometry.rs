@@ -379,6 +379,39 @@ impl SegmentHit {
     }
 }
 
+/// The best segment so far of [`IndexedPolyline::nearest`]'s descent: a [`SegmentHit`] with its
+/// squared distance, infinite (and `segment` `usize::MAX`) before the first segment.
+#[derive(Debug, Clone, Copy)]
+struct Nearest {
+    d2: f64,
+    segment: usize,
+    point: Vec2,
+    param: f64,
+    raw: f64,
+}
+
+impl Nearest {
+    fn none() -> Self {
+        Self {
+            d2: f64::INFINITY,
+            segment: usize::MAX,
+            point: Vec2::zeros(),
+            param: 0.0,
+            raw: 0.0,
+        }
+    }
+
+    /// The hit, `None` before the first segment.
+    fn hit(self) -> Option<SegmentHit> {
+        (self.segment != usize::MAX).then_some(SegmentHit {
+            segment: self.segment,
+            point: self.point,
+            param: self.param,
+            raw: self.raw,
+        })
+    }
+}
+
 /// The nearest point to `p` of segment `i` of `points` with its squared distance; `None` for
 /// a degenerate (zero-length) segment.
 #[inline]
@@ -575,44 +608,59 @@ impl<'a> IndexedPolyline<'a> {
             return nearest_on_polyline(self.points, p);
         }
         let root = self.nodes.first()?;
-        let mut best: Option<(f64, SegmentHit)> = None;
-        let mut stack = [(0usize, 0.0f64); STACK];
-        stack[0] = (0, root.distance2(p));
-        let mut len = 1;
-        while len > 0 {
-            len -= 1;
-            let (k, d2) = stack[len];
-            if best.is_some_and(|(bd, _)| d2 > bd) {
-                continue;
-            }
-            let node = &self.nodes[k];
-            match node.children {
-                None => self.scan(node.first, node.end, p, &mut best),
-                Some([a, b]) => {
-                    let (da, db) = (self.nodes[a].distance2(p), self.nodes[b].distance2(p));
-                    // The farther half below the nearer, so the nearer is searched first.
-                    let (near, far) = if db < da {
-                        ((b, db), (a, da))
-                    } else {
-                        ((a, da), (b, db))
-                    };
-                    stack[len] = far;
-                    stack[len + 1] = near;
-                    len += 2;
-                }
-            }
-        }
-        best.map(|(_, h)| h.foot(self.points))
+        let mut best = Nearest::none();
+        self.descend(0, root.distance2(p), p, &mut best);
+        best.hit().map(|h| h.foot(self.points))
     }
 
-    /// Fold the segments `first..end` into `best`, the least (d², segment index).
-    fn scan(&self, first: usize, end: usize, p: Vec2, best: &mut Option<(f64, SegmentHit)>) {
-        for i in first..end {
-            if let Some((d2, hit)) = segment_hit(self.points, i, p)
-                && best.is_none_or(|(bd, bh)| d2 < bd || (d2 == bd && i < bh.segment))
-            {
-                *best = Some((d2, hit));
+    /// The descent of [`IndexedPolyline::nearest`] below node `k`, whose box lies `d2` (squared)
+    /// from `p`: skipped when that is beyond the best so far, a leaf scanned, an inner node's
+    /// nearer half first. Recursive: the depth is the balanced tree's, under 64.
+    fn descend(&self, k: usize, d2: f64, p: Vec2, best: &mut Nearest) {
+        if d2 > best.d2 {
+            return;
+        }
+        let node = &self.nodes[k];
+        match node.children {
+            None => self.scan(node.first, node.end, p, best),
+            Some([a, b]) => {
+                let (da, db) = (self.nodes[a].distance2(p), self.nodes[b].distance2(p));
+                let (near, far) = if db < da {
+                    ((b, db), (a, da))
+                } else {
+                    ((a, da), (b, db))
+                };
+                self.descend(near.0, near.1, p, best);
+                self.descend(far.0, far.1, p, best);
             }
+        }
+    }
+
+    /// Fold the segments `first..end` into `best`, the least (d², segment index): each
+    /// segment's d² by the arithmetic of [`segment_hit`] (so bit for bit the brute-force
+    /// scan's), its foot kept only when it improves.
+    fn scan(&self, first: usize, end: usize, p: Vec2, best: &mut Nearest) {
+        let mut a = self.points[first];
+        for i in first..end {
+            let b = self.points[i + 1];
+            let e = b - a;
+            let len2 = e.norm_squared();
+            if len2.partial_cmp(&1e-18) == Some(Ordering::Greater) {
+                let raw = (p - a).dot(&e) / len2;
+                let s = raw.clamp(0.0, 1.0);
+                let q = a + e * s;
+                let d2 = (p - q).norm_squared();
+                if d2 < best.d2 || (d2 == best.d2 && i < best.segment) {
+                    *best = Nearest {
+                        d2,
+                        segment: i,
+                        point: q,
+                        param: s,
+                        raw,
+                    };
+                }
+            }
+            a = b;
         }
     }
 
