@@ -472,7 +472,7 @@ impl Log {
         }
         for column in Column::ALL {
             if index[column.index()] == usize::MAX {
-                let message = if headers.len() <= 1 {
+                let message = if headers.len() == 1 {
                     "missing column in the CSV header (it reads as a single column: columns \
                      are separated by commas, semicolons or tabs)"
                 } else {
@@ -823,7 +823,14 @@ fn parse_cell(cell: &[u8], decimal_comma: bool) -> Option<f64> {
     match text.parse::<f64>() {
         Ok(v) => Some(v),
         Err(_) if decimal_comma && !text.contains('.') && text.matches(',').count() == 1 => {
-            text.replacen(',', ".", 1).parse::<f64>().ok()
+            // The comma replaced in a copy on the stack: no allocation a cell.
+            let mut buffer = [0u8; 64];
+            let bytes = text.as_bytes();
+            let copy = buffer.get_mut(..bytes.len())?;
+            for (c, b) in copy.iter_mut().zip(bytes) {
+                *c = if *b == b',' { b'.' } else { *b };
+            }
+            std::str::from_utf8(copy).ok()?.parse::<f64>().ok()
         }
         Err(_) => None,
     }
@@ -1383,6 +1390,8 @@ mod tests {
         .expect_err("an unknown separator");
         assert_eq!(e.column.as_deref(), Some("t"));
         assert!(e.message.contains("single column"), "{}", e.message);
+        let e = Log::from_csv("".as_bytes(), 10).expect_err("nothing");
+        assert!(!e.message.contains("single column"), "{}", e.message);
         let e = Log::from_csv("t,x,y\n0,0,0\n".as_bytes(), 10).expect_err("missing columns");
         assert_eq!(e.column.as_deref(), Some("yaw"));
         assert!(!e.message.contains("single column"), "{}", e.message);
