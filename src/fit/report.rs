@@ -320,7 +320,8 @@ pub struct LogSampleDto {
     /// Yaw rate, rad/s.
     pub yaw_rate: f64,
     /// Steering-wheel angle, rad (road-wheel angle × steering ratio), as `steering_timing`
-    /// says.
+    /// says; at most three turns (6π) from centre.
+    #[schema(minimum = -18.84955592153876, maximum = 18.84955592153876)]
     pub steering_wheel_angle: f64,
     /// Optional, with `ay` and `yaw_acceleration` (all three in every row or in none):
     /// centre-of-mass acceleration along world x, m/s².

@@ -388,6 +388,15 @@ mod tests {
             Some(400.0)
         );
         assert!(schemas["ParameterDto"]["properties"]["default"]["oneOf"].is_array());
+        // A log's steering wheel as far as the parser takes it.
+        let wheel = &schemas["LogSampleDto"]["properties"]["steering_wheel_angle"];
+        assert_eq!(
+            (wheel["minimum"].as_f64(), wheel["maximum"].as_f64()),
+            (
+                Some(-crate::model::fitting::log::MAX_STEERING_WHEEL_ANGLE),
+                Some(crate::model::fitting::log::MAX_STEERING_WHEEL_ANGLE)
+            )
+        );
         let run = &doc["paths"]["/v1/scenarios/run"]["post"];
         assert_eq!(
             run["requestBody"]["content"]["application/json"]["schema"]["$ref"],
