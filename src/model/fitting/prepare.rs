@@ -649,24 +649,31 @@ mod tests {
     /// stamps alone moved by a uniform ±5% of the step disagree by the RMS of the
     /// difference of two such moves, 5%·√(2/3) of the step; rows sampled at irregular
     /// stamps agree again; a log standing still tells nothing.
+    /// The row at `t` of a car driving counter-clockwise on a circle of `radius` at `speed`
+    /// from the origin, heading +x, with the wheel straight.
+    fn on_circle(speed: f64, radius: f64, t: f64) -> LogSample {
+        let a = speed * t / radius;
+        LogSample {
+            t,
+            x: radius * a.sin(),
+            y: radius * (1.0 - a.cos()),
+            yaw: a,
+            vx: speed * a.cos(),
+            vy: speed * a.sin(),
+            yaw_rate: speed / radius,
+            steering_wheel_angle: 0.0,
+        }
+    }
+
     /// A car on a circle at the kinematic steering angle, logged as documented, then with
     /// one column in another unit or frame at a time: each check finds its own mistake and
     /// only it (the yaw in degrees breaks two, since it is compared twice).
     #[test]
     fn the_column_checks_find_units_and_frames_other_than_the_documented_ones() {
         let (speed, radius, ratio, wheelbase) = (14.0, 40.0, 16.0, 2.6);
-        let row = |t: f64| {
-            let a = speed * t / radius;
-            LogSample {
-                t,
-                x: radius * a.sin(),
-                y: radius * (1.0 - a.cos()),
-                yaw: a,
-                vx: speed * a.cos(),
-                vy: speed * a.sin(),
-                yaw_rate: speed / radius,
-                steering_wheel_angle: ratio * wheelbase / radius,
-            }
+        let row = |t: f64| LogSample {
+            steering_wheel_angle: ratio * wheelbase / radius,
+            ..on_circle(speed, radius, t)
         };
         let check = |edit: &dyn Fn(&mut LogSample)| {
             let log = Log::from_samples((0..400).map(|i| {
@@ -739,18 +746,9 @@ mod tests {
     #[test]
     fn the_clock_disagreement_finds_stamps_that_moved_without_their_values() {
         let (speed, radius, step) = (14.0, 40.0, 0.01);
-        let row = |t: f64, stamp: f64| {
-            let a = speed * t / radius;
-            LogSample {
-                t: stamp,
-                x: radius * a.sin(),
-                y: radius * (1.0 - a.cos()),
-                yaw: a,
-                vx: speed * a.cos(),
-                vy: speed * a.sin(),
-                yaw_rate: speed / radius,
-                steering_wheel_angle: 0.0,
-            }
+        let row = |t: f64, stamp: f64| LogSample {
+            t: stamp,
+            ..on_circle(speed, radius, t)
         };
         let mut draws = crate::model::fitting::synthetic::Gaussian::new(3);
         let mut uniform = move || 2.0 * draws.uniform() - 1.0;
