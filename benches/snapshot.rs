@@ -96,15 +96,7 @@ fn bench(c: &mut Criterion) {
         let spec = ScenarioSpec::from_json(r#"{"builtin": "ninety_degree_turn"}"#)
             .and_then(|s| s.resolve())
             .expect("the turn resolves");
-        let edges = spec
-            .road_edges
-            .iter()
-            .map(|e| RoadEdge {
-                id: e.id.clone(),
-                points: e.points.clone(),
-                side: e.side,
-            })
-            .collect();
+        let edges = spec.road_edges.iter().map(RoadEdge::from).collect();
         let mut s = scene(vec![], edges);
         s.ego.position = Vec2::new(195.0, 0.3);
         s.ego.velocity = Vec2::new(16.6, 0.0);

@@ -45,15 +45,7 @@ fn main() -> Result<(), String> {
             vehicle: BicycleParameters::sedan(),
         },
         obstacles: vec![],
-        road_edges: spec
-            .road_edges
-            .iter()
-            .map(|e| RoadEdge {
-                id: e.id.clone(),
-                points: e.points.clone(),
-                side: e.side,
-            })
-            .collect(),
+        road_edges: spec.road_edges.iter().map(RoadEdge::from).collect(),
         driver,
         sample_time: 1.0 / 24.0,
         road_edge_method: RoadEdgeMethod::Perpendicular,

@@ -677,15 +677,7 @@ mod tests {
                     }
                 })
                 .collect(),
-            road_edges: spec
-                .road_edges
-                .iter()
-                .map(|e| RoadEdge {
-                    id: e.id.clone(),
-                    points: e.points.clone(),
-                    side: e.side,
-                })
-                .collect(),
+            road_edges: spec.road_edges.iter().map(RoadEdge::from).collect(),
             driver: spec.driver,
             sample_time: spec.sample_time,
             road_edge_method: spec.road_edge_method,

@@ -799,6 +799,11 @@ impl Log {
     }
 }
 
+/// The angle equal to `a` modulo 2π in [−π, π), rad.
+pub(crate) fn wrap_angle(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
 /// Unwrap an angle series: steps larger than π are taken the short way round.
 pub(crate) fn unwrap(angles: &[f64]) -> Vec<f64> {
     let mut out = Vec::with_capacity(angles.len());
@@ -808,8 +813,7 @@ pub(crate) fn unwrap(angles: &[f64]) -> Vec<f64> {
             acc = a;
         } else {
             let d = a - angles[i - 1];
-            acc +=
-                (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+            acc += wrap_angle(d);
         }
         out.push(acc);
     }

@@ -30,7 +30,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::log::{Column, Log, LogError};
+use super::log::{Column, Log, LogError, wrap_angle};
 
 /// Which steering angle a log's rows hold (see the module documentation).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -452,16 +452,6 @@ pub const COLUMN_SCALE_TOLERANCE: f64 = 0.1;
 /// the direction of travel disagree, rad (17°: a car's mean sideslip stays within a few
 /// degrees, a drift's within about fifteen).
 pub const MAX_HEADING_OFFSET: f64 = 0.3;
-
-/// The angle in (−π, π] equal to `a` modulo 2π.
-fn wrap_angle(a: f64) -> f64 {
-    let w = (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-    if w == -std::f64::consts::PI {
-        std::f64::consts::PI
-    } else {
-        w
-    }
-}
 
 /// Check a log's columns against each other ([`ColumnConsistency`]): the velocities against
 /// the positions, the yaw rate against the yaw, the yaw against the direction of travel.

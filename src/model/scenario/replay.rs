@@ -40,15 +40,7 @@ impl ScenarioEnvironment {
     /// bicycle parameters).
     pub fn new(scenario: ResolvedScenario) -> Result<Self, ScenarioError> {
         let plant = build_plant(&scenario)?;
-        let edges = scenario
-            .road_edges
-            .iter()
-            .map(|e| RoadEdge {
-                id: e.id.clone(),
-                points: e.points.clone(),
-                side: e.side,
-            })
-            .collect();
+        let edges = scenario.road_edges.iter().map(RoadEdge::from).collect();
         Ok(Self {
             footprint: plant.footprint(),
             bicycle: plant.bicycle_parameters(),

@@ -824,15 +824,7 @@ pub fn run_with<P: Plant + ?Sized>(
             .iter()
             .map(|o| obstacle_state(&o.id, o.length, o.width, &o.trajectory, 0.0))
             .collect(),
-        road_edges: spec
-            .road_edges
-            .iter()
-            .map(|e| RoadEdge {
-                id: e.id.clone(),
-                points: e.points.clone(),
-                side: e.side,
-            })
-            .collect(),
+        road_edges: spec.road_edges.iter().map(RoadEdge::from).collect(),
         driver: spec.driver,
         sample_time: ts,
         road_edge_method: spec.road_edge_method,

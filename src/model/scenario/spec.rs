@@ -960,6 +960,17 @@ pub struct ResolvedEdge {
     pub side: Option<Side>,
 }
 
+impl From<&ResolvedEdge> for crate::model::snapshot::RoadEdge {
+    /// The edge as a snapshot takes it.
+    fn from(e: &ResolvedEdge) -> Self {
+        Self {
+            id: e.id.clone(),
+            points: e.points.clone(),
+            side: e.side,
+        }
+    }
+}
+
 /// An obstacle with its id.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ResolvedObstacle {
